@@ -1,0 +1,99 @@
+"""Initial grasps for ONE optimisation run: wrist poses spread around the object.
+
+An approach direction u is drawn uniformly on the sphere; the first surface point hit by a ray
+from outside the object towards its centre along -u is found by sphere tracing the SDF. The
+palm is placed `distance` off the surface along the blend of the surface normal and u, facing
+it (tilted by a random jitter), with a random roll about the approach axis. Fingers start near
+the hand's relaxed open posture. Different keys give different starts, hence varied grasps.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from graspd_jax import hand as hand_lib
+from graspd_jax import params as params_lib
+from graspd_jax import rotations
+from graspd_jax import sdf as sdf_lib
+from graspd_jax.config import Config
+from graspd_jax.contact import safe_normalize
+
+_TRACE_STEPS = 48
+
+
+def _surface_hit(obj: sdf_lib.ObjectSDF, u: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """First surface point (3,) along the ray from far outside towards the centre along -u,
+    and the object normal (3,) there."""
+    start = jnp.sqrt(jnp.max(jnp.sum(obj.surface**2, axis=-1))) + 0.05
+
+    def body(_, t):
+        x = t * u
+        step = jnp.maximum(sdf_lib.sdf_value(obj, x), 1e-4)
+        return jnp.maximum(t - step, 0.0)
+
+    t = jax.lax.fori_loop(0, _TRACE_STEPS, body, start)
+    x = t * u
+    _, g = sdf_lib.sdf_value_and_grad(obj, x)
+    n = safe_normalize(g)
+    n = jnp.where(jnp.sum(n * n) > 0.5, n, u)
+    return x, n
+
+
+def _frame_with_axis(axis: jax.Array, ref: jax.Array) -> jax.Array:
+    """(3, 3) rotation whose columns (a, b, c) have c == axis and a in the plane of `ref`."""
+    c = axis
+    a = safe_normalize(ref - jnp.dot(ref, c) * c)
+    b = jnp.cross(c, a)
+    return jnp.stack([a, b, c], axis=1)
+
+
+def sample_initial(
+    hand: hand_lib.Hand,
+    obj: sdf_lib.ObjectSDF,
+    key: jax.Array,
+    config: Config,
+    num_tasks: int,
+) -> params_lib.GraspParams:
+    """One initial GraspParams.
+
+    Args:
+      hand: the hand.
+      obj: the object SDF (internal, centred frame).
+      key: PRNG key of this grasp.
+      config: run configuration (its `init` section).
+      num_tasks: W, number of task wrenches (desired-force sets).
+
+    Returns:
+      GraspParams with force_normal (W, P) and force_tangent (W, P, 2).
+    """
+    ic = config.init
+    k_dir, k_tilt, k_roll, k_pos, k_joint = jax.random.split(key, 5)
+    u = safe_normalize(jax.random.normal(k_dir, (3,)))
+    surf, n = _surface_hit(obj, u)
+    approach = safe_normalize(n + u)
+    tilt = ic.jitter_angle * jax.random.normal(k_tilt, (3,))
+    approach = safe_normalize(approach + jnp.cross(tilt, approach))
+    palm_target = surf + ic.distance * approach + ic.jitter_pos * jax.random.normal(k_pos, (3,))
+
+    # Wrist rotation R maps the palm's outward normal (wrist frame) to -approach.
+    roll = jax.random.uniform(k_roll, (), minval=0.0, maxval=2.0 * jnp.pi)
+    ref = jnp.array([jnp.cos(roll), jnp.sin(roll), 0.3])
+    ref = jnp.where(jnp.abs(approach[2]) > 0.9, jnp.array([jnp.cos(roll), 0.3, jnp.sin(roll)]), ref)
+    world = _frame_with_axis(-approach, ref)  # columns: world images of the local frame below
+    palm_n = jnp.asarray(hand_lib.PALM_NORMAL_LOCAL, jnp.float32)
+    finger_dir = jnp.array([0.0, 0.0, 1.0])
+    local = _frame_with_axis(palm_n, finger_dir)
+    rot = world @ local.T
+    wrist_pos = palm_target - rot @ jnp.asarray(hand_lib.PALM_CENTER_LOCAL, jnp.float32)
+
+    q0 = hand_lib.default_open_joints(hand)
+    q0 = q0 + ic.joint_jitter * jax.random.normal(k_joint, q0.shape)
+    p = hand.points_local.shape[0]
+    return params_lib.GraspParams(
+        wrist_pos=wrist_pos,
+        wrist_rot6d=rotations.mat_to_rot6d(rot),
+        joint_logits=params_lib.joint_logits_from(hand, q0),
+        force_normal=jnp.full((num_tasks, p), -4.0),
+        force_tangent=jnp.zeros((num_tasks, p, 2)),
+    )

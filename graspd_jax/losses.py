@@ -1,0 +1,200 @@
+"""Loss terms of ONE grasp: pure functions of (params, hand, object SDF, schedule).
+
+Grasp'D (001) terms, with its problem relaxation:
+  force_match   (1) the hand pose must produce the desired contact forces:
+                mean over task wrenches w of sum_i (f_n,i(pose) - fhat_n,w,i)^2      [N^2]
+  task          (2) the desired forces (inside the friction cone by construction) must balance
+                each task wrench: mean_w |sum_i fhat_w,i + f_ext,w|^2 + |tau/L|^2     [N^2]
+                (staying close to the actual forces is the force_match term, which both the
+                pose and the desired forces see)
+  penetration   hand samples inside the true object surface: sum_i max(0, -d_i)^2      [mm^2]
+  object_in_hand object surface samples inside the hand's geoms                        [mm^2]
+  self_collision hand samples of one link inside another, non-adjacent link            [mm^2]
+  joint_limits  logits beyond +-3 (sigmoid saturating): sum relu(|z| - 3)^2
+  joint_prior   joints away from mid-range: sum ((q - mid) / range)^2
+Liu et al. (002) terms, on the labelled grasp points of the hand:
+  q1 = exp(-Q1 upper bound), coll = L_coll, self_liu = L_self, guide = L_guide.
+
+Each term is a scalar; `total` is the weighted sum over terms with non-zero weight (a zero
+weight means the term is not even computed).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from graspd_jax import contact as contact_lib
+from graspd_jax import hand as hand_lib
+from graspd_jax import params as params_lib
+from graspd_jax import rotations
+from graspd_jax import sdf as sdf_lib
+from graspd_jax.config import Config
+
+_MM = 1e-3
+
+
+class Schedule(NamedTuple):
+    """Annealed quantities at one step: dilation r (m) and leak alpha."""
+
+    dilation: jax.Array
+    leak: jax.Array
+
+
+def schedule(step: jax.Array, config: Config) -> Schedule:
+    """r goes linearly from `dilation_start` to 0 over the first `dilation_end_frac` of the
+    run and is held at 0 after; alpha goes linearly from `leak_start` to `leak_end`."""
+    c = config.contact
+    steps = max(config.optim.steps - 1, 1)
+    frac = jnp.clip(step / steps, 0.0, 1.0)
+    r = c.dilation_start * jnp.clip(1.0 - frac / max(c.dilation_end_frac, 1e-6), 0.0, 1.0)
+    leak = c.leak_start + (c.leak_end - c.leak_start) * frac
+    return Schedule(dilation=r, leak=leak)
+
+
+class HandState(NamedTuple):
+    """FK of one grasp in the object frame.
+
+    Attributes:
+      joints: (J,) rad. geom_pos: (G, 3). geom_mat: (G, 3, 3).
+      points: (P, 3) hand samples. normals: (P, 3) their outward normals.
+    """
+
+    joints: jax.Array
+    geom_pos: jax.Array
+    geom_mat: jax.Array
+    points: jax.Array
+    normals: jax.Array
+
+
+def hand_state(hand: hand_lib.Hand, params: params_lib.GraspParams) -> HandState:
+    """Forward kinematics: MJX kinematics of the fingers in the wrist frame, then the wrist."""
+    with jax.named_scope("fk"):
+        q = params_lib.joints(hand, params)
+        dtype = q.dtype
+        local = hand_lib.qpos_from(
+            jnp.zeros(3, dtype), jnp.array([1.0, 0.0, 0.0, 0.0], dtype), q
+        )
+        gpos, gmat = hand_lib.geom_poses(hand, local)
+        rot = rotations.rot6d_to_mat(params.wrist_rot6d)
+        gpos_w = gpos @ rot.T + params.wrist_pos
+        gmat_w = jnp.einsum("ij,gjk->gik", rot, gmat)
+        pm = gmat_w[hand.point_geom]
+        points = jnp.einsum("pij,pj->pi", pm, hand.points_local) + gpos_w[hand.point_geom]
+        normals = jnp.einsum("pij,pj->pi", pm, hand.normals_local)
+        return HandState(q, gpos_w, gmat_w, points, normals)
+
+
+def object_radius(obj: sdf_lib.ObjectSDF) -> jax.Array:
+    """() largest distance of the object's surface samples from its centre, m."""
+    return jnp.sqrt(jnp.max(jnp.sum(obj.surface**2, axis=-1)))
+
+
+def grasp_terms(
+    params: params_lib.GraspParams,
+    hand: hand_lib.Hand,
+    obj: sdf_lib.ObjectSDF,
+    sched: Schedule,
+    config: Config,
+) -> dict[str, jax.Array]:
+    """Every loss term with a non-zero weight in `config.weights`, each a () scalar."""
+    w = config.weights
+    c = config.contact
+    hs = hand_state(hand, params)
+    terms: dict[str, jax.Array] = {}
+    need_contacts = w.force_match > 0 or w.task > 0 or w.penetration > 0
+    if need_contacts:
+        con = contact_lib.contacts(
+            obj,
+            hs.points,
+            hs.normals,
+            dilation=sched.dilation,
+            leak=sched.leak,
+            stiffness=c.stiffness,
+        )
+    if w.force_match > 0 or w.task > 0:
+        with jax.named_scope("relaxation"):
+            fhat, fhat_n = contact_lib.desired_forces(
+                con.normals, params.force_normal, params.force_tangent, mu=c.friction
+            )
+            if w.force_match > 0:
+                terms["force_match"] = jnp.mean(
+                    jnp.sum((con.force[None, :] - fhat_n) ** 2, axis=-1)
+                )
+            if w.task > 0:
+                ext = contact_lib.task_wrenches(
+                    c.object_mass,
+                    c.gravity,
+                    torques=c.torque_tasks,
+                    torque=c.task_torque,
+                    dtype=fhat.dtype,
+                )
+                center = jnp.zeros(3, fhat.dtype)
+                resid = contact_lib.net_wrench(con.points, fhat, center) + ext
+                length = jax.lax.stop_gradient(object_radius(obj))
+                scale = jnp.concatenate([jnp.ones(3), jnp.full(3, 1.0) / length])
+                terms["task"] = jnp.mean(jnp.sum((resid * scale) ** 2, axis=-1))
+    if w.penetration > 0:
+        terms["penetration"] = jnp.sum(jnp.maximum(0.0, -con.dist / _MM) ** 2)
+    if w.object_in_hand > 0:
+        with jax.named_scope("object_in_hand"):
+            d = hand_lib.hand_sdf(hand, hs.geom_pos, hs.geom_mat, obj.surface)
+            terms["object_in_hand"] = jnp.sum(jnp.maximum(0.0, -d / _MM) ** 2)
+    if w.self_collision > 0:
+        from graspd_jax import liu_losses
+
+        with jax.named_scope("self_collision"):
+            terms["self_collision"] = liu_losses.l_self(
+                hand, hs.geom_pos, hs.geom_mat, hs.points, hand.point_link
+            ) / (_MM**2)
+    if w.joint_limits > 0:
+        terms["joint_limits"] = jnp.sum(jnp.maximum(0.0, jnp.abs(params.joint_logits) - 3.0) ** 2)
+    if w.joint_prior > 0:
+        mid = 0.5 * (hand.lower + hand.upper)
+        terms["joint_prior"] = jnp.sum(((hs.joints - mid) / (hand.upper - hand.lower)) ** 2)
+    if w.q1 > 0 or w.coll > 0 or w.self_liu > 0 or w.guide > 0:
+        terms.update(_liu_terms(hand, obj, hs, config))
+    return terms
+
+
+def _liu_terms(
+    hand: hand_lib.Hand, obj: sdf_lib.ObjectSDF, hs: HandState, config: Config
+) -> dict[str, jax.Array]:
+    from graspd_jax import liu_losses, q1
+
+    w = config.weights
+    lc = config.liu
+    out: dict[str, jax.Array] = {}
+    gp, gn = liu_losses.grasp_point_frames(hand, hs.geom_pos, hs.geom_mat)
+    gd, gg = jax.vmap(lambda x: sdf_lib.sdf_value_and_grad(obj, x))(gp)
+    g_normals = contact_lib.safe_normalize(gg)
+    if w.q1 > 0:
+        qv = q1.q1_upper_bound(
+            gp,
+            gn,
+            gd,
+            g_normals,
+            mu=lc.mu,
+            alpha=lc.alpha,
+            beta=lc.beta,
+            metric_m=lc.metric_m,
+            num_directions=lc.num_directions,
+        )
+        out["q1"] = jnp.exp(-qv)
+    if w.coll > 0:
+        d = jax.vmap(lambda x: sdf_lib.sdf_value(obj, x))(hs.points)
+        out["coll"] = liu_losses.l_coll(d)
+    if w.self_liu > 0:
+        out["self_liu"] = liu_losses.l_self(
+            hand, hs.geom_pos, hs.geom_mat, hs.points, hand.point_link
+        )
+    if w.guide > 0:
+        out["guide"] = liu_losses.l_guide(gp, gd, g_normals, gn)
+    return out
+
+
+def total_loss(terms: dict[str, jax.Array], config: Config) -> jax.Array:
+    """() weighted sum of `terms` with the weights of `config.weights`."""
+    return sum(getattr(config.weights, k) * v for k, v in terms.items())

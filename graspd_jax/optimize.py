@@ -1,0 +1,271 @@
+"""Batched grasp optimisation: `jit(vmap(step))` over n grasps, steps in chunks.
+
+    grasps = optimize(hand, obj, key=jax.random.key(0), num_grasps=64, config=Config())
+
+Each grasp is optimised independently (no statistic is shared across the batch). Steps run in
+chunks of `config.optim.chunk` inside one compiled `lax.scan`, so progress can be reported
+between chunks. A grasp whose loss or gradient goes non-finite is frozen at its last finite
+parameters and flagged (`valid=False`); the others are untouched. The compiled chunk depends
+only on array shapes and the (hashable) config, so a second object with the same SDF
+resolution and surface-sample count reuses the compilation.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from graspd_jax import adam
+from graspd_jax import hand as hand_lib
+from graspd_jax import init_poses
+from graspd_jax import losses as losses_lib
+from graspd_jax import params as params_lib
+from graspd_jax import rotations
+from graspd_jax import sdf as sdf_lib
+from graspd_jax.config import Config
+from graspd_jax.objects import GraspObject
+
+# Number of times the chunk function has been traced (tests use it to prove no retracing).
+TRACE_COUNT = 0
+
+PREGRASP_OPEN = 0.25  # rad: largest joint change from grasp to pregrasp (and to squeeze)
+
+
+@dataclass(frozen=True)
+class Grasps:
+    """n optimised grasps; poses in the frame of the input mesh file (after scale).
+
+    Attributes:
+      wrist_pos: (n, 3) m. wrist_quat: (n, 4) wxyz. joints: (n, J) rad, hand joint order.
+      pregrasp_joints: (n, J) opened start. squeeze_joints: (n, J) pressed target
+        (2 * joints - pregrasp_joints, clipped to the limits).
+      loss: (n,) final total loss. terms: {name: (n,)} final loss terms (unweighted).
+      valid: (n,) False where the NaN guard froze the grasp.
+      joint_names: (J,) names. seed: PRNG seed.
+    """
+
+    wrist_pos: np.ndarray
+    wrist_quat: np.ndarray
+    joints: np.ndarray
+    pregrasp_joints: np.ndarray
+    squeeze_joints: np.ndarray
+    loss: np.ndarray
+    terms: dict[str, np.ndarray]
+    valid: np.ndarray
+    joint_names: tuple[str, ...]
+    seed: int = 0
+
+    def __len__(self) -> int:
+        return int(self.loss.shape[0])
+
+    def take(self, idx) -> Grasps:
+        """The grasps at integer / boolean index `idx`."""
+        return dataclasses.replace(
+            self,
+            wrist_pos=self.wrist_pos[idx],
+            wrist_quat=self.wrist_quat[idx],
+            joints=self.joints[idx],
+            pregrasp_joints=self.pregrasp_joints[idx],
+            squeeze_joints=self.squeeze_joints[idx],
+            loss=self.loss[idx],
+            terms={k: v[idx] for k, v in self.terms.items()},
+            valid=self.valid[idx],
+        )
+
+
+def num_tasks(config: Config) -> int:
+    """W: 6 force tasks (+6 torque tasks when `config.contact.torque_tasks`)."""
+    return 12 if config.contact.torque_tasks else 6
+
+
+def learning_rates(config: Config) -> params_lib.GraspParams:
+    """Per-leaf Adam learning rates (scalars in a GraspParams)."""
+    o = config.optim
+    return params_lib.GraspParams(
+        wrist_pos=o.lr_translation,
+        wrist_rot6d=o.lr_rotation,
+        joint_logits=o.lr_joints,
+        force_normal=o.lr_forces,
+        force_tangent=o.lr_forces,
+    )
+
+
+def _finite(tree) -> jax.Array:
+    leaves = jax.tree.leaves(tree)
+    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in leaves]))
+
+
+def step(
+    params: params_lib.GraspParams,
+    state: adam.AdamState,
+    valid: jax.Array,
+    t: jax.Array,
+    hand: hand_lib.Hand,
+    obj: sdf_lib.ObjectSDF,
+    config: Config,
+):
+    """One Adam step of ONE grasp (frozen when `valid` is False or this step is non-finite).
+
+    Returns:
+      (params, state, valid, loss ()).
+    """
+    sched = losses_lib.schedule(t, config)
+
+    def loss_fn(p):
+        terms = losses_lib.grasp_terms(p, hand, obj, sched, config)
+        return losses_lib.total_loss(terms, config)
+
+    loss, grads = jax.value_and_grad(loss_fn)(params)
+    ok = valid & jnp.isfinite(loss) & _finite(grads)
+    o = config.optim
+    frac = jnp.clip(t / max(o.steps - 1, 1), 0.0, 1.0)
+    decay = 1.0 - (1.0 - o.lr_final_frac) * frac
+    lrs = jax.tree.map(lambda a: a * decay, learning_rates(config))
+    grads = jax.tree.map(lambda g: jnp.where(ok, g, 0.0), grads)
+    updates, new_state = adam.update(grads, state, lr=lrs, b1=o.beta1, b2=o.beta2, eps=o.eps)
+    new_params = adam.apply_updates(params, updates)
+    keep = lambda new, old: jax.tree.map(lambda a, b: jnp.where(ok, a, b), new, old)  # noqa: E731
+    return keep(new_params, params), keep(new_state, state), ok, loss
+
+
+@partial(jax.jit, static_argnames=("config", "length"))
+def _run_chunk(params, state, valid, start, hand, obj, *, config: Config, length: int):
+    """`length` steps for a batch of grasps: vmap over grasps of a scan over steps."""
+    global TRACE_COUNT
+    TRACE_COUNT += 1
+
+    def one(p, s, v):
+        def body(carry, i):
+            p, s, v = carry
+            p, s, v, loss = step(p, s, v, start + i, hand, obj, config)
+            return (p, s, v), loss
+
+        (p, s, v), losses = jax.lax.scan(body, (p, s, v), jnp.arange(length))
+        return p, s, v, losses[-1]
+
+    return jax.vmap(one)(params, state, valid)
+
+
+@partial(jax.jit, static_argnames=("config",))
+def _initial(keys, hand, obj, *, config: Config):
+    w = num_tasks(config)
+    params = jax.vmap(lambda k: init_poses.sample_initial(hand, obj, k, config, w))(keys)
+    return params, jax.vmap(adam.init)(params)
+
+
+@partial(jax.jit, static_argnames=("config",))
+def _finalize(params, hand, obj, *, config: Config):
+    """Final terms (r = 0, final alpha), wrist quat, joints, pregrasp and squeeze joints."""
+    sched = losses_lib.schedule(jnp.asarray(config.optim.steps - 1), config)
+
+    def one(p):
+        terms = losses_lib.grasp_terms(p, hand, obj, sched, config)
+        loss = losses_lib.total_loss(terms, config)
+        q = params_lib.joints(hand, p)
+        pre, squeeze = pregrasp_and_squeeze(hand, obj, p)
+        return loss, terms, rotations.mat_to_quat(rotations.rot6d_to_mat(p.wrist_rot6d)), q, pre, squeeze
+
+    return jax.vmap(one)(params)
+
+
+def pregrasp_and_squeeze(
+    hand: hand_lib.Hand, obj: sdf_lib.ObjectSDF, params: params_lib.GraspParams
+) -> tuple[jax.Array, jax.Array]:
+    """Opened start and pressed target of one grasp, (J,) each.
+
+    The opening direction is the joint-space gradient of the summed signed distance of the hand
+    samples near the object (within 5 mm): moving along it takes the contacts off the surface.
+    Pregrasp = grasp + PREGRASP_OPEN * g / max|g|, squeeze = 2 * grasp - pregrasp, both clipped
+    to the limits. A grasp with no contacts gets pregrasp = squeeze = grasp.
+    """
+    q = params_lib.joints(hand, params)
+
+    def near_dist(joints):
+        logits = params_lib.joint_logits_from(hand, joints, margin=1e-6)
+        hs = losses_lib.hand_state(hand, dataclasses.replace(params, joint_logits=logits))
+        d = jax.vmap(lambda x: sdf_lib.sdf_value(obj, x))(hs.points)
+        near = jax.lax.stop_gradient(d < 5e-3)
+        return jnp.sum(jnp.where(near, d, 0.0))
+
+    g = jax.grad(near_dist)(q)
+    g = jnp.where(jnp.isfinite(g), g, 0.0)
+    gmax = jnp.max(jnp.abs(g))
+    direction = jnp.where(gmax > 1e-9, g / jnp.maximum(gmax, 1e-9), 0.0)
+    pre = jnp.clip(q + PREGRASP_OPEN * direction, hand.lower, hand.upper)
+    squeeze = jnp.clip(2.0 * q - pre, hand.lower, hand.upper)
+    return pre, squeeze
+
+
+def _batch_sharding(n: int):
+    """Shards the grasp axis over all local devices when there are several (and n divides)."""
+    devices = jax.local_devices()
+    if len(devices) < 2 or n % len(devices):
+        return None
+    mesh = jax.sharding.Mesh(np.array(devices), ("grasps",))
+    return jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("grasps"))
+
+
+def optimize(
+    hand: hand_lib.Hand,
+    obj: GraspObject,
+    *,
+    key: jax.Array | int,
+    num_grasps: int,
+    config: Config | None = None,
+    on_chunk: Callable[[int, params_lib.GraspParams, np.ndarray], None] | None = None,
+) -> Grasps:
+    """Optimises `num_grasps` grasps of `hand` on `obj`.
+
+    Args:
+      hand: from `load_hand`.
+      obj: from `load_object`.
+      key: a PRNG key or an int seed. Same seed, same device -> same grasps.
+      num_grasps: n, the batch size.
+      config: the run's Config (default `Config.graspd()`).
+      on_chunk: optional callback `(steps_done, params, losses (n,))` after every chunk.
+
+    Returns:
+      Grasps with poses in the input mesh frame.
+    """
+    config = config or Config()
+    seed = int(key) if isinstance(key, int) else 0
+    if isinstance(key, int):
+        key = jax.random.key(key)
+    keys = jax.random.split(key, num_grasps)
+    sdf = obj.sdf
+    params, state = _initial(keys, hand, sdf, config=config)
+    valid = jnp.ones((num_grasps,), bool)
+    sharding = _batch_sharding(num_grasps)
+    if sharding is not None:
+        params, state, valid = jax.device_put((params, state, valid), sharding)
+    o = config.optim
+    done = 0
+    while done < o.steps:
+        length = min(o.chunk, o.steps - done)
+        params, state, valid, loss = _run_chunk(
+            params, state, valid, jnp.asarray(done), hand, sdf, config=config, length=length
+        )
+        done += length
+        if on_chunk is not None:
+            on_chunk(done, params, np.asarray(loss))
+    loss, terms, quat, q, pre, squeeze = _finalize(params, hand, sdf, config=config)
+    offset = np.asarray(obj.mesh.offset, np.float64)
+    valid_np = np.asarray(valid) & np.isfinite(np.asarray(loss))
+    return Grasps(
+        wrist_pos=np.asarray(params.wrist_pos, np.float64) + offset,
+        wrist_quat=np.asarray(quat, np.float64),
+        joints=np.asarray(q, np.float64),
+        pregrasp_joints=np.asarray(pre, np.float64),
+        squeeze_joints=np.asarray(squeeze, np.float64),
+        loss=np.asarray(loss, np.float64),
+        terms={k: np.asarray(v, np.float64) for k, v in terms.items()},
+        valid=valid_np,
+        joint_names=tuple(hand.joint_names),
+        seed=seed,
+    )

@@ -1,0 +1,67 @@
+"""The optimisation variables of ONE grasp and their maps to hand configurations.
+
+Joints are reparameterised as `lower + (upper - lower) * sigmoid(z)` (002, §F), so the hand
+never leaves its limits while the gradient never vanishes at a limit. The wrist rotation is a
+6D rotation (first two matrix columns, Zhou et al. 2019). The Grasp'D relaxation adds
+desired contact-force variables per task wrench and per hand sample point.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+
+from graspd_jax import rotations
+from graspd_jax.hand import Hand
+
+
+@jax.tree_util.register_dataclass
+@dataclass(frozen=True)
+class GraspParams:
+    """Unconstrained variables of one grasp (object frame = the internal, centred frame).
+
+    Attributes:
+      wrist_pos: (3,) root (wrist) position, m.
+      wrist_rot6d: (6,) root rotation, first two columns of the rotation matrix.
+      joint_logits: (J,) z of `l + (u - l) * sigmoid(z)`.
+      force_normal: (W, P) desired normal-force logits; force = scale * softplus(logit), N.
+      force_tangent: (W, P, 2) desired tangential-force variables (inside the cone by
+        construction, see `contact.desired_forces`).
+    """
+
+    wrist_pos: jax.Array
+    wrist_rot6d: jax.Array
+    joint_logits: jax.Array
+    force_normal: jax.Array
+    force_tangent: jax.Array
+
+
+def joints(hand: Hand, params: GraspParams) -> jax.Array:
+    """(J,) joint angles in radians, strictly inside the hand's limits."""
+    return hand.lower + (hand.upper - hand.lower) * jax.nn.sigmoid(params.joint_logits)
+
+
+def joint_logits_from(hand: Hand, q: jax.Array, margin: float = 1e-3) -> jax.Array:
+    """(J,) logits z with `joints(z) == q` (q clipped `margin` of the range inside the limits)."""
+    frac = (q - hand.lower) / (hand.upper - hand.lower)
+    frac = jnp.clip(frac, margin, 1.0 - margin)
+    return jnp.log(frac) - jnp.log1p(-frac)
+
+
+def wrist_matrix(params: GraspParams) -> jax.Array:
+    """(3, 3) wrist rotation."""
+    return rotations.rot6d_to_mat(params.wrist_rot6d)
+
+
+def wrist_quat(params: GraspParams) -> jax.Array:
+    """(4,) wrist rotation as a unit quaternion, wxyz."""
+    return rotations.mat_to_quat(wrist_matrix(params))
+
+
+def qpos(hand: Hand, params: GraspParams) -> jax.Array:
+    """(7 + J,) MuJoCo qpos: [wrist_pos, wrist_quat (wxyz), joints]."""
+    from graspd_jax.hand import qpos_from
+
+    return qpos_from(params.wrist_pos, wrist_quat(params), joints(hand, params))
