@@ -31,7 +31,7 @@ class AdamState(NamedTuple):
 def init(params: PyTree) -> AdamState:
     """Zero moments shaped like `params`, count 0."""
     zeros = jax.tree.map(jnp.zeros_like, params)
-    return AdamState(count=jnp.zeros((), jnp.int32), mu=zeros, nu=jax.tree.map(jnp.zeros_like, params))
+    return AdamState(count=jnp.zeros((), jnp.int32), mu=zeros, nu=zeros)
 
 
 def update(
@@ -57,16 +57,16 @@ def update(
     count = state.count + 1
     mu = jax.tree.map(lambda m, g: b1 * m + (1.0 - b1) * g, state.mu, grads)
     nu = jax.tree.map(lambda v, g: b2 * v + (1.0 - b2) * jnp.square(g), state.nu, grads)
-    t = count.astype(jnp.float32)
-    c1 = 1.0 - b1**t
-    c2 = 1.0 - b2**t
     if not isinstance(lr, (int, float)) and jax.tree.structure(lr) == jax.tree.structure(grads):
         lrs = lr
     else:
         lrs = jax.tree.map(lambda _: lr, grads)
-    updates = jax.tree.map(
-        lambda m, v, a: -a * (m / c1) / (jnp.sqrt(v / c2) + eps), mu, nu, lrs
-    )
+
+    def leaf_update(m, v, a):
+        t = count.astype(m.dtype)
+        return -a * (m / (1.0 - b1**t)) / (jnp.sqrt(v / (1.0 - b2**t)) + eps)
+
+    updates = jax.tree.map(leaf_update, mu, nu, lrs)
     return updates, AdamState(count=count, mu=mu, nu=nu)
 
 
