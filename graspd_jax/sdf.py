@@ -2,8 +2,8 @@
 
 The grid covers the mesh's bounding box padded by ``padding`` metres on every side; node
 ``idx`` sits at ``lo + spacing * idx``. Values are exact point-to-mesh distances (libigl)
-signed by the generalized winding number, so open (non-watertight) meshes get sensible
-signs: negative inside. Lookups interpolate trilinearly; outside the grid the value is the
+signed by the generalized (fast) winding number, so open (non-watertight) meshes get
+sensible signs: negative inside. Lookups interpolate trilinearly; outside the grid the value is the
 value at the clamped point plus the distance to the grid box, so it keeps growing outwards.
 Grids are cached on disk as ``.npz`` keyed by the mesh content and the build parameters.
 """
@@ -30,12 +30,14 @@ if TYPE_CHECKING:
 CACHE_ENV_VAR = "GRASPD_JAX_CACHE"
 """Environment variable naming the graspd_jax cache root; SDF grids go in its ``sdf/``."""
 DEFAULT_CACHE_ROOT = Path("~/.cache/graspd_jax")
-CACHE_FORMAT_VERSION = 1
+CACHE_FORMAT_VERSION = 2
 """Bumped whenever the way grids are computed or stored changes (invalidates old caches)."""
 SURFACE_SEED = 0
 """Seed of the area-weighted surface sampling (fixed: same mesh, same samples)."""
 NORMAL_PROBE_FRACTION = 1e-3
 """Normal orientation probe step, as a fraction of the bounding-box diagonal."""
+WINDING_MAX_EDGE_FRACTION = 0.05
+"""Longest triangle edge, as a fraction of the diagonal, fed to the fast winding number."""
 
 _CACHE_FIELDS = ("grid", "lo", "spacing", "surface", "surface_normals")
 
@@ -63,21 +65,33 @@ class ObjectSDF:
 # --------------------------------------------------------------------------- building
 
 
-def _signed_distance(vertices: np.ndarray, faces: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """Exact unsigned distance to the mesh with the fast-winding-number sign (numpy).
+def _fast_winding_number(vertices: np.ndarray, faces: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Generalized winding number at points (libigl's fast approximation), (M,).
 
-    libigl's FAST_WINDING_NUMBER mode returns ``(1 - 2|w|) * distance``, a *smoothed* sign
-    times the distance, so only its sign is kept; the magnitude is recomputed from the
-    closest point.
+    The far-field expansion only pays off when triangles are small compared with the mesh,
+    so long triangles (cylinder caps, CAD slivers) are first split to edges of at most
+    ``WINDING_MAX_EDGE_FRACTION`` of the bounding-box diagonal; the surface, hence the
+    winding number, is unchanged.
     """
-    s, _, closest, _ = igl.signed_distance(
+    max_edge = WINDING_MAX_EDGE_FRACTION * float(np.linalg.norm(np.ptp(vertices, axis=0)))
+    v, f = trimesh.remesh.subdivide_to_size(vertices, faces, max_edge)
+    return igl.fast_winding_number(
+        np.ascontiguousarray(v, dtype=np.float64),
+        np.ascontiguousarray(f, dtype=np.int64),
+        np.ascontiguousarray(x, dtype=np.float64),
+    )
+
+
+def _grid_distance(vertices: np.ndarray, faces: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Exact unsigned distance, signed by the fast winding number (inside: |w| > 1/2), (M,)."""
+    unsigned, _, _, _ = igl.signed_distance(
         np.ascontiguousarray(x, dtype=np.float64),
         np.ascontiguousarray(vertices, dtype=np.float64),
         np.ascontiguousarray(faces, dtype=np.int64),
-        igl.SignedDistanceType.SIGNED_DISTANCE_TYPE_FAST_WINDING_NUMBER,
+        igl.SignedDistanceType.SIGNED_DISTANCE_TYPE_UNSIGNED,
     )
-    unsigned = np.linalg.norm(x - closest, axis=-1)
-    return np.where(s < 0, -unsigned, unsigned)
+    inside = np.abs(_fast_winding_number(vertices, faces, x)) > 0.5
+    return np.where(inside, -unsigned, unsigned)
 
 
 def mesh_distance(mesh: Mesh, x: np.ndarray) -> np.ndarray:
@@ -88,11 +102,17 @@ def mesh_distance(mesh: Mesh, x: np.ndarray) -> np.ndarray:
       x: (M,3) query points, same frame.
 
     Returns:
-      (M,) distance to the closest surface point, negative where the generalized winding
-      number says inside (> 1/2), so open meshes are signed sensibly.
+      (M,) distance to the closest surface point, negative where the exact generalized
+      winding number says inside (|w| > 1/2), so open meshes are signed sensibly.
     """
     x = np.asarray(x, dtype=np.float64).reshape(-1, 3)
-    return _signed_distance(mesh.vertices, mesh.faces, x)
+    signed, _, _, _ = igl.signed_distance(
+        x,
+        np.ascontiguousarray(mesh.vertices, dtype=np.float64),
+        np.ascontiguousarray(mesh.faces, dtype=np.int64),
+        igl.SignedDistanceType.SIGNED_DISTANCE_TYPE_WINDING_NUMBER,
+    )
+    return signed
 
 
 def _surface_samples(mesh: Mesh, num_surface: int) -> tuple[np.ndarray, np.ndarray]:
@@ -106,7 +126,7 @@ def _surface_samples(mesh: Mesh, num_surface: int) -> tuple[np.ndarray, np.ndarr
     normals = np.asarray(tm.face_normals[face_index], dtype=np.float64)
     step = NORMAL_PROBE_FRACTION * float(np.linalg.norm(np.ptp(mesh.vertices, axis=0)))
     probes = np.concatenate([points + step * normals, points - step * normals])
-    winding = np.abs(igl.fast_winding_number(mesh.vertices, mesh.faces, probes))
+    winding = np.abs(_fast_winding_number(mesh.vertices, mesh.faces, probes))
     w_plus, w_minus = np.split(winding, 2)
     flip = w_plus > w_minus
     normals = np.where(flip[:, None], -normals, normals)
@@ -124,7 +144,7 @@ def _compute(mesh: Mesh, resolution: int, num_surface: int, padding: float) -> d
     idx = np.arange(resolution, dtype=np.float64)
     axes = [lo[a] + spacing[a] * idx for a in range(3)]
     nodes = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
-    grid = _signed_distance(mesh.vertices, mesh.faces, nodes).reshape((resolution,) * 3)
+    grid = _grid_distance(mesh.vertices, mesh.faces, nodes).reshape((resolution,) * 3)
     surface, normals = _surface_samples(mesh, num_surface)
     arrays = dict(grid=grid, lo=lo, spacing=spacing, surface=surface, surface_normals=normals)
     return {k: np.asarray(v, dtype=np.float32) for k, v in arrays.items()}

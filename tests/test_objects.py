@@ -182,3 +182,49 @@ def test_load_object(tmp_path):
     assert isinstance(obj, objects.GraspObject)
     assert obj.sdf.grid.shape == (8, 8, 8) and obj.sdf.surface.shape == (16, 3)
     assert obj.mesh.name == "box"
+
+
+# --------------------------------------------------------------------------- bundled objects
+
+
+def test_bundled_objects_load_as_closed_household_solids():
+    from graspd_jax import assets
+
+    paths = assets.bundled_paths()
+    assert [p.stem for p in paths] == list(assets.BUNDLED)
+    assert len(paths) >= 12
+    assert sum(p.stat().st_size for p in paths) < 2_000_000
+    for path in paths:
+        mesh = load_mesh(path)
+        assert mesh.watertight, path
+        tm = trimesh.Trimesh(mesh.vertices, mesh.faces)
+        assert tm.volume > 0 and tm.is_winding_consistent and tm.body_count == 1, path
+        diagonal = np.linalg.norm(np.ptp(mesh.vertices, axis=0))
+        assert 0.05 < diagonal < 0.4, (path, diagonal)
+
+
+def test_bundled_shapes_have_holes_where_expected():
+    from graspd_jax import assets
+    from graspd_jax.sdf import mesh_distance
+
+    def in_input_frame(name, points):
+        mesh = load_mesh(assets.BUNDLED_DIR / f"{name}.obj")
+        return mesh_distance(mesh, np.asarray(points) - mesh.offset)
+
+    # mug: the cavity and the handle's hole are empty, the wall and the handle are solid
+    mug = in_input_frame("mug", [[0, 0, 0.05], [0.03, 0, 0.09], [0.0545, 0, 0.05],
+                                 [0.0375, 0, 0.05], [0.0685, 0, 0.05], [0, 0, 0.003]])
+    assert np.all(mug[:3] > 0) and np.all(mug[3:] < 0), mug
+    bowl = in_input_frame("bowl", [[0, 0, 0.03], [0, 0, 0.003], [0.072, 0, 0.045]])
+    assert bowl[0] > 0 and np.all(bowl[1:] < 0), bowl
+    torus = in_input_frame("torus", [[0, 0, 0], [0.04, 0, 0]])
+    assert torus[0] > 0 and torus[1] < 0, torus
+
+
+def test_generated_objects_are_deterministic_and_match_committed(tmp_path):
+    pytest.importorskip("manifold3d")
+    from graspd_jax import assets
+
+    written = assets.generate_bundled(tmp_path)
+    for new, committed in zip(written, assets.bundled_paths()):
+        assert new.read_bytes() == committed.read_bytes(), new.name
