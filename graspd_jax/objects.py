@@ -31,6 +31,8 @@ MIN_THICKNESS_M = 0.001
 """Smallest accepted thickness of the oriented bounding box after scale, metres."""
 MIN_FACES = 4
 """Fewest non-degenerate faces a closed-ish solid can have (a tetrahedron)."""
+THICKNESS_SAMPLE = 2000
+"""Most vertices used to orient the box of the flatness check."""
 DEGENERATE_HEIGHT_M = 1e-9
 """Faces whose smallest height is below this (after scale) are dropped as degenerate."""
 
@@ -138,15 +140,22 @@ def _parse(path: str | os.PathLike, data: bytes) -> tuple[np.ndarray, np.ndarray
 
 
 def _thickness(vertices: np.ndarray) -> float:
-    """Smallest extent of the oriented bounding box of the points, metres."""
+    """Smallest extent of an oriented bounding box of the points, metres.
+
+    The box orientation comes from trimesh's minimum-volume oriented box of at most
+    ``THICKNESS_SAMPLE`` of the points (its cost grows with the hull size); the extents are
+    then measured on all points, so the box always contains the whole mesh.
+    """
+    sample = vertices
+    if len(vertices) > THICKNESS_SAMPLE:
+        pick = np.random.default_rng(0).choice(len(vertices), THICKNESS_SAMPLE, replace=False)
+        sample = vertices[pick]
     try:
-        _, extents = trimesh.bounds.oriented_bounds(vertices)
-        return float(np.min(extents))
+        to_origin, _ = trimesh.bounds.oriented_bounds(sample)
+        rotation = to_origin[:3, :3]
     except Exception:  # qhull fails on coplanar / collinear points: principal axes instead
-        centred = vertices - vertices.mean(axis=0)
-        _, _, axes = np.linalg.svd(centred, full_matrices=False)
-        projected = centred @ axes.T
-        return float(np.min(np.ptp(projected, axis=0)))
+        _, _, rotation = np.linalg.svd(sample - sample.mean(axis=0), full_matrices=False)
+    return float(np.min(np.ptp(vertices @ rotation.T, axis=0)))
 
 
 def load_mesh(path: str | os.PathLike, scale: float = 1.0) -> Mesh:
