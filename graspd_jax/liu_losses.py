@@ -1,0 +1,260 @@
+"""Geometric loss terms of Liu et al. 2020 (002 §IV-C..E) and the labelled grasp points.
+
+    L = exp(-Q1) + c_coll L_coll + c_self L_self + c_guide L_guide        (Table I: 1, 1, 0.1)
+
+* `l_coll` (§C): gripper sample points inside the object, sum_p min(d_p, 0)^2. The printed
+  formula, exp(-beta min[d, 0]^2), is garbled: as written it decreases with penetration and is
+  1 without it; the text asks for a monotonic penetration penalty, which is the square of the
+  penetration depth (zero without penetration, C^1 at d = 0). Weighting is left to c_coll.
+* `l_self` (§D): gripper sample points of one link inside another link,
+  sum_p sum_l max(0, -sdf_l(p)), over links l that are not the point's own link, its parent or
+  its children, nor a link it already overlaps in the straight pose (adjacent links touch at
+  their joints by construction). The paper's
+  "-sum max(d, 0)" has its sign garbled; this is the penetration depth, linear as printed. Our
+  links are unions of convex primitives, so `hand.link_sdf` replaces the convex-hull
+  H-representation distance.
+* `l_guide` (§E): sum_i d_i^2 over the labelled grasp points, pulling every grasp point onto
+  the object's surface so force closure (Q1 > 0) can appear.
+
+Grasp points: `models/shadow_hand/grasp_points.json` (labels, body, position and outward
+normal in the body frame). `load_grasp_points` reads it; `grasp_point_frames` maps the points
+to world using the collision-geom poses of `hand.geom_poses`.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+
+from graspd_jax import hand as hand_lib
+
+DEFAULT_GRASP_POINTS_PATH = (
+    Path(__file__).resolve().parent.parent / "models" / "shadow_hand" / "grasp_points.json"
+)
+
+
+# --------------------------------------------------------------------------------------------
+# Loss terms
+# --------------------------------------------------------------------------------------------
+
+
+def l_coll(hand_points_obj_dist: jax.Array) -> jax.Array:
+    """L_coll: squared penetration of gripper sample points into the object.
+
+    Args:
+      hand_points_obj_dist: (P,) object signed distance at each gripper sample point, m
+        (negative inside the object).
+
+    Returns:
+      () sum_p min(d_p, 0)^2, m^2. Zero (with zero gradient) when nothing penetrates.
+    """
+    with jax.named_scope("l_coll"):
+        return jnp.sum(jnp.square(jnp.minimum(hand_points_obj_dist, 0.0)))
+
+
+_EXCLUSION_CACHE: dict[tuple, np.ndarray] = {}
+
+
+def link_exclusion_mask(hand: hand_lib.Hand) -> np.ndarray:
+    """(L, L) bool: True where link j is ignored for the points of link i.
+
+    Ignored: the link itself, its parent and children, and every pair of links that already
+    overlap in the straight pose (root at the origin, joints at 0 clipped into their limits)
+    -- links that touch by construction, like MuJoCo's <exclude> pairs (for the Shadow Hand:
+    rh_thproximal / rh_thmiddle, joined through the small rh_thhub). Computed once per hand
+    (cached by file hash and point count) at trace time.
+
+    Args:
+      hand: the hand (concrete).
+
+    Returns:
+      Symmetric (L, L) mask.
+    """
+    key = (hand.sha256, hand.path, int(hand.points_local.shape[0]), hand.link_parent)
+    if key in _EXCLUSION_CACHE:
+        return _EXCLUSION_CACHE[key]
+    n = hand.num_links
+    mask = np.eye(n, dtype=bool)
+    for child, parent in enumerate(hand.link_parent):
+        if parent >= 0:
+            mask[child, parent] = mask[parent, child] = True
+    with jax.ensure_compile_time_eval():
+        joints = jnp.clip(jnp.zeros_like(hand.lower), hand.lower, hand.upper)
+        qpos = hand_lib.qpos_from(jnp.zeros(3), jnp.array([1.0, 0.0, 0.0, 0.0]), joints)
+        xpos, xmat = hand_lib.geom_poses(hand, qpos)
+        points, _ = hand_lib.surface_points(hand, qpos)
+        dist = np.asarray(hand_lib.link_sdf(hand, xpos, xmat, points))  # (P, L)
+    inside = np.zeros((n, n), dtype=bool)
+    np.logical_or.at(inside, np.asarray(hand.point_link), dist < 0.0)
+    mask |= inside | inside.T
+    mask.setflags(write=False)
+    _EXCLUSION_CACHE[key] = mask
+    return mask
+
+
+def l_self(
+    hand: hand_lib.Hand,
+    xpos: jax.Array,
+    xmat: jax.Array,
+    points: jax.Array,
+    point_link: jax.Array,
+) -> jax.Array:
+    """L_self: depth of gripper sample points inside non-adjacent links of the same hand.
+
+    Args:
+      hand: the hand (its `link_parent` defines adjacency).
+      xpos: (G, 3) collision geom positions (`hand.geom_poses`).
+      xmat: (G, 3, 3) collision geom orientations.
+      points: (P, 3) world gripper sample points.
+      point_link: (P,) int link index of each point.
+
+    Returns:
+      () sum over points p and links l not excluded for p's link (`link_exclusion_mask`:
+      the link itself, parent, children, pairs touching in the straight pose) of
+      max(0, -sdf_l(p)), m.
+    """
+    with jax.named_scope("l_self"):
+        dist = hand_lib.link_sdf(hand, xpos, xmat, points)  # (P, L)
+        excluded = jnp.asarray(link_exclusion_mask(hand))[point_link]  # (P, L)
+        depth = jnp.maximum(0.0, -dist)
+        return jnp.sum(jnp.where(excluded, 0.0, depth))
+
+
+def l_guide(
+    grasp_points: jax.Array,
+    obj_dist: jax.Array,
+    obj_normals: jax.Array,
+    hand_normals: jax.Array,
+) -> jax.Array:
+    """L_guide: sum of squared distances of the grasp points to the object surface.
+
+    The points and normals are accepted so every grasp-point term takes the same arguments as
+    `q1.q1_upper_bound`; the paper's L_guide depends on the distances only.
+
+    Args:
+      grasp_points: (N, 3) grasp points (unused, see above).
+      obj_dist: (N,) object signed distance at the grasp points, m.
+      obj_normals: (N, 3) object normals (unused).
+      hand_normals: (N, 3) hand normals (unused).
+
+    Returns:
+      () sum_i d_i^2, m^2; zero exactly when every grasp point is on the surface.
+    """
+    del grasp_points, obj_normals, hand_normals
+    with jax.named_scope("l_guide"):
+        return jnp.sum(jnp.square(obj_dist))
+
+
+# --------------------------------------------------------------------------------------------
+# Grasp points
+# --------------------------------------------------------------------------------------------
+
+
+def _read_grasp_points(path: Path) -> tuple[list[str], list[str], np.ndarray, np.ndarray]:
+    doc = json.loads(path.read_text())
+    try:
+        entries = doc["points"]
+        labels = [str(e["label"]) for e in entries]
+        bodies = [str(e["body"]) for e in entries]
+        pos = np.array([e["pos"] for e in entries], np.float64).reshape(-1, 3)
+        nrm = np.array([e["normal"] for e in entries], np.float64).reshape(-1, 3)
+    except (KeyError, TypeError, ValueError) as e:
+        raise ValueError(f"{path}: malformed grasp point file ({e})") from None
+    if len(set(labels)) != len(labels):
+        raise ValueError(f"{path}: duplicate grasp point labels")
+    lengths = np.linalg.norm(nrm, axis=1)
+    if not np.all(np.abs(lengths - 1.0) < 1e-3):
+        raise ValueError(f"{path}: grasp point normals must be unit vectors")
+    return labels, bodies, pos, nrm / lengths[:, None]
+
+
+def load_grasp_points(
+    hand: hand_lib.Hand, path: str | Path | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple[str, ...]]:
+    """Labelled grasp points of a hand, in body frames.
+
+    Args:
+      hand: the hand (its MJCF `hand.path` resolves the body names).
+      path: JSON file; default DEFAULT_GRASP_POINTS_PATH (the Shadow Hand's 47 points).
+
+    Returns:
+      body_index (N,) int32 MuJoCo body ids (index `mjx.Data.xpos` / `xmat`), local_pos (N, 3)
+      and local_normal (N, 3) float64 in the body frame (unit normals), labels (N,).
+
+    Raises:
+      ValueError: "<path>: <reason>" for a malformed file or a body the hand does not have.
+    """
+    path = Path(DEFAULT_GRASP_POINTS_PATH if path is None else path)
+    labels, bodies, pos, nrm = _read_grasp_points(path)
+    m = _mj_model(hand.path)
+    ids = []
+    for b in bodies:
+        bid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, b)
+        if bid < 0:
+            raise ValueError(f"{path}: body '{b}' is not in {hand.path}")
+        ids.append(bid)
+    return np.asarray(ids, np.int32), pos, nrm, tuple(labels)
+
+
+@functools.lru_cache(maxsize=8)
+def _mj_model(mjcf_path: str) -> mujoco.MjModel:
+    return mujoco.MjModel.from_xml_path(mjcf_path)
+
+
+@functools.lru_cache(maxsize=8)
+def _geom_frame_points(mjcf_path: str, geom_ids: tuple[int, ...], path: str):
+    """Grasp points re-expressed in the frame of a collision geom of their body.
+
+    Returns (geom index into our geoms (N,), pos (N,3), normal (N,3) in that geom's frame).
+    The geom chosen is the body's collision geom whose origin is nearest the point.
+    """
+    m = _mj_model(mjcf_path)
+    labels, bodies, pos, nrm = _read_grasp_points(Path(path))
+    geom_ids = np.asarray(geom_ids)
+    out_g, out_p, out_n = [], [], []
+    for label, b, p, n in zip(labels, bodies, pos, nrm):
+        bid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, b)
+        mine = np.flatnonzero(m.geom_bodyid[geom_ids] == bid)
+        if bid < 0 or mine.size == 0:
+            raise ValueError(f"{path}: grasp point '{label}': body '{b}' has no collision geom")
+        g = mine[np.argmin(np.linalg.norm(m.geom_pos[geom_ids[mine]] - p, axis=1))]
+        rot = np.zeros(9)
+        mujoco.mju_quat2Mat(rot, m.geom_quat[geom_ids[g]])
+        rot = rot.reshape(3, 3)  # geom frame -> body frame
+        out_g.append(g)
+        out_p.append(rot.T @ (p - m.geom_pos[geom_ids[g]]))
+        out_n.append(rot.T @ n)
+    return np.asarray(out_g, np.int32), np.asarray(out_p), np.asarray(out_n)
+
+
+def grasp_point_frames(
+    hand: hand_lib.Hand,
+    xpos: jax.Array,
+    xmat: jax.Array,
+    path: str | Path | None = None,
+) -> tuple[jax.Array, jax.Array]:
+    """World positions and outward normals of the labelled grasp points.
+
+    Args:
+      hand: the hand (concrete: its geom ids fix the constants, as in `hand.link_sdf`).
+      xpos: (G, 3) collision geom positions (`hand.geom_poses`).
+      xmat: (G, 3, 3) collision geom orientations.
+      path: grasp point JSON; default DEFAULT_GRASP_POINTS_PATH.
+
+    Returns:
+      points (N, 3) and normals (N, 3), world frame, in the file's order.
+    """
+    path = str(Path(DEFAULT_GRASP_POINTS_PATH if path is None else path).resolve())
+    geom_ids = tuple(int(g) for g in np.asarray(hand.geom_ids))
+    gidx, local_p, local_n = _geom_frame_points(hand.path, geom_ids, path)
+    with jax.named_scope("grasp_point_frames"):
+        rot = xmat[gidx]  # (N, 3, 3)
+        pts = jnp.einsum("nab,nb->na", rot, jnp.asarray(local_p, xpos.dtype)) + xpos[gidx]
+        nrm = jnp.einsum("nab,nb->na", rot, jnp.asarray(local_n, xpos.dtype))
+        return pts, nrm
