@@ -1,0 +1,232 @@
+"""``evaluate``: every metric of the Grasp'D table plus MuJoCo rollouts, one record per grasp."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from graspd_jax import hand as hand_lib
+from graspd_jax import sdf as sdf_lib
+from graspd_jax.evaluate import decompose, metrics, simulate
+from graspd_jax.evaluate.config import EvalConfig
+
+_FAR = 100.0  # m: wrist position substituted for non-finite grasps (no hand near the object)
+_DIGITS = 9  # exact distances are rounded to 1e-9 m
+_PAD = 4096  # interior point counts are padded to a multiple of this (fewer recompilations)
+
+METRIC_FIELDS = (
+    "contact_area_cm2",
+    "penetration_volume_cm3",
+    "max_penetration_mm",
+    "epsilon",
+    "volume",
+    "sim_displacement_cm_mean",
+    "sim_displacement_cm_max",
+    "sim_rotation_deg_max",
+    "sim_success",
+)
+
+
+@dataclass(frozen=True, eq=False)
+class Metrics:
+    """Per-grasp metrics of n grasps (numpy), names as in DESIGN.md's output schema.
+
+    Attributes:
+      contact_area_cm2: (n,) hand surface within ``contact_threshold_m`` of the object, cm^2.
+      penetration_volume_cm3: (n,) object interior (grid cells) inside the hand, cm^3.
+      max_penetration_mm: (n,) deepest hand point in the object or object point in the hand.
+      epsilon: (n,) Q1, radius of the largest origin ball in the grasp wrench space hull.
+      volume: (n,) 6-volume of that hull.
+      sim_displacement_cm_mean: (n,) object displacement, mean over the six force directions.
+      sim_displacement_cm_max: (n,) its max over the directions.
+      sim_rotation_deg_max: (n,) object rotation, max over the directions.
+      sim_success: (n,) bool, held in all six directions and initial penetration allowed.
+      thresholds: every parameter used (EvalConfig fields plus derived values such as the
+        interior spacing actually used, torque length and collision-part count).
+    Sim fields are NaN when ``simulate=False`` (not measured); nothing else is ever NaN.
+    """
+
+    contact_area_cm2: np.ndarray
+    penetration_volume_cm3: np.ndarray
+    max_penetration_mm: np.ndarray
+    epsilon: np.ndarray
+    volume: np.ndarray
+    sim_displacement_cm_mean: np.ndarray
+    sim_displacement_cm_max: np.ndarray
+    sim_rotation_deg_max: np.ndarray
+    sim_success: np.ndarray
+    thresholds: dict
+
+    def __len__(self) -> int:
+        return int(self.contact_area_cm2.shape[0])
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, Metrics):
+            return NotImplemented
+        return self.thresholds == other.thresholds and all(
+            np.array_equal(getattr(self, f), getattr(other, f), equal_nan=True)
+            for f in METRIC_FIELDS)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The per-grasp fields as a dict of (n,) arrays."""
+        return {f: getattr(self, f) for f in METRIC_FIELDS}
+
+    def to_rows(self) -> list[dict]:
+        """One dict per grasp: ``grasp`` index plus every metric as a Python scalar."""
+        cols = self.arrays()
+        return [{"grasp": i, **{k: v[i].item() for k, v in cols.items()}}
+                for i in range(len(self))]
+
+
+def _analytic_one(hand, sdf, interior, qpos):
+    """Distance terms of one grasp (JAX).
+
+    Returns:
+      points (P,3), sdf distance (P,), unit SDF normals (P,3), interior points inside the
+      hand (count), max object-in-hand depth ().
+    """
+    with jax.named_scope("evaluate.analytic"):
+        pts, _ = hand_lib.surface_points(hand, qpos)
+        d, g = jax.vmap(sdf_lib.sdf_value_and_grad, in_axes=(None, 0))(sdf, pts)
+        n = g / jnp.sqrt(jnp.sum(g * g, axis=-1, keepdims=True) + 1e-18)
+        xpos, xmat = hand_lib.geom_poses(hand, qpos)
+        in_hand = hand_lib.hand_sdf(hand, xpos, xmat, interior)
+        on_surface = hand_lib.hand_sdf(hand, xpos, xmat, sdf.surface)
+        count = jnp.sum(in_hand < 0.0)
+        depth = jnp.maximum(0.0, -jnp.minimum(jnp.min(in_hand), jnp.min(on_surface)))
+        return pts, d, n, count, depth
+
+
+@partial(jax.jit, static_argnames=("batch_size",))
+def _analytic_batch(hand, sdf, interior, qpos, batch_size):
+    return jax.lax.map(lambda q: _analytic_one(hand, sdf, interior, q), qpos,
+                       batch_size=batch_size)
+
+
+@dataclass(frozen=True)
+class _ObjectData:
+    interior: np.ndarray  # (M_padded,3)
+    spacing: float
+    centre: np.ndarray  # (3,) reference point for torques (centre of mass)
+    torque_length: float
+    band: float  # |sdf| below threshold + band is refined with the exact distance
+
+
+def _object_data(obj, config: EvalConfig) -> _ObjectData:
+    mesh = obj.mesh
+    lo, hi = mesh.vertices.min(axis=0), mesh.vertices.max(axis=0)
+    interior, h = metrics.interior_grid(lo, hi, lambda x: sdf_lib.mesh_distance(mesh, x),
+                                        config.interior_spacing_m, config.max_interior_points)
+    padded = max(_PAD, -(-len(interior) // _PAD) * _PAD)
+    interior = np.concatenate([interior, np.full((padded - len(interior), 3), 10.0 * _FAR)])
+    centre, _, _ = simulate.object_inertia(mesh.vertices, mesh.faces, 1.0, mesh.watertight)
+    radius = float(np.max(np.linalg.norm(mesh.vertices - centre, axis=1)))
+    torque_length = radius if config.torque_length_m is None else config.torque_length_m
+    band = 2.0 * float(np.max(np.asarray(obj.sdf.spacing)))
+    return _ObjectData(interior=interior, spacing=h, centre=centre,
+                       torque_length=torque_length, band=band)
+
+
+def _internal_poses(grasps, hand, offset):
+    """Input-frame grasps → sanitised internal-frame arrays and a finite mask."""
+    order = [list(grasps.joint_names).index(n) for n in hand.joint_names]
+    joints = [np.asarray(getattr(grasps, f), np.float64)[:, order]
+              for f in ("pregrasp_joints", "joints", "squeeze_joints")]
+    pos = np.asarray(grasps.wrist_pos, np.float64) - offset
+    quat = np.asarray(grasps.wrist_quat, np.float64)
+    norm = np.linalg.norm(np.nan_to_num(quat), axis=1)
+    finite = np.all(np.isfinite(pos), 1) & np.all(np.isfinite(quat), 1) & (norm > 1e-9)
+    for j in joints:
+        finite &= np.all(np.isfinite(j), 1)
+    pos = np.where(finite[:, None], np.nan_to_num(pos), _FAR)
+    quat = np.where(finite[:, None], np.nan_to_num(quat) / np.maximum(norm, 1e-9)[:, None],
+                    np.array([1.0, 0.0, 0.0, 0.0]))
+    joints = [np.where(finite[:, None], np.nan_to_num(j), 0.0) for j in joints]
+    return finite, pos, quat, joints
+
+
+def evaluate(hand, obj, grasps, *, config: EvalConfig | None = None) -> Metrics:
+    """Scores grasps of one object with the analytic metrics and the MuJoCo rollouts.
+
+    Args:
+      hand: the :class:`graspd_jax.hand.Hand` the grasps are for.
+      obj: the :class:`graspd_jax.objects.GraspObject`.
+      grasps: :class:`graspd_jax.optimize.Grasps` (poses in the input mesh frame; any object
+        with the same fields works), n grasps.
+      config: thresholds and parameters (``None``: the defaults).
+
+    Returns:
+      :class:`Metrics`, one entry per grasp. Non-finite grasps are scored as "no hand near the
+      object": zero contact, zero penetration, epsilon 0, failing rollouts with finite
+      displacement.
+    """
+    config = EvalConfig() if config is None else config
+    n = len(grasps.wrist_pos)
+    finite, pos, quat, (pre, gra, squ) = _internal_poses(grasps, hand, obj.mesh.offset)
+    od = _object_data(obj, config)
+
+    # --- distance terms (JAX, batched) ---
+    qpos = np.concatenate([pos, quat, gra], axis=1).astype(np.float32)
+    if n:
+        pts, d, normals, count, depth = (np.asarray(x, np.float64) for x in _analytic_batch(
+            hand, obj.sdf, jnp.asarray(od.interior, jnp.float32), jnp.asarray(qpos),
+            batch_size=max(1, min(config.batch_size, n))))
+    else:
+        pts = normals = np.zeros((0, 0, 3))
+        d = np.zeros((0, 0))
+        count = depth = np.zeros(0)
+    thr = config.contact_threshold_m
+    near = d < thr + od.band  # refine near-surface and penetrating samples exactly
+    d_exact = d.copy()
+    if np.any(near):
+        # libigl's result jitters by ~1 ulp between calls; nanometre rounding makes the metrics
+        # reproducible (evaluating the same grasps twice gives identical numbers).
+        d_exact[near] = np.round(sdf_lib.mesh_distance(obj.mesh, pts[near]), _DIGITS)
+    area = np.asarray(hand.point_area, np.float64)
+    in_contact = np.abs(d_exact) <= thr
+    ca = np.sum(np.where(in_contact, area[None, :], 0.0), axis=1) * 1e4
+    iv = count * od.spacing**3 * 1e6
+    pen_hand = np.maximum(0.0, np.max(-d_exact, axis=1, initial=0.0))
+    pen = np.maximum(pen_hand, depth) * 1e3
+
+    # --- wrench space (numpy / qhull) ---
+    eps = np.zeros(n)
+    vol = np.zeros(n)
+    for i in range(n):
+        m = in_contact[i]
+        cpts = pts[i][m] - d_exact[i][m][:, None] * normals[i][m] - od.centre
+        eps[i], vol[i] = metrics.q1_metrics(
+            cpts, normals[i][m], mu=config.friction_mu, num_edges=config.num_cone_edges,
+            torque_length=od.torque_length, max_contacts=config.max_contacts)
+
+    ca, iv, pen = (np.where(finite, x, 0.0) for x in (ca, iv, pen))
+    eps, vol = np.where(finite, eps, 0.0), np.where(finite, vol, 0.0)
+
+    # --- rollouts ---
+    thresholds = config.as_dict()
+    thresholds.update(interior_spacing_used_m=od.spacing, torque_length_used_m=od.torque_length,
+                      force_used_n=config.force, contact_definition="|d| <= contact_threshold_m",
+                      sim_reference="object pose before the fingers close",
+                      sim_directions="+x,-x,+y,-y,+z,-z")
+    if config.simulate:
+        parts = decompose.collision_parts(obj.mesh, config)
+        thresholds.update(collision_parts=len(parts))
+        scene = simulate.build_scene(hand.path, hand.joint_names, parts, obj.mesh.vertices,
+                                     obj.mesh.faces, obj.mesh.watertight, config)
+        sim = simulate.simulate(scene, np.where(finite[:, None], pos, _FAR), quat, pre, gra,
+                                squ, config=config, penetration_mm=pen)
+        disp, rot = sim.displacement_cm, sim.rotation_deg
+        d_mean, d_max, r_max = disp.mean(axis=1), disp.max(axis=1), rot.max(axis=1)
+        success = sim.success & finite
+    else:
+        d_mean = d_max = r_max = np.full(n, np.nan)
+        success = np.zeros(n, bool)
+    return Metrics(contact_area_cm2=ca, penetration_volume_cm3=iv, max_penetration_mm=pen,
+                   epsilon=eps, volume=vol, sim_displacement_cm_mean=d_mean,
+                   sim_displacement_cm_max=d_max, sim_rotation_deg_max=r_max,
+                   sim_success=np.asarray(success, bool), thresholds=thresholds)
+
