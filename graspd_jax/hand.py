@@ -325,9 +325,27 @@ def surface_points(hand: Hand, qpos: jax.Array) -> tuple[jax.Array, jax.Array]:
       points (P, 3) and normals (P, 3), world frame.
     """
     with jax.named_scope("hand.surface_points"):
-        xpos, xmat = geom_poses(hand, qpos)
+        return surface_points_from_poses(hand, *geom_poses(hand, qpos))
+
+
+def surface_points_from_poses(
+    hand: Hand, xpos: jax.Array, xmat: jax.Array
+) -> tuple[jax.Array, jax.Array]:
+    """Surface samples and normals placed by given geom poses.
+
+    Uses static per-geom blocks of points (``geom_point_start``): on CPU several times faster
+    under vmap than gathering one rotation per point.
+
+    Args:
+      hand: the hand.
+      xpos: (G, 3) geom positions (e.g. from geom_poses).
+      xmat: (G, 3, 3) geom orientations.
+
+    Returns:
+      points (P, 3) and normals (P, 3), in the frame of xpos/xmat.
+    """
+    with jax.named_scope("hand.surface_points_from_poses"):
         points, normals = [], []
-        # Static per-geom blocks: much faster than gathering a rotation per point.
         for g, (a, b) in enumerate(zip(hand.geom_point_start[:-1], hand.geom_point_start[1:])):
             points.append(hand.points_local[a:b] @ xmat[g].T + xpos[g])
             normals.append(hand.normals_local[a:b] @ xmat[g].T)
