@@ -1,0 +1,68 @@
+"""The 001-style summary table: top-k by loss, ratios, overall rows, atomic CSV/JSON."""
+
+import csv
+import json
+import math
+
+import numpy as np
+import pytest
+
+from graspd_jax.evaluate import Metrics
+from graspd_jax.evaluate.summary import (
+    COLUMNS,
+    format_table,
+    rank_by_loss,
+    save_summary,
+    summary_rows,
+)
+
+
+def _metrics(ca, iv, pen, success, sd=None):
+    n = len(ca)
+    sd = np.arange(n, dtype=float) if sd is None else np.asarray(sd, float)
+    return Metrics(
+        contact_area_cm2=np.asarray(ca, float), penetration_volume_cm3=np.asarray(iv, float),
+        max_penetration_mm=np.asarray(pen, float), epsilon=np.full(n, 0.1),
+        volume=np.full(n, 2.0), sim_displacement_cm_mean=sd, sim_displacement_cm_max=sd,
+        sim_rotation_deg_max=np.zeros(n), sim_success=np.asarray(success, bool),
+        thresholds={"contact_threshold_m": 0.003})
+
+
+def test_rank_by_loss_puts_nonfinite_last():
+    assert rank_by_loss(np.array([3.0, np.nan, 1.0, 2.0, np.inf])).tolist() == [2, 3, 0, 1, 4]
+
+
+def test_summary_rows_topk_and_overall():
+    a = _metrics(ca=[10, 20, 30, 40, 50, 60], iv=[1, 2, 3, 4, 5, 6], pen=[1, 1, 1, 1, 1, 7],
+                 success=[1, 0, 1, 0, 1, 0])
+    loss_a = np.array([5.0, 4.0, 3.0, 2.0, 1.0, np.nan])  # best first: 4, 3, 2, 1, 0, 5
+    b = _metrics(ca=[8, 8], iv=[0, 0], pen=[0, 0], success=[1, 1])
+    rows = summary_rows({"a": (a, loss_a), "b": (b, np.array([0.0, 1.0]))})
+    by = {(r["object"], r["subset"]): r for r in rows}
+    assert list(rows[0]) == list(COLUMNS)
+    t2 = by[("a", "top2")]
+    assert t2["CA_cm2"] == 45.0 and t2["IV_cm3"] == 4.5 and t2["CA/IV_per_cm"] == 10.0
+    assert t2["SD_cm"] == 3.5  # grasps 4 and 3
+    t5 = by[("a", "top5")]
+    assert t5["n"] == 5 and t5["CA_cm2"] == 30.0  # the NaN-loss grasp is excluded
+    assert t5["success_rate"] == 0.5 and t5["max_pen_mm"] == 2.0  # all grasps
+    assert by[("b", "top5")]["n"] == 2 and math.isinf(by[("b", "top2")]["CA/IV_per_cm"])
+    o2 = by[("overall", "top2")]
+    assert o2["CA_cm2"] == pytest.approx((45.0 + 8.0) / 2)
+    assert o2["success_rate"] == pytest.approx(5 / 8)
+    assert o2["max_pen_mm"] == pytest.approx(12 / 8)
+    text = format_table(rows, a.thresholds)
+    assert "overall" in text and "CA/IV_per_cm" in text and "contact_threshold_m=0.003" in text
+
+
+def test_save_summary_writes_csv_and_json(tmp_path):
+    m = _metrics(ca=[1, 2], iv=[0, 0], pen=[0, 0], success=[0, 1])
+    rows = summary_rows({"x": (m, np.array([1.0, 0.0]))})
+    csv_path, json_path = save_summary(rows, tmp_path / "out" / "summary", m.thresholds)
+    with open(csv_path) as f:
+        read = list(csv.DictReader(f))
+    assert len(read) == len(rows) and read[0]["object"] == "x"
+    payload = json.loads(json_path.read_text())
+    assert payload["rows"][0]["CA/IV_per_cm"] == "inf"
+    assert payload["thresholds"]["contact_threshold_m"] == 0.003
+    assert not list((tmp_path / "out").glob("*.tmp"))
