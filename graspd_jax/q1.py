@@ -230,7 +230,6 @@ def q1_upper_bound(
       directions: optional (D, 6) directions in scaled wrench space (normalised here; numpy,
         static).
       torque_scale: torques are torque_scale * p x f.
-
     Returns:
       () upper bound of Q1, >= 0.
     """
@@ -239,11 +238,16 @@ def q1_upper_bound(
         w, basis, u = _contact_model(
             points, hand_normals, obj_dist, obj_normals, alpha, beta, metric_m, torque_scale
         )
-        a = jnp.einsum("iwc,jw->jic", basis, dirs)  # (D, N, 3)
-        a_perp = jnp.sum(a * u[None], axis=-1)
-        a_par = _safe_norm(a - a_perp[..., None] * u[None])
-        support = w[None] * jnp.maximum(0.0, a_perp + mu * a_par)  # (D, N)
+        support = _supports(w, basis, u, dirs, mu)  # (D, N)
         return jnp.min(jnp.max(support, axis=1))
+
+
+def _supports(w, basis, u, dirs, mu):
+    """(D, N) supports h_i(b_j) = w_i max(0, a_perp + mu a_par) of each weighted cone."""
+    a = jnp.einsum("iwc,jw->jic", basis, dirs)  # (D, N, 3)
+    a_perp = jnp.sum(a * u[None], axis=-1)
+    a_par = _safe_norm(a - a_perp[..., None] * u[None])
+    return w[None] * jnp.maximum(0.0, a_perp + mu * a_par)
 
 
 # --------------------------------------------------------------------------------------------
