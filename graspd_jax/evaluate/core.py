@@ -109,25 +109,45 @@ def _analytic_batch(hand, sdf, interior, qpos, batch_size):
 
 @dataclass(frozen=True)
 class _ObjectData:
-    interior: np.ndarray  # (M_padded,3)
+    interior: np.ndarray  # (M_padded,3), padding points far from everything
+    num_interior: int  # M, the real interior points
     spacing: float
     centre: np.ndarray  # (3,) reference point for torques (centre of mass)
     torque_length: float
     band: float  # |sdf| below threshold + band is refined with the exact distance
 
 
+_OBJECT_CACHE: dict[tuple, _ObjectData] = {}
+_OBJECT_CACHE_SIZE = 8
+
+
 def _object_data(obj, config: EvalConfig) -> _ObjectData:
+    """Per-object precomputation (interior grid, centre, torque length), memoised in-process
+    by mesh content and the parameters it depends on."""
+    key = (obj.mesh.sha256, obj.mesh.vertices.shape, obj.mesh.faces.shape,
+           float(obj.mesh.vertices.sum()), config.interior_spacing_m,
+           config.max_interior_points, config.torque_length_m,
+           tuple(np.asarray(obj.sdf.spacing).tolist()))
+    if key not in _OBJECT_CACHE:
+        if len(_OBJECT_CACHE) >= _OBJECT_CACHE_SIZE:
+            _OBJECT_CACHE.pop(next(iter(_OBJECT_CACHE)))
+        _OBJECT_CACHE[key] = _compute_object_data(obj, config)
+    return _OBJECT_CACHE[key]
+
+
+def _compute_object_data(obj, config: EvalConfig) -> _ObjectData:
     mesh = obj.mesh
     lo, hi = mesh.vertices.min(axis=0), mesh.vertices.max(axis=0)
     interior, h = metrics.interior_grid(lo, hi, lambda x: sdf_lib.mesh_distance(mesh, x),
                                         config.interior_spacing_m, config.max_interior_points)
+    count = len(interior)
     padded = max(_PAD, -(-len(interior) // _PAD) * _PAD)
     interior = np.concatenate([interior, np.full((padded - len(interior), 3), 10.0 * _FAR)])
     centre, _, _ = simulate.object_inertia(mesh.vertices, mesh.faces, 1.0, mesh.watertight)
     radius = float(np.max(np.linalg.norm(mesh.vertices - centre, axis=1)))
     torque_length = radius if config.torque_length_m is None else config.torque_length_m
     band = 2.0 * float(np.max(np.asarray(obj.sdf.spacing)))
-    return _ObjectData(interior=interior, spacing=h, centre=centre,
+    return _ObjectData(interior=interior, num_interior=count, spacing=h, centre=centre,
                        torque_length=torque_length, band=band)
 
 
@@ -208,7 +228,8 @@ def evaluate(hand, obj, grasps, *, config: EvalConfig | None = None) -> Metrics:
 
     # --- rollouts ---
     thresholds = config.as_dict()
-    thresholds.update(interior_spacing_used_m=od.spacing, torque_length_used_m=od.torque_length,
+    thresholds.update(interior_spacing_used_m=od.spacing, interior_points=od.num_interior,
+                      torque_length_used_m=od.torque_length,
                       force_used_n=config.force, contact_definition="|d| <= contact_threshold_m",
                       sim_reference="object pose before the fingers close",
                       sim_directions="+x,-x,+y,-y,+z,-z")

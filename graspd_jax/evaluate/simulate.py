@@ -325,7 +325,10 @@ def simulate(
         split = np.array_split(np.arange(n), min(n, 4 * workers))
         small = [(init[i], mocap[i], close[i], u_squ[i], scene.object_body, config.force, n3)
                  for i in split]
-        ctx = mp.get_context("spawn")
+        # forkserver: workers fork from a clean server that imported this module once (no fork
+        # of the multithreaded JAX parent, no per-pool re-import as with spawn)
+        ctx = mp.get_context("forkserver")
+        ctx.set_forkserver_preload([__name__])
         with cf.ProcessPoolExecutor(max_workers=min(workers, n), mp_context=ctx,
                                     initializer=_worker_init,
                                     initargs=(pickle.dumps(m),)) as pool:

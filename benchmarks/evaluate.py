@@ -1,0 +1,108 @@
+"""Evaluation throughput: analytic metrics and MuJoCo rollouts apart, and rollout scaling with
+the number of worker threads / processes.
+
+    python benchmarks/evaluate.py [--grasps 32] [--objects sphere mug] [--workers 1 2 4]
+
+Grasps are palm-on-surface poses (palm centre 0-10 mm off a random surface sample, palm normal
+against the surface normal, random roll, fingers 0-60 % closed), so contacts, penetration and
+rollouts are realistic for an optimiser's output. Prints one table per part.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from functools import partial
+from types import SimpleNamespace
+
+import mujoco
+import numpy as np
+
+from graspd_jax.assets import bundled_paths
+from graspd_jax.evaluate import EvalConfig, decompose, evaluate, simulate
+from graspd_jax.hand import PALM_CENTER_LOCAL, default_open_joints, load_hand
+from graspd_jax.objects import load_object
+
+
+def palm_grasps(hand, obj, n: int, seed: int = 0):
+    """n palm-on-surface grasps in the input mesh frame (see module docstring)."""
+    rng = np.random.default_rng(seed)
+    surf = np.asarray(obj.sdf.surface, np.float64)
+    nrm = np.asarray(obj.sdf.surface_normals, np.float64)
+    lo, hi = np.asarray(hand.lower), np.asarray(hand.upper)
+    q_open = np.asarray(default_open_joints(hand), np.float64)
+    pos, quat, joints = [], [], []
+    for _ in range(n):
+        k = rng.integers(len(surf))
+        y = nrm[k] / np.linalg.norm(nrm[k])  # palm faces root -y, so root +y = outward normal
+        x = np.cross(y, rng.normal(size=3))
+        x /= np.linalg.norm(x)
+        rot = np.stack([x, y, np.cross(x, y)], axis=1)
+        q = np.zeros(4)
+        mujoco.mju_mat2Quat(q, rot.ravel())
+        palm = surf[k] + y * rng.uniform(0.0, 0.01)
+        pos.append(palm - rot @ PALM_CENTER_LOCAL + obj.mesh.offset)
+        quat.append(q)
+        joints.append(q_open + rng.uniform(0.0, 0.6, len(lo)) * (hi - q_open))
+    joints = np.array(joints)
+    pre = np.tile(q_open, (n, 1))
+    return SimpleNamespace(wrist_pos=np.array(pos), wrist_quat=np.array(quat), joints=joints,
+                           pregrasp_joints=pre, squeeze_joints=np.clip(2 * joints - pre, lo, hi),
+                           joint_names=hand.joint_names)
+
+
+def _timed(fn):
+    t = time.perf_counter()
+    out = fn()
+    return out, time.perf_counter() - t
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--grasps", type=int, default=32)
+    ap.add_argument("--objects", nargs="+", default=["sphere", "mug"])
+    cores = os.cpu_count() or 1
+    default_workers = sorted({1, *[w for w in (2, 4, 8, 16, 32) if w <= cores], cores})
+    ap.add_argument("--workers", type=int, nargs="+", default=default_workers)
+    ap.add_argument("--backends", nargs="+", default=["rollout", "process"])
+    args = ap.parse_args()
+
+    hand = load_hand()
+    paths = {p.stem: p for p in bundled_paths()}
+    print(f"cpu cores: {cores}; grasps per object: {args.grasps}")
+    print("\n== analytic metrics (CA, IV, max penetration, epsilon, Vol) ==")
+    print(f"{'object':10s} {'interior pts':>12s} {'first call s':>12s} {'warm s':>8s} "
+          f"{'grasps/s':>9s}")
+    prepared = {}
+    for name in args.objects:
+        obj = load_object(paths[name])
+        g = palm_grasps(hand, obj, args.grasps)
+        cfg = EvalConfig(simulate=False)
+        _, first = _timed(lambda: evaluate(hand, obj, g, config=cfg))  # noqa: B023
+        m, warm = _timed(lambda: evaluate(hand, obj, g, config=cfg))  # noqa: B023
+        print(f"{name:10s} {m.thresholds['interior_points']:12d} {first:12.2f} {warm:8.2f} "
+              f"{args.grasps / warm:9.1f}")
+        prepared[name] = (obj, g, m)
+
+    print("\n== MuJoCo rollouts (6 directions x (0.8 s close + 2 s force), dt 2 ms) ==")
+    print(f"{'object':10s} {'parts':>5s} {'decomp s':>8s} {'backend':>8s} {'workers':>7s} "
+          f"{'s':>7s} {'grasps/s':>9s} {'success':>8s}")
+    for name, (obj, g, m) in prepared.items():
+        cfg = EvalConfig()
+        parts, t_dec = _timed(lambda: decompose.collision_parts(obj.mesh, cfg))  # noqa: B023
+        scene = simulate.build_scene(hand.path, hand.joint_names, parts, obj.mesh.vertices,
+                                     obj.mesh.faces, obj.mesh.watertight, cfg)
+        pos = g.wrist_pos - obj.mesh.offset
+        run = partial(simulate.simulate, scene, pos, g.wrist_quat, g.pregrasp_joints, g.joints,
+                      g.squeeze_joints, penetration_mm=m.max_penetration_mm)
+        for backend in args.backends:
+            for w in args.workers:
+                c = EvalConfig(backend=backend, num_workers=w)
+                r, t = _timed(partial(run, config=c))
+                print(f"{name:10s} {len(parts):5d} {t_dec:8.2f} {backend:>8s} {w:7d} {t:7.2f} "
+                      f"{args.grasps / t:9.2f} {r.success.mean():8.2f}")
+
+
+if __name__ == "__main__":
+    main()
