@@ -84,11 +84,17 @@ def link_exclusion_mask(hand: hand_lib.Hand) -> np.ndarray:
     for child, parent in enumerate(hand.link_parent):
         if parent >= 0:
             mask[child, parent] = mask[parent, child] = True
-    with jax.ensure_compile_time_eval():
-        joints = jnp.clip(jnp.zeros_like(hand.lower), hand.lower, hand.upper)
-        qpos = hand_lib.qpos_from(jnp.zeros(3), jnp.array([1.0, 0.0, 0.0, 0.0]), joints)
-        xpos, xmat = hand_lib.geom_poses(hand, qpos)
-        points, _ = hand_lib.surface_points(hand, qpos)
+    m = _mj_model(hand.path)
+    data = mujoco.MjData(m)
+    data.qpos[:] = hand_lib.qpos_from(  # root at the origin, joints 0 clipped into range
+        np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]), np.clip(0.0, hand.lower, hand.upper)
+    )
+    mujoco.mj_kinematics(m, data)  # MuJoCo C: no MJX compile at trace time
+    gids = np.asarray(hand.geom_ids)
+    xpos, xmat = data.geom_xpos[gids], data.geom_xmat[gids].reshape(-1, 3, 3)
+    pg = np.asarray(hand.point_geom)
+    points = np.einsum("pab,pb->pa", xmat[pg], np.asarray(hand.points_local)) + xpos[pg]
+    with jax.ensure_compile_time_eval():  # concrete even when called inside a jit trace
         dist = np.asarray(hand_lib.link_sdf(hand, xpos, xmat, points))  # (P, L)
     inside = np.zeros((n, n), dtype=bool)
     np.logical_or.at(inside, np.asarray(hand.point_link), dist < 0.0)
