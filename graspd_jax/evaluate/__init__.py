@@ -2,10 +2,19 @@
 MuJoCo CPU rollouts (displacement, rotation, success) for every grasp.
 
 Public names: :func:`evaluate`, :class:`Metrics`, :class:`EvalConfig`; the summary table is
-in :mod:`graspd_jax.evaluate.summary`.
+in :mod:`graspd_jax.evaluate.summary`. The JAX-based names are imported lazily, so the
+rollout workers (``graspd_jax.evaluate.simulate``) start without importing JAX.
 """
 
 from graspd_jax.evaluate.config import EvalConfig
-from graspd_jax.evaluate.core import METRIC_FIELDS, Metrics, evaluate
 
 __all__ = ["METRIC_FIELDS", "EvalConfig", "Metrics", "evaluate"]
+_LAZY = ("METRIC_FIELDS", "Metrics", "evaluate")
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        from graspd_jax.evaluate import core
+
+        return getattr(core, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
