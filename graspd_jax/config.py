@@ -34,10 +34,10 @@ class ContactConfig:
 
     stiffness: float = 1000.0
     friction: float = 0.5
-    dilation_start: float = 0.03
+    dilation_start: float = 0.02
     dilation_end_frac: float = 0.5
     leak_start: float = 0.1
-    leak_end: float = 0.0
+    leak_end: float = 0.01
     object_mass: float = 0.1
     gravity: float = 9.81
     torque_tasks: bool = False
@@ -50,11 +50,11 @@ class LossWeights:
 
     force_match: float = 1.0  # Grasp'D relaxation (1): actual normal forces match desired
     task: float = 10.0  # Grasp'D relaxation (2): desired forces balance each task wrench
-    penetration: float = 3000.0  # hand samples inside the object (true surface)
-    object_in_hand: float = 3000.0  # object surface samples inside hand geoms
-    self_collision: float = 1000.0  # hand samples of one link inside another link
+    penetration: float = 0.3  # hand samples inside the object (true surface)
+    object_in_hand: float = 0.3  # object surface samples inside hand geoms
+    self_collision: float = 0.3  # hand samples of one link inside another link
     joint_limits: float = 1.0  # joints near their limits (sigmoid saturation)
-    joint_prior: float = 0.01  # joints away from mid-range
+    joint_prior: float = 0.0  # joints away from mid-range (off: it fights the leaky pull)
     q1: float = 0.0  # 002: exp(-Q1 upper bound) on the labelled grasp points
     coll: float = 0.0  # 002: L_coll
     self_liu: float = 0.0  # 002: L_self
@@ -88,7 +88,7 @@ class OptimConfig:
     lr_forces: float = 5e-2
     lr_final_frac: float = 0.1
     beta1: float = 0.9
-    beta2: float = 0.999
+    beta2: float = 0.9
     eps: float = 1e-8
 
 
@@ -96,7 +96,7 @@ class OptimConfig:
 class InitConfig:
     """Initial wrist poses spread around the object (palm towards it)."""
 
-    distance: float = 0.02  # palm to object surface along the approach ray, m
+    distance: float = 0.03  # palm to object surface along the approach ray, m
     jitter_pos: float = 0.005  # m
     jitter_angle: float = 0.2  # rad, tilt of the palm normal away from the approach ray
     joint_jitter: float = 0.1  # rad on each finger joint around the relaxed open hand

@@ -79,13 +79,13 @@ class Hand:
       upper: (J,) finger joint upper limits, rad.
       points_local: (P, 3) surface samples, in their geom's frame.
       normals_local: (P, 3) outward unit normals, geom frame.
-      point_geom: (P,) int32 index into our geoms (0..G-1); points are grouped by geom.
-      point_link: (P,) int32 index into links (0..L-1).
+      point_geom: static (P,) int32 index into our geoms (0..G-1); points are grouped by geom.
+      point_link: static (P,) int32 index into links (0..L-1).
       point_area: (P,) m^2 of surface each sample stands for.
-      geom_ids: (G,) int32 MuJoCo geom ids of the collision geoms.
+      geom_ids: static (G,) int32 MuJoCo geom ids of the collision geoms.
       geom_type: static (G,) int mujoco.mjtGeom values (capsule, box, sphere).
       geom_size: (G, 3) MuJoCo geom_size.
-      geom_link: (G,) int32 link index of each geom.
+      geom_link: static (G,) int32 link index of each geom.
       geom_point_start: static (G+1,) the points of geom g are
         ``geom_point_start[g]:geom_point_start[g+1]``.
       link_parent: static (L,) parent link index, -1 for the root link.
@@ -94,6 +94,8 @@ class Hand:
       finger_of_link: static (L,) 0 palm/wrist, then one number per finger chain.
       path: static MJCF file path.
       sha256: static hash of the MJCF file.
+      link_exclusion: static (L, L) bool, True where link j is ignored for the self-collision
+        of link i's points (itself, parent/children, pairs overlapping in the straight pose).
     """
 
     model: mjx.Model
@@ -101,13 +103,13 @@ class Hand:
     upper: jax.Array
     points_local: jax.Array
     normals_local: jax.Array
-    point_geom: jax.Array
-    point_link: jax.Array
+    point_geom: np.ndarray = field(metadata=dict(static=True))
+    point_link: np.ndarray = field(metadata=dict(static=True))
     point_area: jax.Array
-    geom_ids: jax.Array
+    geom_ids: np.ndarray = field(metadata=dict(static=True))
     geom_type: np.ndarray = field(metadata=dict(static=True))
     geom_size: jax.Array
-    geom_link: jax.Array
+    geom_link: np.ndarray = field(metadata=dict(static=True))
     geom_point_start: tuple[int, ...] = field(metadata=dict(static=True))
     link_parent: tuple[int, ...] = field(metadata=dict(static=True))
     joint_names: tuple[str, ...] = field(metadata=dict(static=True))
@@ -115,6 +117,7 @@ class Hand:
     finger_of_link: tuple[int, ...] = field(metadata=dict(static=True))
     path: str = field(metadata=dict(static=True))
     sha256: str = field(metadata=dict(static=True))
+    link_exclusion: np.ndarray | None = field(default=None, metadata=dict(static=True))
 
     @property
     def num_joints(self) -> int:
@@ -261,19 +264,19 @@ def load_hand(path=None, *, num_points: int = 1024, seed: int = 0) -> Hand:
         nrms.append(cand_n[keep])
     point_geom = np.repeat(np.arange(geom_ids.size), counts).astype(np.int32)
 
-    return Hand(
+    hand = Hand(
         model=mjx.put_model(m),
         lower=jnp.asarray(m.jnt_range[joint_ids, 0], jnp.float32),
         upper=jnp.asarray(m.jnt_range[joint_ids, 1], jnp.float32),
         points_local=jnp.asarray(np.concatenate(pts), jnp.float32),
         normals_local=jnp.asarray(np.concatenate(nrms), jnp.float32),
-        point_geom=jnp.asarray(point_geom),
-        point_link=jnp.asarray(geom_link[point_geom]),
+        point_geom=np.asarray(point_geom, np.int32),
+        point_link=np.asarray(geom_link[point_geom], np.int32),
         point_area=jnp.asarray((areas / counts)[point_geom], jnp.float32),
-        geom_ids=jnp.asarray(geom_ids, jnp.int32),
+        geom_ids=np.asarray(geom_ids, np.int32),
         geom_type=geom_type,
         geom_size=jnp.asarray(geom_size, jnp.float32),
-        geom_link=jnp.asarray(geom_link),
+        geom_link=np.asarray(geom_link, np.int32),
         geom_point_start=tuple(int(c) for c in np.concatenate([[0], np.cumsum(counts)])),
         link_parent=tuple(parent_link(b) for b in link_bodies),
         joint_names=tuple(m.joint(j).name for j in joint_ids),
@@ -282,6 +285,36 @@ def load_hand(path=None, *, num_points: int = 1024, seed: int = 0) -> Hand:
         path=str(path),
         sha256=hashlib.sha256(path.read_bytes()).hexdigest(),
     )
+    return dataclasses.replace(hand, link_exclusion=_link_exclusion(hand, m))
+
+
+def _link_exclusion(hand: Hand, m: mujoco.MjModel) -> np.ndarray:
+    """(L, L) bool: True where link j is ignored for the points of link i.
+
+    Ignored: the link itself, its parent and children, and every pair of links that already
+    overlap in the straight pose (root at the origin, joints at 0 clipped into their limits)
+    -- links that touch by construction, like MuJoCo's <exclude> pairs (for the Shadow Hand:
+    rh_thproximal / rh_thmiddle, joined through the small rh_thhub). MuJoCo C kinematics.
+    """
+    n = hand.num_links
+    mask = np.eye(n, dtype=bool)
+    for child, parent in enumerate(hand.link_parent):
+        if parent >= 0:
+            mask[child, parent] = mask[parent, child] = True
+    data = mujoco.MjData(m)
+    lower, upper = np.asarray(hand.lower), np.asarray(hand.upper)
+    data.qpos[:] = np.concatenate([np.zeros(3), [1.0, 0.0, 0.0, 0.0], np.clip(0.0, lower, upper)])
+    mujoco.mj_kinematics(m, data)
+    gids = hand.geom_ids
+    xpos, xmat = data.geom_xpos[gids], data.geom_xmat[gids].reshape(-1, 3, 3)
+    pg = hand.point_geom
+    points = np.einsum("pab,pb->pa", xmat[pg], np.asarray(hand.points_local)) + xpos[pg]
+    dist = np.asarray(link_sdf(hand, xpos, xmat, points))  # (P, L)
+    inside = np.zeros((n, n), dtype=bool)
+    np.logical_or.at(inside, hand.point_link, dist < 0.0)
+    mask |= inside | inside.T
+    mask.setflags(write=False)
+    return mask
 
 
 def qpos_from(wrist_pos: jax.Array, wrist_quat: jax.Array, joints: jax.Array) -> jax.Array:

@@ -20,6 +20,8 @@ from graspd_jax.config import Config
 from graspd_jax.contact import safe_normalize
 
 _TRACE_STEPS = 48
+# softplus(-7) ~ 1e-3 N per sample and task: all P samples together ~ the object's weight.
+INITIAL_FORCE_LOGIT = -7.0
 
 
 def _surface_hit(obj: sdf_lib.ObjectSDF, u: jax.Array) -> tuple[jax.Array, jax.Array]:
@@ -54,6 +56,7 @@ def sample_initial(
     key: jax.Array,
     config: Config,
     num_tasks: int,
+    open_joints: jax.Array,
 ) -> params_lib.GraspParams:
     """One initial GraspParams.
 
@@ -63,6 +66,7 @@ def sample_initial(
       key: PRNG key of this grasp.
       config: run configuration (its `init` section).
       num_tasks: W, number of task wrenches (desired-force sets).
+      open_joints: (J,) relaxed open posture (`hand.default_open_joints`), jittered here.
 
     Returns:
       GraspParams with force_normal (W, P) and force_tangent (W, P, 2).
@@ -87,13 +91,12 @@ def sample_initial(
     rot = world @ local.T
     wrist_pos = palm_target - rot @ jnp.asarray(hand_lib.PALM_CENTER_LOCAL, jnp.float32)
 
-    q0 = hand_lib.default_open_joints(hand)
-    q0 = q0 + ic.joint_jitter * jax.random.normal(k_joint, q0.shape)
+    q0 = open_joints + ic.joint_jitter * jax.random.normal(k_joint, open_joints.shape)
     p = hand.points_local.shape[0]
     return params_lib.GraspParams(
         wrist_pos=wrist_pos,
         wrist_rot6d=rotations.mat_to_rot6d(rot),
         joint_logits=params_lib.joint_logits_from(hand, q0),
-        force_normal=jnp.full((num_tasks, p), -4.0),
+        force_normal=jnp.full((num_tasks, p), INITIAL_FORCE_LOGIT),
         force_tangent=jnp.zeros((num_tasks, p, 2)),
     )

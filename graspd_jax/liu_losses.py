@@ -58,50 +58,13 @@ def l_coll(hand_points_obj_dist: jax.Array) -> jax.Array:
         return jnp.sum(jnp.square(jnp.minimum(hand_points_obj_dist, 0.0)))
 
 
-_EXCLUSION_CACHE: dict[tuple, np.ndarray] = {}
-
-
 def link_exclusion_mask(hand: hand_lib.Hand) -> np.ndarray:
-    """(L, L) bool: True where link j is ignored for the points of link i.
-
-    Ignored: the link itself, its parent and children, and every pair of links that already
-    overlap in the straight pose (root at the origin, joints at 0 clipped into their limits)
-    -- links that touch by construction, like MuJoCo's <exclude> pairs (for the Shadow Hand:
-    rh_thproximal / rh_thmiddle, joined through the small rh_thhub). Computed once per hand
-    (cached by file hash and point count) at trace time.
-
-    Args:
-      hand: the hand (concrete).
-
-    Returns:
-      Symmetric (L, L) mask.
-    """
-    key = (hand.sha256, hand.path, int(hand.points_local.shape[0]), hand.link_parent)
-    if key in _EXCLUSION_CACHE:
-        return _EXCLUSION_CACHE[key]
-    n = hand.num_links
-    mask = np.eye(n, dtype=bool)
-    for child, parent in enumerate(hand.link_parent):
-        if parent >= 0:
-            mask[child, parent] = mask[parent, child] = True
-    m = _mj_model(hand.path)
-    data = mujoco.MjData(m)
-    data.qpos[:] = hand_lib.qpos_from(  # root at the origin, joints 0 clipped into range
-        np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]), np.clip(0.0, hand.lower, hand.upper)
-    )
-    mujoco.mj_kinematics(m, data)  # MuJoCo C: no MJX compile at trace time
-    gids = np.asarray(hand.geom_ids)
-    xpos, xmat = data.geom_xpos[gids], data.geom_xmat[gids].reshape(-1, 3, 3)
-    pg = np.asarray(hand.point_geom)
-    points = np.einsum("pab,pb->pa", xmat[pg], np.asarray(hand.points_local)) + xpos[pg]
-    with jax.ensure_compile_time_eval():  # concrete even when called inside a jit trace
-        dist = np.asarray(hand_lib.link_sdf(hand, xpos, xmat, points))  # (P, L)
-    inside = np.zeros((n, n), dtype=bool)
-    np.logical_or.at(inside, np.asarray(hand.point_link), dist < 0.0)
-    mask |= inside | inside.T
-    mask.setflags(write=False)
-    _EXCLUSION_CACHE[key] = mask
-    return mask
+    """(L, L) bool: True where link j is ignored for the points of link i (itself, parent and
+    children, and links that already overlap in the straight pose); see `Hand.link_exclusion`,
+    computed once by `load_hand`."""
+    if hand.link_exclusion is None:
+        raise ValueError(f"{hand.path}: hand has no link_exclusion mask (use load_hand)")
+    return hand.link_exclusion
 
 
 def l_self(

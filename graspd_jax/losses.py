@@ -81,9 +81,7 @@ def hand_state(hand: hand_lib.Hand, params: params_lib.GraspParams) -> HandState
         rot = rotations.rot6d_to_mat(params.wrist_rot6d)
         gpos_w = gpos @ rot.T + params.wrist_pos
         gmat_w = jnp.einsum("ij,gjk->gik", rot, gmat)
-        pm = gmat_w[hand.point_geom]
-        points = jnp.einsum("pij,pj->pi", pm, hand.points_local) + gpos_w[hand.point_geom]
-        normals = jnp.einsum("pij,pj->pi", pm, hand.normals_local)
+        points, normals = hand_lib.surface_points_from_poses(hand, gpos_w, gmat_w)
         return HandState(q, gpos_w, gmat_w, points, normals)
 
 
@@ -116,8 +114,12 @@ def grasp_terms(
         )
     if w.force_match > 0 or w.task > 0:
         with jax.named_scope("relaxation"):
+            # Relaxation step (2) optimises the desired forces only: the contact frames and
+            # lever arms they are expressed in are constants for it (no gradient to the pose).
+            frame_normals = jax.lax.stop_gradient(con.normals)
+            lever_points = jax.lax.stop_gradient(con.points)
             fhat, fhat_n = contact_lib.desired_forces(
-                con.normals, params.force_normal, params.force_tangent, mu=c.friction
+                frame_normals, params.force_normal, params.force_tangent, mu=c.friction
             )
             if w.force_match > 0:
                 terms["force_match"] = jnp.mean(
@@ -132,7 +134,7 @@ def grasp_terms(
                     dtype=fhat.dtype,
                 )
                 center = jnp.zeros(3, fhat.dtype)
-                resid = contact_lib.net_wrench(con.points, fhat, center) + ext
+                resid = contact_lib.net_wrench(lever_points, fhat, center) + ext
                 length = jax.lax.stop_gradient(object_radius(obj))
                 scale = jnp.concatenate([jnp.ones(3), jnp.full(3, 1.0) / length])
                 terms["task"] = jnp.mean(jnp.sum((resid * scale) ** 2, axis=-1))

@@ -151,9 +151,11 @@ def _run_chunk(params, state, valid, start, hand, obj, *, config: Config, length
 
 
 @partial(jax.jit, static_argnames=("config",))
-def _initial(keys, hand, obj, *, config: Config):
+def _initial(keys, hand, obj, open_joints, *, config: Config):
     w = num_tasks(config)
-    params = jax.vmap(lambda k: init_poses.sample_initial(hand, obj, k, config, w))(keys)
+    params = jax.vmap(
+        lambda k: init_poses.sample_initial(hand, obj, k, config, w, open_joints)
+    )(keys)
     return params, jax.vmap(adam.init)(params)
 
 
@@ -238,7 +240,8 @@ def optimize(
         key = jax.random.key(key)
     keys = jax.random.split(key, num_grasps)
     sdf = obj.sdf
-    params, state = _initial(keys, hand, sdf, config=config)
+    open_joints = jnp.asarray(hand_lib.default_open_joints(hand))
+    params, state = _initial(keys, hand, sdf, open_joints, config=config)
     valid = jnp.ones((num_grasps,), bool)
     sharding = _batch_sharding(num_grasps)
     if sharding is not None:

@@ -1,0 +1,32 @@
+"""graspd_jax: differentiable contact-rich grasp synthesis for multi-fingered hands.
+
+    import jax, graspd_jax as gj
+    hand = gj.load_hand()                        # the bundled Shadow Hand
+    obj = gj.load_object("mug.obj", scale=1.0)   # metres
+    grasps = gj.optimize(hand, obj, key=jax.random.key(0), num_grasps=64, config=gj.Config())
+    metrics = gj.evaluate(hand, obj, grasps)
+
+Everything else lives in submodules (`graspd_jax.losses`, `graspd_jax.q1`, ...).
+"""
+
+from graspd_jax.config import Config
+from graspd_jax.evaluate import EvalConfig, Metrics, evaluate
+from graspd_jax.hand import Hand, load_hand
+from graspd_jax.objects import GraspObject, MeshError, load_object
+from graspd_jax.optimize import Grasps, optimize
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "Config",
+    "EvalConfig",
+    "GraspObject",
+    "Grasps",
+    "Hand",
+    "MeshError",
+    "Metrics",
+    "evaluate",
+    "load_hand",
+    "load_object",
+    "optimize",
+]
