@@ -13,7 +13,7 @@ from graspd_jax.config import Config
 from graspd_jax.evaluate import EvalConfig, Metrics, evaluate
 from graspd_jax.hand import Hand, load_hand
 from graspd_jax.objects import GraspObject, MeshError, load_object
-from graspd_jax.optimize import Grasps, optimize
+from graspd_jax.optimizer import Grasps, optimize
 
 __version__ = "0.1.0"
 

@@ -175,7 +175,7 @@ def evaluate(hand, obj, grasps, *, config: EvalConfig | None = None) -> Metrics:
     Args:
       hand: the :class:`graspd_jax.hand.Hand` the grasps are for.
       obj: the :class:`graspd_jax.objects.GraspObject`.
-      grasps: :class:`graspd_jax.optimize.Grasps` (poses in the input mesh frame; any object
+      grasps: :class:`graspd_jax.optimizer.Grasps` (poses in the input mesh frame; any object
         with the same fields works), n grasps.
       config: thresholds and parameters (``None``: the defaults).
 
