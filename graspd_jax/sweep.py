@@ -157,9 +157,11 @@ def discover(inputs: Sequence[str | os.PathLike], *, bundled: bool = False
         else:
             pairs.append((root, Path(root.name)))
     pairs.extend(roots_bundled)
-    unique: dict[str, tuple[Path, Path]] = {}
+    unique: dict[str, tuple[Path, Path]] = {}  # one entry per real file, named by a non-link
     for path, rel in pairs:
-        unique.setdefault(os.path.realpath(path), (path, rel))
+        real = os.path.realpath(path)
+        if real not in unique or (unique[real][0].is_symlink() and not path.is_symlink()):
+            unique[real] = (path, rel)
     items = list(unique.values())
     bases = [_base_id(rel) for _, rel in items]
     counts = Counter(b.lower() for b in bases)
@@ -444,7 +446,7 @@ class _Console:
 
 def _optimize_one(hand, obj, entry, settings, console, recorder):
     """Optimises one object (main thread). Returns (grasps, wall time, history or None)."""
-    from graspd_jax.optimize import optimize
+    from graspd_jax.optimizer import optimize
 
     steps = settings.config.optim.steps
     history = recorder.history() if recorder is not None else None
@@ -618,7 +620,7 @@ def run(args: argparse.Namespace, settings: Settings, hand, argv: Sequence[str] 
     from graspd_jax.evaluate import summary
 
     # the package re-exports the function `optimize` under the submodule's name
-    optimize_lib = importlib.import_module("graspd_jax.optimize")
+    optimize_lib = importlib.import_module("graspd_jax.optimizer")
 
     t_start = time.perf_counter()
     started = datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")

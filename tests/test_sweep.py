@@ -1,0 +1,383 @@
+"""The sweep CLI end to end: good and bad meshes, outputs, resume, shards, compile count.
+
+The optimiser is compiled once for this module (every sweep here uses --grasps 2 --steps 4
+--resolution 24, the same static config and shapes); sweeps run in-process via
+``sweep.main(argv)``, except the SIGKILL test (a subprocess, marked slow).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import importlib
+import io
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+
+from graspd_jax import results, sweep
+
+optimize_module = importlib.import_module("graspd_jax.optimizer")
+
+REPO = Path(__file__).resolve().parents[1]
+FAST = ["--grasps", "2", "--steps", "4", "--resolution", "24"]
+GOOD = ("cube", "open_box", "sub__ball")
+BAD = ("empty", "junk", "junk_text", "nan", "triangle", "flat", "huge", "notes", "loop")
+TIMING_FIELDS = ("optimize_s", "evaluate_s")
+
+
+def _make_good(folder: Path) -> None:
+    """Small solids whose interior grids pad to the same size (one evaluation compile)."""
+    (folder / "sub").mkdir(parents=True)
+    trimesh.creation.box(extents=[0.03, 0.03, 0.035]).export(folder / "cube.obj")
+    trimesh.creation.icosphere(subdivisions=2, radius=0.018).export(folder / "sub" / "ball.stl")
+    box = trimesh.creation.box(extents=[0.03, 0.032, 0.03])
+    trimesh.Trimesh(box.vertices, box.faces[:-2]).export(folder / "open_box.ply")  # open: valid
+    (folder / "README.txt").write_text("not a mesh: ignored in folders\n")
+
+
+def _make_bad(folder: Path) -> None:
+    folder.mkdir(parents=True)
+    rng = np.random.default_rng(0)
+    (folder / "empty.obj").write_bytes(b"")
+    (folder / "junk.stl").write_bytes(rng.bytes(3000))
+    (folder / "junk_text.obj").write_bytes(rng.bytes(3000))
+    (folder / "nan.obj").write_text("v 0 0 0\nv nan 0 0\nv 0 0.05 0\nv 0 0 0.05\n"
+                                    "f 1 2 3\nf 1 3 4\nf 1 2 4\nf 2 3 4\n")
+    (folder / "triangle.obj").write_text("v 0 0 0\nv 0.05 0 0\nv 0 0.05 0\nf 1 2 3\n")
+    flat = trimesh.creation.box(extents=[0.05, 0.05, 0.05])
+    v = flat.vertices.copy()
+    v[:, 2] = 0.0
+    trimesh.Trimesh(v, flat.faces, process=False).export(folder / "flat.obj")
+    trimesh.creation.box(extents=[30.0, 30.0, 35.0]).export(folder / "huge.obj")  # 1000x
+    (folder / "notes.xyz").write_text("0 0 0\n")
+    os.symlink("loop.obj", folder / "loop.obj")
+
+
+def _sweep(argv: list[str]) -> tuple[int, str, str]:
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = sweep.main([str(a) for a in argv])
+    return code, out.getvalue(), err.getvalue()
+
+
+def _arrays(out: Path, object_id: str) -> dict:
+    r = results.load_object_result(results.object_path(out, object_id))
+    return {k: v for k, v in r.arrays.items() if k not in TIMING_FIELDS}
+
+
+def _assert_same(a: dict, b: dict) -> None:
+    assert a.keys() == b.keys()
+    for k in a:
+        if isinstance(a[k], np.ndarray) and a[k].dtype.kind in "fb":
+            np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+        elif isinstance(a[k], np.ndarray):
+            assert a[k].tolist() == b[k].tolist(), k
+        else:
+            assert a[k] == b[k], k
+
+
+@pytest.fixture(scope="module")
+def corpus(tmp_path_factory):
+    root = tmp_path_factory.mktemp("corpus")
+    _make_good(root / "good")
+    _make_bad(root / "bad")
+    return root
+
+
+@pytest.fixture(scope="module")
+def first(corpus, tmp_path_factory):
+    """One sweep over good + bad meshes (the unknown extension named explicitly)."""
+    out = tmp_path_factory.mktemp("first")
+    rrd = out / "run.rrd"
+    before = optimize_module.TRACE_COUNT
+    code, stdout, stderr = _sweep([corpus / "good", corpus / "bad", corpus / "bad" / "notes.xyz",
+                                   "--out", out, *FAST, "--no-simulate", "--rerun", rrd])
+    return dict(out=out, rrd=rrd, code=code, stdout=stdout, stderr=stderr,
+                traces=optimize_module.TRACE_COUNT - before)
+
+
+def test_good_and_bad_meshes(first, corpus):
+    out = first["out"]
+    assert first["code"] == 0
+    done = sorted(p.stem for p in (out / "objects").glob("*.npz"))
+    assert done == sorted(GOOD)
+    errors = results.read_jsonl(out / "errors.jsonl")
+    assert sorted(e["object"] for e in errors) == sorted(BAD)
+    expected = {"empty": "empty file", "junk": "unreadable", "junk_text": "binary data",
+                "nan": "non-finite", "triangle": "degenerate", "flat": "zero volume",
+                "huge": "diagonal", "notes": "unsupported extension", "loop": "symlink loop"}
+    for e in errors:
+        assert expected[e["object"]] in e["reason"], e
+        assert e["reason"].startswith(e["path"]) and "\n" not in e["reason"]
+        assert f"error: {e['reason']}" in first["stderr"]  # also on the console
+    run = json.loads((out / "run.json").read_text())
+    assert run["skipped_files"] == {".txt": 1, ".xyz": 1}  # README.txt; notes.xyz in bad/
+    assert run["stats"]["succeeded"] == 3 and run["stats"]["failed"] == len(BAD)
+
+
+def test_output_schema(first):
+    out = first["out"]
+    n = 2
+    for oid in GOOD:
+        r = results.load_object_result(results.object_path(out, oid))
+        assert r.object_id == oid and len(r) == n
+        j = len(r["joint_names"])
+        assert j == 22 and r["joints"].shape == (n, j)
+        for f in ("pregrasp_joints", "squeeze_joints"):
+            assert r[f].shape == (n, j)
+        assert r["wrist_pos"].shape == (n, 3) and r["wrist_quat"].shape == (n, 4)
+        np.testing.assert_allclose(np.linalg.norm(r["wrist_quat"], axis=1), 1.0, atol=1e-5)
+        for f in results.METRIC_FIELDS + ("loss", "valid", "grasp"):
+            assert r[f].shape == (n,), f
+        assert r.loss_terms and all(r[f"loss_{t}"].shape == (n,) for t in r.loss_terms)
+        assert np.all(np.isnan(r["sim_displacement_cm_mean"]))  # --no-simulate
+        assert len(r["hand_sha256"]) == 64 and Path(r["hand_path"]).is_file()
+        assert r.config["optimizer"]["optim"]["steps"] == 4
+        assert r.config["evaluate"]["simulate"] is False
+        assert r["seed"] == sweep.object_seed(0, oid)
+        assert r.thresholds["contact_threshold_m"] == 0.003
+    jsonl = results.read_jsonl(out / "grasps.jsonl")
+    csv_rows = results.read_csv(out / "grasps.csv")
+    assert len(jsonl) == len(csv_rows) == n * len(GOOD)
+    assert list(jsonl[0]) == list(csv_rows[0])
+    npz_names = set(results.load_object_result(results.object_path(out, "cube")).arrays)
+    for name in jsonl[0]:  # every row name is an npz field (same names everywhere)
+        assert name in npz_names or name == "object_id", name
+    assert csv_rows[0]["wrist_pos"] == pytest.approx(jsonl[0]["wrist_pos"])
+    assert csv_rows[0]["object_id"] == jsonl[0]["object_id"]
+    summary = json.loads((out / "summary.json").read_text())
+    objects = {row["object"] for row in summary["rows"]}
+    assert objects == set(GOOD) | {"overall"}
+    assert (out / "summary.csv").read_text().startswith("object,subset,n,CA_cm2")
+    run = json.loads((out / "run.json").read_text())
+    for key in ("python", "jax", "mujoco", "graspd_jax"):
+        assert run["versions"][key]
+    assert run["devices"] and run["command"][-1] == str(first["rrd"])
+    assert "overall" in first["stdout"] and "CA_cm2" in first["stdout"]  # table printed
+    assert not list(out.rglob("*.tmp"))
+
+
+def test_one_compilation_for_the_sweep(first, corpus, tmp_path):
+    """Objects of one bucket (same SDF shape) share the optimiser's compilation."""
+    assert first["traces"] <= 1  # 3 objects; 0 if another module compiled the same already
+    more = tmp_path / "more"
+    more.mkdir()
+    trimesh.creation.cylinder(radius=0.015, height=0.04).export(more / "cyl.obj")
+    trimesh.creation.capsule(radius=0.012, height=0.02).export(more / "cap.off")
+    before = optimize_module.TRACE_COUNT
+    code, _, _ = _sweep([more, "--out", tmp_path / "out", *FAST, "--no-simulate", "--quiet"])
+    assert code == 0 and optimize_module.TRACE_COUNT == before
+    run = json.loads((tmp_path / "out" / "run.json").read_text())
+    assert run["optimizer_traces"] == 0 and run["stats"]["succeeded"] == 2
+
+
+def test_rerun_recording(first):
+    from graspd_jax import viz
+
+    paths = viz.entity_paths(first["rrd"])
+    for oid in GOOD:
+        base = f"/objects/{oid}"
+        for sub in ("mesh", "grasps/000/hand/capsules", "grasps/001/hand/boxes",
+                    "grasps/000/contacts", "grasps/000/forces", "loss/grasps", "loss/best",
+                    "optimisation/000/hand/capsules"):
+            assert f"{base}/{sub}" in paths, f"{base}/{sub}"
+
+
+def test_resume_skips_done_and_retries_errors(first, corpus, tmp_path):
+    out = tmp_path / "out"
+    shutil.copytree(first["out"], out)
+    good = corpus / "good"
+    bad = tmp_path / "bad"
+    shutil.copytree(corpus / "bad", bad, symlinks=True)
+    reference = {oid: _arrays(first["out"], oid) for oid in GOOD}
+    cube = results.object_path(out, "cube")
+    mtime = cube.stat().st_mtime_ns
+    results.object_path(out, "open_box").unlink()  # lost
+    results.object_path(out, "sub__ball").write_bytes(b"PK\x03\x04 truncated")  # corrupt
+    stale = out / "objects" / ".cube.npz.abc.tmp"  # what a killed writer leaves
+    stale.write_bytes(b"partial")
+    trimesh.creation.box(extents=[0.03, 0.03, 0.03]).export(bad / "nan.obj")  # now fixed
+    argv = [good, bad, bad / "notes.xyz", "--out", out, *FAST, "--no-simulate", "--quiet"]
+    code, _, _ = _sweep(argv)
+    assert code == 0
+    assert cube.stat().st_mtime_ns == mtime  # not redone
+    assert not stale.exists()
+    for oid in GOOD:
+        _assert_same(_arrays(out, oid), reference[oid])  # redone ones equal the first run
+    errors = {e["object"] for e in results.read_jsonl(out / "errors.jsonl")}
+    assert errors == set(BAD) - {"nan"}  # retried: the fixed one succeeded and left the list
+    assert results.is_done(out, "nan")
+    rows = results.read_jsonl(out / "grasps.jsonl")
+    assert len(rows) == 2 * (len(GOOD) + 1)  # regenerated, not appended
+    code, _, _ = _sweep(argv)  # all done (errors retried, fail again): still success
+    assert code == 0 and cube.stat().st_mtime_ns == mtime
+
+
+def test_shards_cover_the_set_once(corpus, first, tmp_path):
+    entries, _ = sweep.discover([corpus / "good", corpus / "bad"])
+    ids = [e.object_id for e in entries]
+    a = sweep.select_shard(entries, 0, 2)
+    b = sweep.select_shard(entries, 1, 2)
+    assert sorted(e.object_id for e in a + b) == sorted(ids)
+    assert not {e.object_id for e in a} & {e.object_id for e in b}
+    out = tmp_path / "out"
+    for shard in ("0/2", "1/2"):
+        code, _, _ = _sweep([corpus / "good", "--out", out, *FAST, "--no-simulate", "--quiet",
+                             "--shard", shard])
+        assert code == 0
+    assert sorted(p.stem for p in (out / "objects").glob("*.npz")) == sorted(GOOD)
+    rows = results.read_jsonl(out / "grasps.jsonl")  # the last shard's summary covers both
+    assert sorted({r["object_id"] for r in rows}) == sorted(GOOD) and len(rows) == 6
+    for oid in GOOD:  # a shard's result does not depend on the shard
+        _assert_same(_arrays(out, oid), _arrays(first["out"], oid))
+
+
+def test_simulation_on_a_tiny_count(corpus, first, tmp_path):
+    src = tmp_path / "in"
+    src.mkdir()
+    shutil.copy(corpus / "good" / "cube.obj", src)
+    out = tmp_path / "out"
+    code, _, _ = _sweep([src, "--out", out, *FAST, "--quiet"])
+    assert code == 0
+    r = results.load_object_result(results.object_path(out, "cube"))
+    assert np.all(np.isfinite(r["sim_displacement_cm_mean"]))
+    assert np.all(r["sim_displacement_cm_max"] >= r["sim_displacement_cm_mean"])
+    assert r.config["evaluate"]["simulate"] is True
+    assert r["fingerprint"] != _arrays(first["out"], "cube")["fingerprint"]
+    np.testing.assert_array_equal(r["joints"], _arrays(first["out"], "cube")["joints"])
+
+
+def test_exit_codes(corpus, tmp_path):
+    assert _sweep([corpus / "bad", "--out", tmp_path / "a", *FAST, "--quiet"])[0] == 1
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert _sweep([empty, "--out", tmp_path / "b", "--quiet"])[0] == 1
+    for argv in (["--out", str(tmp_path / "c")],  # no objects
+                 [str(empty), "--out", str(tmp_path / "c"), "--shard", "2/2"],
+                 [str(empty), "--out", str(tmp_path / "c"), "--grasps", "0"],
+                 [str(empty), "--out", str(tmp_path / "c"), "--preset", "nope"],
+                 [str(empty), "--out", str(tmp_path / "c"), "--hand", str(tmp_path / "no.xml")],
+                 [str(empty)]):  # no --out
+        with pytest.raises(SystemExit) as e, contextlib.redirect_stderr(io.StringIO()):
+            sweep.main(argv)
+        assert e.value.code == 2, argv
+
+
+def test_help_explains_usage():
+    text = sweep.build_parser().format_help()
+    for word in ("--bundled", "--shard", "--rerun", "--config", "examples:", "errors.jsonl",
+                 "python -m graspd_jax.sweep --bundled --out results/bundled"):
+        assert word in text
+
+
+def test_settings_file_and_flag_precedence(tmp_path):
+    toml = tmp_path / "s.toml"
+    toml.write_text('preset = "liu2020"\n[optim]\nsteps = 7\nlr_joints = 0.1\n'
+                    "[evaluate]\ncontact_threshold_m = 0.004\n[sweep]\ngrasps = 3\nseed = 5\n")
+    parser = sweep.build_parser()
+    s = sweep.settings_from_args(parser.parse_args(["x", "--out", "o", "--config", str(toml)]))
+    assert s.config.preset == "liu2020" and s.config.weights.q1 == 1.0
+    assert s.config.optim.steps == 7 and s.config.optim.lr_joints == 0.1
+    assert s.eval_config.contact_threshold_m == 0.004 and s.grasps == 3 and s.seed == 5
+    s = sweep.settings_from_args(parser.parse_args(
+        ["x", "--out", "o", "--config", str(toml), "--steps", "5", "--grasps", "4",
+         "--preset", "graspd", "--resolution", "32", "--no-simulate", "--seed", "1"]))
+    assert s.config.preset == "graspd" and s.config.optim.steps == 5
+    assert s.config.optim.lr_joints == 0.1  # file values stay where no flag overrides
+    assert s.config.object.resolution == 32 and s.grasps == 4 and s.seed == 1
+    assert s.eval_config.simulate is False
+    yaml_file = tmp_path / "s.yaml"
+    yaml_file.write_text("evaluate:\n  no_such_setting: 1\n")
+    with pytest.raises(ValueError, match="no_such_setting"):
+        sweep.settings_from_args(parser.parse_args(["x", "--out", "o", "--config",
+                                                    str(yaml_file)]))
+
+
+def test_object_ids_stable_and_unique(tmp_path):
+    for sub in ("a", "b", "a/deep"):
+        (tmp_path / sub).mkdir(parents=True, exist_ok=True)
+    for rel in ("a/mug.obj", "b/mug.obj", "a/Cup.obj", "a/cup.stl", "a/deep/plate.ply"):
+        (tmp_path / rel).write_text("")
+    os.symlink("mug.obj", tmp_path / "a" / "alias.obj")  # same file twice: one entry
+    entries, _ = sweep.discover([tmp_path / "a", tmp_path / "b" / "mug.obj"])
+    ids = [e.object_id for e in entries]
+    assert len(ids) == len(set(ids)) == 5
+    assert "deep__plate" in ids
+    cups = [i for i in ids if i.lower().startswith("cup-")]  # clash ignoring case: hashed
+    mugs = [i for i in ids if i.startswith("mug-")]
+    assert len(cups) == 2 and len(mugs) == 2 and all(len(i.split("-")[-1]) == 8 for i in mugs)
+    again, _ = sweep.discover([tmp_path / "a", tmp_path / "b" / "mug.obj"])
+    assert [e.object_id for e in again] == ids
+    bundled, _ = sweep.discover([], bundled=True)
+    assert {"mug", "sphere", "bowl"} <= {e.object_id for e in bundled}
+
+
+def test_results_files_roundtrip(tmp_path):
+    rows = [{"object_id": "007", "grasp": 0, "wrist_pos": [0.1, np.float32(0.2), 0.3],
+             "loss": float("nan"), "valid": True, "epsilon": float("inf")}]
+    results.write_text(tmp_path / "g.jsonl", results.to_jsonl(rows))
+    results.write_text(tmp_path / "g.csv", results.to_csv(rows))
+    for back in (results.read_jsonl(tmp_path / "g.jsonl"), results.read_csv(tmp_path / "g.csv")):
+        assert back[0]["object_id"] == "007" and back[0]["valid"] is True
+        assert back[0]["wrist_pos"] == pytest.approx([0.1, 0.2, 0.3])
+        assert back[0]["loss"] is None and back[0]["epsilon"] == "inf"
+
+    class Boom(Exception):
+        pass
+
+    def failing(f):
+        f.write(b"half")
+        raise Boom
+
+    with pytest.raises(Boom):
+        results._atomic(tmp_path / "x.bin", failing)
+    assert not list(tmp_path.glob("*x.bin*"))  # neither the target nor a temporary
+    (tmp_path / "bad.npz").write_bytes(b"not a zip")
+    with pytest.raises(ValueError, match="unreadable"):
+        results.load_object_result(tmp_path / "bad.npz")
+
+
+@pytest.mark.slow
+def test_sigkill_then_resume_equals_uninterrupted(corpus, first, tmp_path):
+    """SIGKILL a sweep subprocess after its first object; rerunning finishes the rest."""
+    src = tmp_path / "in"
+    src.mkdir()
+    shutil.copy(corpus / "good" / "cube.obj", src / "a_cube.obj")
+    trimesh.creation.box(extents=[0.06, 0.07, 0.08]).export(src / "b_big.obj")  # new eval shape
+    trimesh.creation.icosphere(subdivisions=2, radius=0.03).export(src / "c_ball.obj")
+    out = tmp_path / "out"
+    argv = [str(src), "--out", str(out), *FAST, "--no-simulate", "--quiet"]
+    env = dict(os.environ, PYTHONPATH=str(REPO),
+               JAX_COMPILATION_CACHE_DIR=str(tmp_path / "jax_cache"))
+    proc = subprocess.Popen([sys.executable, "-m", "graspd_jax.sweep", *argv], env=env,
+                            cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    first_npz = results.object_path(out, "a_cube")
+    try:
+        while not first_npz.exists() and proc.poll() is None:
+            time.sleep(0.05)
+        assert proc.poll() is None, "the sweep ended before it could be killed"
+        os.kill(proc.pid, signal.SIGKILL)
+    finally:
+        proc.wait()
+    done = sorted(p.stem for p in (out / "objects").glob("*.npz"))
+    assert "a_cube" in done and len(done) < 3
+    for p in (out / "objects").glob("*.npz"):
+        results.load_object_result(p)  # every file present is complete
+    mtime = first_npz.stat().st_mtime_ns
+    code, _, _ = _sweep(argv)
+    assert code == 0 and first_npz.stat().st_mtime_ns == mtime
+    assert not list(out.rglob("*.tmp"))
+    reference = tmp_path / "reference"
+    assert _sweep([src, "--out", reference, *FAST, "--no-simulate", "--quiet"])[0] == 0
+    for oid in ("a_cube", "b_big", "c_ball"):
+        _assert_same(_arrays(out, oid), _arrays(reference, oid))
+    assert len(results.read_jsonl(out / "grasps.jsonl")) == 6
