@@ -214,7 +214,7 @@ def pack_object(
     Args:
       object_id: the object's id in the sweep.
       mesh: its ``graspd_jax.objects.Mesh``.
-      grasps: ``graspd_jax.optimize.Grasps`` (input mesh frame), n grasps.
+      grasps: ``graspd_jax.optimizer.Grasps`` (input mesh frame), n grasps.
       metrics: ``graspd_jax.evaluate.Metrics`` of those grasps.
       seed: the PRNG seed the grasps were optimised with. sweep_seed: the sweep's ``--seed``.
       hand_path, hand_sha256: the hand MJCF and its hash.

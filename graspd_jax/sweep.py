@@ -22,7 +22,6 @@ import concurrent.futures as cf
 import dataclasses
 import datetime
 import hashlib
-import importlib
 import importlib.metadata
 import json
 import os
@@ -617,10 +616,8 @@ def run(args: argparse.Namespace, settings: Settings, hand, argv: Sequence[str] 
     """The sweep proper, after argument checking (see :func:`main`)."""
     import jax
 
+    from graspd_jax import optimizer as optimize_lib
     from graspd_jax.evaluate import summary
-
-    # the package re-exports the function `optimize` under the submodule's name
-    optimize_lib = importlib.import_module("graspd_jax.optimizer")
 
     t_start = time.perf_counter()
     started = datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")

@@ -63,7 +63,7 @@ class History:
     joint_logits: list = field(default_factory=list)
 
     def on_chunk(self, steps_done: int, params: params_lib.GraspParams, losses) -> None:
-        """The ``on_chunk`` callback of :func:`graspd_jax.optimize.optimize`."""
+        """The ``on_chunk`` callback of :func:`graspd_jax.optimizer.optimize`."""
         k = self.tracked
         self.steps.append(int(steps_done))
         self.losses.append(np.asarray(losses, np.float64))
@@ -95,45 +95,56 @@ def _final_batch(hand, sdf, qpos, stiffness):
     return jax.vmap(lambda q: _contacts_one(hand, sdf, q, stiffness))(qpos)
 
 
-def geom_archetypes(hand: hand_lib.Hand, xpos: np.ndarray, xmat: np.ndarray,
-                    color=_COLORS["hand"]) -> dict:
-    """rerun archetypes of the hand's collision geoms at one pose.
+def geom_primitives(hand: hand_lib.Hand, xpos: np.ndarray, xmat: np.ndarray) -> dict:
+    """The hand's collision geoms at one pose as rerun primitives (numpy).
 
     Args:
       hand: the hand (``geom_type``, ``geom_size`` in MuJoCo's convention).
       xpos: (G,3) geom centres. xmat: (G,3,3) geom orientations.
 
     Returns:
-      {"capsules": Capsules3D, "boxes": Boxes3D, "spheres": Ellipsoids3D} (types present only).
-      MuJoCo capsules are centred with half-length ``size[1]`` along local z; rerun's start
-      at their local origin, so they are shifted by ``-size[1] z``. Ellipsoids use ``size``
-      as half-axes; other geom types are drawn as spheres of radius ``size[0]``.
+      {"capsules": {translations (C,3), lengths (C,), radii (C,), quaternions (C,4) xyzw},
+       "boxes": {centers (B,3), half_sizes (B,3), quaternions (B,4)},
+       "spheres": {centers (S,3), half_sizes (S,3), quaternions (S,4)}}, present types only.
+      MuJoCo capsules are centred with half-length ``size[1]`` along local z; rerun's run
+      from their local origin to ``length`` along z, so the origin is the ``-z`` end.
+      Ellipsoids use ``size`` as half-axes; any other type is drawn as a sphere of radius
+      ``size[0]``.
     """
-    import rerun as rr
-
     gt = mujoco.mjtGeom
     types = np.asarray(hand.geom_type)
     size = np.asarray(hand.geom_size, np.float64)
-    quat = Rotation.from_matrix(np.asarray(xmat, np.float64)).as_quat()  # xyzw
+    xpos = np.asarray(xpos, np.float64)
+    xmat = np.asarray(xmat, np.float64)
+    quat = Rotation.from_matrix(xmat).as_quat()  # xyzw
     out = {}
     cap = types == gt.mjGEOM_CAPSULE
     if cap.any():
         half = size[cap, 1]
-        axis = np.asarray(xmat)[cap][:, :, 2]
-        out["capsules"] = rr.Capsules3D(
-            lengths=2 * half, radii=size[cap, 0], translations=xpos[cap] - axis * half[:, None],
-            quaternions=quat[cap], colors=color)
+        axis = xmat[cap][:, :, 2]
+        out["capsules"] = dict(translations=xpos[cap] - axis * half[:, None], lengths=2 * half,
+                               radii=size[cap, 0], quaternions=quat[cap])
     box = types == gt.mjGEOM_BOX
     if box.any():
-        out["boxes"] = rr.Boxes3D(half_sizes=size[box], centers=xpos[box],
-                                  quaternions=quat[box], colors=color, fill_mode="solid")
+        out["boxes"] = dict(centers=xpos[box], half_sizes=size[box], quaternions=quat[box])
     rest = ~(cap | box)
     if rest.any():
         ell = types[rest] == gt.mjGEOM_ELLIPSOID
         half_sizes = np.where(ell[:, None], size[rest], size[rest][:, :1])
-        out["spheres"] = rr.Ellipsoids3D(half_sizes=half_sizes, centers=xpos[rest],
-                                         quaternions=quat[rest], colors=color,
-                                         fill_mode="solid")
+        out["spheres"] = dict(centers=xpos[rest], half_sizes=half_sizes, quaternions=quat[rest])
+    return out
+
+
+def geom_archetypes(hand: hand_lib.Hand, xpos: np.ndarray, xmat: np.ndarray,
+                    color=_COLORS["hand"]) -> dict:
+    """:func:`geom_primitives` as rerun archetypes (Capsules3D, Boxes3D, Ellipsoids3D)."""
+    import rerun as rr
+
+    kinds = {"capsules": rr.Capsules3D, "boxes": rr.Boxes3D, "spheres": rr.Ellipsoids3D}
+    out = {}
+    for name, fields in geom_primitives(hand, xpos, xmat).items():
+        extra = {} if name == "capsules" else {"fill_mode": "solid"}
+        out[name] = kinds[name](**fields, colors=color, **extra)
     return out
 
 

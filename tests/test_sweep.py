@@ -8,7 +8,6 @@ The optimiser is compiled once for this module (every sweep here uses --grasps 2
 from __future__ import annotations
 
 import contextlib
-import importlib
 import io
 import json
 import os
@@ -23,9 +22,8 @@ import numpy as np
 import pytest
 import trimesh
 
+from graspd_jax import optimizer as optimize_module
 from graspd_jax import results, sweep
-
-optimize_module = importlib.import_module("graspd_jax.optimizer")
 
 REPO = Path(__file__).resolve().parents[1]
 FAST = ["--grasps", "2", "--steps", "4", "--resolution", "24"]
