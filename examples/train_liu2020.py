@@ -35,7 +35,7 @@ from graspd_jax import params as params_lib
 from graspd_jax import sdf as sdf_lib
 from graspd_jax.evaluate import EvalConfig, evaluate
 from graspd_jax.objects import load_object
-from graspd_jax.optimize import Grasps, pregrasp_and_squeeze
+from graspd_jax.optimizer import Grasps, pregrasp_and_squeeze
 
 FINGER_CONTACT_M = 0.005  # a finger "touches" when one of its samples is within this of the
 MIN_FINGERS = 3  # surface (or inside); a grasp counts when at least this many fingers do
@@ -138,8 +138,9 @@ def make_predict(hand, net_config, loss_config):
                 range(1, 6)]
         gp, gn = liu_losses.grasp_point_frames(hand, hs.geom_pos, hs.geom_mat)
         gd, gg = jax.vmap(lambda x: sdf_lib.sdf_value_and_grad(sdf, x))(gp)
-        lower = q1.q1_lower_bound(gp, gn, gd, gg, mu=lc.mu, alpha=lc.alpha, beta=lc.beta,
-                                  metric_m=lc.metric_m, num_directions=lc.num_directions,
+        lower = q1.q1_lower_bound(gp, gn, gd / lc.length_unit, gg, mu=lc.mu, alpha=lc.alpha,
+                                  beta=lc.beta, metric_m=lc.metric_m,
+                                  num_directions=lc.num_directions,
                                   torque_scale=lc.torque_scale)
         pre, squeeze = pregrasp_and_squeeze(hand, sdf, p)
         quat = rotations.mat_to_quat(rotations.rot6d_to_mat(p.wrist_rot6d))
@@ -166,11 +167,16 @@ def make_predict(hand, net_config, loss_config):
     return predict
 
 
-def score(hand, objects, predict, net, eval_config: EvalConfig, seed: int) -> dict:
+def score(hand, objects, predict, net, eval_config: EvalConfig, seed: int,
+          length_unit: float) -> dict:
     """Mean metrics over every grasp of every held-out object."""
     rows = []
+    unit_mm = 1000.0 * length_unit
+    t_pred = t_eval = 0.0
     for obj in objects:
+        t0 = time.perf_counter()
         out = {k: np.asarray(v, np.float64) for k, v in predict(net, obj.sdf).items()}
+        t_pred += time.perf_counter() - t0
         n = len(out["loss"])
         grasps = Grasps(
             wrist_pos=out["wrist_pos"] + obj.mesh.offset,
@@ -184,13 +190,15 @@ def score(hand, objects, predict, net, eval_config: EvalConfig, seed: int) -> di
             joint_names=tuple(hand.joint_names),
             seed=seed,
         )
+        t0 = time.perf_counter()
         m = evaluate(hand, obj, grasps, config=eval_config)
+        t_eval += time.perf_counter() - t0
         rows.append(dict(
             loss=out["loss"],
             q1_upper=out["q1_upper"],
             q1_lower=out["q1_lower"],
-            l_coll_mm2=out["l_coll"] * 1e6,
-            l_self_mm=out["l_self"] * 1e3,
+            l_coll_mm2=out["l_coll"] * (unit_mm**2),
+            l_self_mm=out["l_self"] * unit_mm,
             max_penetration_mm=m.max_penetration_mm,
             fingers_near=out["fingers_near"],
             grasp_3_fingers=out["fingers_near"] >= MIN_FINGERS,
@@ -202,6 +210,8 @@ def score(hand, objects, predict, net, eval_config: EvalConfig, seed: int) -> di
     summary = {k: float(np.mean(v)) for k, v in cat.items()}
     summary["median_max_penetration_mm"] = float(np.median(cat["max_penetration_mm"]))
     summary["num_grasps"] = int(len(cat["loss"]))
+    print(f"  scored {summary['num_grasps']} grasps: predict {t_pred:.1f} s, "
+          f"evaluate {t_eval:.1f} s")
     return summary
 
 
@@ -243,8 +253,9 @@ def parse_args(argv=None):
     p.add_argument("--batch", type=int, default=4, help="objects per step (x heads grasps)")
     p.add_argument("--heads", type=int, default=8, help="grasps per object (network heads)")
     p.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate (linear decay)")
-    p.add_argument("--c-coll", type=float, default=1.0,
-                   help="weight of L_coll (m^2); Table I: 1")
+    p.add_argument("--length-unit", type=float, default=0.01,
+                   help="metres per length unit of Table I's alpha and L_coll/L_self/L_guide "
+                        "(0.01: cm; 1: metres, where alpha = 6 /m barely penalises distance)")
     p.add_argument("--log-every", type=int, default=25)
     p.add_argument("--resolution", type=int, default=32, help="SDF grid per axis")
     p.add_argument("--surface", type=int, default=256, help="surface samples (network input)")
@@ -279,15 +290,17 @@ def main(argv=None) -> dict:
               f"({time.perf_counter() - t_start:.1f} s)")
 
         net_config = learning.NetConfig(num_heads=args.heads)
-        loss_config = learning.LiuLoss(c_coll=args.c_coll)
+        loss_config = learning.LiuLoss(length_unit=args.length_unit)
         key = jax.random.key(args.seed)
         net0 = learning.init_grasp_net(key, hand.num_joints, net_config)
+        # 4 mm interior grid for IV: fewer padded sizes, so fewer recompilations per object
         eval_config = EvalConfig(simulate=not args.no_sim, force_time_s=args.force_time,
-                                 cache_dir=str(folder / "eval"))
+                                 interior_spacing_m=0.004, cache_dir=str(folder / "eval"))
         predict = make_predict(hand, net_config, loss_config)
 
         t0 = time.perf_counter()
-        before = score(hand, test, predict, net0, eval_config, args.seed)
+        before = score(hand, test, predict, net0, eval_config, args.seed,
+                       loss_config.length_unit)
         t_before = time.perf_counter() - t0
         print(f"held-out before training: loss {before['loss']:.4f}, "
               f"Q1 upper {before['q1_upper']:.4f} ({t_before:.1f} s incl. compile)")
@@ -311,16 +324,18 @@ def main(argv=None) -> dict:
                 rec = {"step": t, "loss": float(loss),
                        **{k: float(v) for k, v in terms.items()}}
                 curve.append(rec)
+                mm = 1000.0 * loss_config.length_unit
                 print(f"step {t:4d}  loss {rec['loss']:.4f}  Q1 {rec['q1']:.4f}  "
-                      f"coll {rec['coll'] * 1e6:8.1f} mm^2  self {rec['self'] * 1e3:6.2f} mm  "
-                      f"guide {rec['guide'] * 1e6:8.0f} mm^2")
+                      f"coll {rec['coll'] * mm**2:8.1f} mm^2  self {rec['self'] * mm:6.2f} mm  "
+                      f"guide {rec['guide'] * mm**2:8.0f} mm^2")
         jax.block_until_ready(net)
         t_train = time.perf_counter() - t0
         print(f"trained {args.steps} steps x {args.batch * args.heads} grasps in "
               f"{t_train:.1f} s (first step incl. compile {t_compile:.1f} s)")
 
         t0 = time.perf_counter()
-        after = score(hand, test, predict, net, eval_config, args.seed)
+        after = score(hand, test, predict, net, eval_config, args.seed,
+                       loss_config.length_unit)
         t_after = time.perf_counter() - t0
         table = format_table(before, after)
         sim = (f"rollouts: pregrasp->grasp {eval_config.grasp_time_s} s, squeeze "

@@ -51,10 +51,11 @@ class LiuLoss:
     Attributes:
       alpha, beta, mu, metric_m, num_directions: generalized Q1 (eq. 2, 3), see `q1`.
       torque_scale: torques are `torque_scale * p x f` in Q1 (1000: positions in mm).
-      c_q1: weight of exp(-Q1). c_coll, c_self, c_guide: weights of L_coll (m^2), L_self (m)
-        and L_guide (m^2) before `length_scale` is applied.
-      length_scale: lengths in L_coll / L_self / L_guide are multiplied by this (1: metres as
-        in `liu_losses`; 1000: millimetres).
+      c_q1: weight of exp(-Q1). c_coll, c_self, c_guide: weights of L_coll (unit^2), L_self
+        (unit) and L_guide (unit^2).
+      length_unit: metres per length unit of Table I's numbers: alpha is per unit of distance
+        and L_coll / L_self / L_guide are measured in it (1: metres; 0.01: centimetres).
+        Lever arms in Q1 are governed by `torque_scale` alone.
     """
 
     alpha: float = 6.0
@@ -67,7 +68,7 @@ class LiuLoss:
     c_coll: float = 1.0
     c_self: float = 1.0
     c_guide: float = 0.1
-    length_scale: float = 1.0
+    length_unit: float = 1.0
 
 
 def liu_terms(
@@ -87,17 +88,18 @@ def liu_terms(
 
     Returns:
       {"q1": () Q1 upper bound, "exp_q1": () exp(-Q1), "coll": () L_coll, "self": () L_self,
-       "guide": () L_guide}, lengths scaled by `config.length_scale`.
+       "guide": () L_guide}, lengths in units of `config.length_unit`.
     """
     with jax.named_scope("liu_terms"):
         hs = losses_lib.hand_state(hand, params)
         gp, gn = liu_losses.grasp_point_frames(hand, hs.geom_pos, hs.geom_mat)
         gd, gg = jax.vmap(lambda x: sdf_lib.sdf_value_and_grad(obj, x))(gp)
         g_normals = contact_lib.safe_normalize(gg)
+        s = 1.0 / config.length_unit
         qv = q1.q1_upper_bound(
             gp,
             gn,
-            gd,
+            gd * s,
             g_normals,
             mu=config.mu,
             alpha=config.alpha,
@@ -106,7 +108,6 @@ def liu_terms(
             num_directions=config.num_directions,
             torque_scale=config.torque_scale,
         )
-        s = config.length_scale
         d = jax.vmap(lambda x: sdf_lib.sdf_value(obj, x))(hs.points)
         return {
             "q1": qv,
@@ -288,9 +289,8 @@ def surface_distance(obj: sdf_lib.ObjectSDF, u: jax.Array) -> jax.Array:
     u = jax.lax.stop_gradient(u)
     start = jnp.sqrt(jnp.max(jnp.sum(obj.surface**2, axis=-1))) + 0.05
 
-    def body(_, t):
-        step = jnp.maximum(sdf_lib.sdf_value(obj, t * u), 1e-4)
-        return jnp.maximum(t - step, 0.0)
+    def body(_, t):  # signed steps: an overshoot into the object steps back out
+        return jnp.maximum(t - sdf_lib.sdf_value(obj, t * u), 0.0)
 
     return jax.lax.stop_gradient(jax.lax.fori_loop(0, _TRACE_STEPS, body, start))
 
