@@ -526,12 +526,16 @@ def run_objects(entries: Sequence[ObjectEntry], settings: Settings, hand, out: P
                 try:
                     grasps, opt_s, history = _optimize_one(hand, obj, entry, settings, console,
                                                            recorder)
-                    if recorder is not None:
-                        recorder.log_object(entry.object_id, hand, obj, grasps, history,
-                                            config=cfg, eval_config=settings.eval_config)
                 except Exception as e:
                     fail(_error_record(entry, "optimize", e))
                     continue
+                if recorder is not None:
+                    try:
+                        recorder.log_object(entry.object_id, hand, obj, grasps, history,
+                                            config=cfg, eval_config=settings.eval_config)
+                    except Exception as e:  # a recording problem never costs the results
+                        console.message(f"warning: {entry.object_id}: not recorded: "
+                                        f"{type(e).__name__}: {e}", error=True)
                 stats.optimize_s += opt_s
                 if stats.first_object_s is None:
                     stats.first_object_s = opt_s
