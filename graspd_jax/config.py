@@ -58,18 +58,26 @@ class LossWeights:
     q1: float = 0.0  # 002: exp(-Q1 upper bound) on the labelled grasp points
     coll: float = 0.0  # 002: L_coll
     self_liu: float = 0.0  # 002: L_self
-    guide: float = 0.0  # 002: L_guide
+    guide: float = 0.1  # 002: L_guide on the labelled finger-pad/palm points [cm^2]
 
 
 @dataclass(frozen=True)
 class LiuConfig:
-    """Parameters of the 002 terms (Liu et al., Table I)."""
+    """Parameters of the 002 terms (Liu et al., Table I).
+
+    Table I's values assume lengths of order one: with SI metres, alpha = 6 barely weights the
+    distance and m = 0.001 makes torques ~1000x weaker than forces. Distances are therefore
+    divided by `length_unit` (cm) and torques multiplied by `torque_scale` before they enter
+    the Q1 bounds and the geometric losses.
+    """
 
     alpha: float = 6.0
     beta: float = 8.0
     mu: float = 0.7
     metric_m: float = 0.001
     num_directions: int = 64
+    torque_scale: float = 1000.0  # torques as if positions were in mm (Table I's m = 0.001)
+    length_unit: float = 0.01  # distances enter exp(-alpha |d|), L_coll, L_guide in cm
 
 
 @dataclass(frozen=True)

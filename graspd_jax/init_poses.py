@@ -29,10 +29,8 @@ def _surface_hit(obj: sdf_lib.ObjectSDF, u: jax.Array) -> tuple[jax.Array, jax.A
     and the object normal (3,) there."""
     start = jnp.sqrt(jnp.max(jnp.sum(obj.surface**2, axis=-1))) + 0.05
 
-    def body(_, t):
-        x = t * u
-        step = jnp.maximum(sdf_lib.sdf_value(obj, x), 1e-4)
-        return jnp.maximum(t - step, 0.0)
+    def body(_, t):  # signed sphere-tracing steps: back out again if a step overshoots
+        return jnp.maximum(t - sdf_lib.sdf_value(obj, t * u), 0.0)
 
     t = jax.lax.fori_loop(0, _TRACE_STEPS, body, start)
     x = t * u
@@ -97,6 +95,6 @@ def sample_initial(
         wrist_pos=wrist_pos,
         wrist_rot6d=rotations.mat_to_rot6d(rot),
         joint_logits=params_lib.joint_logits_from(hand, q0),
-        force_normal=jnp.full((num_tasks, p), INITIAL_FORCE_LOGIT),
+        force_normal=jnp.full((num_tasks, p), INITIAL_FORCE_LOGIT, jnp.float32),
         force_tangent=jnp.zeros((num_tasks, p, 2)),
     )

@@ -12,8 +12,12 @@ Grasp'D (001) terms, with its problem relaxation:
   self_collision hand samples of one link inside another, non-adjacent link            [mm^2]
   joint_limits  logits beyond +-3 (sigmoid saturating): sum relu(|z| - 3)^2
   joint_prior   joints away from mid-range: sum ((q - mid) / range)^2
-Liu et al. (002) terms, on the labelled grasp points of the hand:
+Liu et al. (002) terms, on the labelled grasp points of the hand (lengths in
+`config.liu.length_unit`, cm by default):
   q1 = exp(-Q1 upper bound), coll = L_coll, self_liu = L_self, guide = L_guide.
+The Grasp'D preset also uses L_guide (weight 0.1, Table I's c_guide): it pulls the finger
+pads to the surface with a gradient that does not vanish, which the leaky contact gradient
+alone gives only weakly once alpha is small.
 
 Each term is a scalar; `total` is the weighted sum over terms with non-zero weight (a zero
 weight means the term is not even computed).
@@ -172,28 +176,30 @@ def _liu_terms(
     gp, gn = liu_losses.grasp_point_frames(hand, hs.geom_pos, hs.geom_mat)
     gd, gg = jax.vmap(lambda x: sdf_lib.sdf_value_and_grad(obj, x))(gp)
     g_normals = contact_lib.safe_normalize(gg)
+    unit = lc.length_unit
     if w.q1 > 0:
         qv = q1.q1_upper_bound(
-            gp,
+            gp / unit,
             gn,
-            gd,
+            gd / unit,
             g_normals,
             mu=lc.mu,
             alpha=lc.alpha,
             beta=lc.beta,
             metric_m=lc.metric_m,
             num_directions=lc.num_directions,
+            torque_scale=lc.torque_scale * unit,
         )
         out["q1"] = jnp.exp(-qv)
     if w.coll > 0:
         d = jax.vmap(lambda x: sdf_lib.sdf_value(obj, x))(hs.points)
-        out["coll"] = liu_losses.l_coll(d)
+        out["coll"] = liu_losses.l_coll(d / unit)
     if w.self_liu > 0:
         out["self_liu"] = liu_losses.l_self(
             hand, hs.geom_pos, hs.geom_mat, hs.points, hand.point_link
-        )
+        ) / unit
     if w.guide > 0:
-        out["guide"] = liu_losses.l_guide(gp, gd, g_normals, gn)
+        out["guide"] = liu_losses.l_guide(gp / unit, gd / unit, g_normals, gn)
     return out
 
 

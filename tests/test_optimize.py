@@ -1,0 +1,136 @@
+"""End to end on small analytic shapes: the loss falls, grasps touch the object with several
+links and little penetration; no retracing for a second object; the NaN guard isolates a bad
+grasp; same seed -> same grasps. One compilation serves the whole module (same config, same
+SDF shapes)."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import trimesh
+
+from graspd_jax import Config, load_hand, load_object, optimize
+from graspd_jax import hand as hand_lib
+from graspd_jax import losses as losses_lib
+from graspd_jax import optimizer as opt
+from graspd_jax import sdf as sdf_lib
+
+N = 4
+CONFIG = Config().replace(
+    hand={"num_points": 256},
+    object={"resolution": 32, "num_surface": 128},
+    optim={"steps": 300, "chunk": 100},
+)
+
+
+@pytest.fixture(scope="module")
+def hand():
+    return load_hand(num_points=CONFIG.hand.num_points)
+
+
+def _mesh(tmp_path_factory, name, mesh):
+    path = tmp_path_factory.mktemp("objs") / f"{name}.obj"
+    mesh.export(path)
+    return path
+
+
+@pytest.fixture(scope="module")
+def objects(tmp_path_factory):
+    cache = tmp_path_factory.mktemp("cache")
+    meshes = {
+        "sphere": trimesh.creation.icosphere(subdivisions=3, radius=0.035),
+        "box": trimesh.creation.box((0.05, 0.06, 0.08)),
+        "cylinder": trimesh.creation.cylinder(radius=0.03, height=0.10, sections=32),
+    }
+    return {
+        k: load_object(
+            _mesh(tmp_path_factory, k, m),
+            resolution=CONFIG.object.resolution,
+            cache_dir=cache,
+        )
+        for k, m in meshes.items()
+    }
+
+
+def _initial_loss(hand, obj, key):
+    keys = jax.random.split(key, N)
+    params, _ = opt._initial(
+        keys, hand, obj.sdf, jnp.asarray(hand_lib.default_open_joints(hand)), config=CONFIG
+    )
+    sched = losses_lib.schedule(jnp.asarray(CONFIG.optim.steps - 1), CONFIG)
+    f = jax.vmap(
+        lambda p: losses_lib.total_loss(
+            losses_lib.grasp_terms(p, hand, obj.sdf, sched, CONFIG), CONFIG
+        )
+    )
+    return np.asarray(f(params))
+
+
+def _contact_stats(hand, obj, grasps):
+    q = np.concatenate([grasps.wrist_pos - obj.mesh.offset, grasps.wrist_quat, grasps.joints], 1)
+    pts = jax.vmap(lambda x: hand_lib.surface_points(hand, x)[0])(jnp.asarray(q, jnp.float32))
+    d = np.asarray(jax.vmap(jax.vmap(lambda x: sdf_lib.sdf_value(obj.sdf, x)))(pts))
+    links = [len(set(hand.point_link[d[i] < 3e-3].tolist())) for i in range(len(grasps))]
+    return np.array(links), np.maximum(0.0, -d.min(axis=1)) * 1e3
+
+
+@pytest.fixture(scope="module")
+def runs(hand, objects):
+    before = opt.TRACE_COUNT
+    out = {k: optimize(hand, o, key=7, num_grasps=N, config=CONFIG) for k, o in objects.items()}
+    return out, opt.TRACE_COUNT - before
+
+
+@pytest.mark.parametrize("name", ["sphere", "box", "cylinder"])
+def test_loss_falls_and_grasps_touch(hand, objects, runs, name):
+    grasps, _ = runs
+    g, obj = grasps[name], objects[name]
+    assert g.wrist_pos.shape == (N, 3) and g.joints.shape == (N, 22)
+    assert np.all(g.valid) and np.all(np.isfinite(g.loss))
+    np.testing.assert_allclose(np.linalg.norm(g.wrist_quat, axis=1), 1.0, atol=1e-5)
+    assert np.all(g.joints >= np.asarray(hand.lower) - 1e-6)
+    assert np.all(g.joints <= np.asarray(hand.upper) + 1e-6)
+    initial = _initial_loss(hand, obj, jax.random.key(7))
+    # The final loss is well below the loss of the initial poses for every grasp.
+    assert np.all(g.loss < 0.5 * initial), (g.loss, initial)
+    links, pen_mm = _contact_stats(hand, obj, g)
+    # Most grasps touch the object with >= 3 links, and penetrate it by < 3 mm.
+    assert np.mean(links >= 3) >= 0.75, links
+    assert np.all(pen_mm < 3.0), pen_mm
+    # The Grasp'D task term (balance of the 6 object-weight wrenches) is mostly satisfied.
+    assert np.median(g.terms["task"]) < 0.2, g.terms["task"]
+
+
+def test_one_compilation_for_all_objects(runs):
+    _, traces = runs
+    assert traces <= 1  # 0 when an earlier test module compiled the same config and shapes
+
+
+def test_same_seed_same_grasps(hand, objects, runs):
+    grasps, _ = runs
+    again = optimize(hand, objects["box"], key=7, num_grasps=N, config=CONFIG)
+    np.testing.assert_array_equal(again.wrist_pos, grasps["box"].wrist_pos)
+    np.testing.assert_array_equal(again.joints, grasps["box"].joints)
+    other = optimize(hand, objects["box"], key=8, num_grasps=N, config=CONFIG)
+    assert np.abs(other.wrist_pos - grasps["box"].wrist_pos).max() > 1e-3
+
+
+def test_nan_guard_freezes_one_grasp_only(hand, objects):
+    obj = objects["sphere"]
+    keys = jax.random.split(jax.random.key(3), N)
+    open_j = jnp.asarray(hand_lib.default_open_joints(hand))
+    params, state = opt._initial(keys, hand, obj.sdf, open_j, config=CONFIG)
+    bad = jax.tree.map(lambda x: x, params)
+    bad = type(params)(**{**vars(params), "wrist_pos": params.wrist_pos.at[1].set(jnp.nan)})
+    valid = jnp.ones((N,), bool)
+    run = lambda p: opt._run_chunk(  # noqa: E731
+        p, state, valid, jnp.asarray(0), hand, obj.sdf, config=CONFIG, length=CONFIG.optim.chunk
+    )
+    p_ok, _, v_ok, _ = run(params)
+    p_bad, _, v_bad, _ = run(bad)
+    assert bool(v_ok.all()) and not bool(v_bad[1]) and bool(v_bad[[0, 2, 3]].all())
+    # the frozen grasp keeps its parameters; the others are exactly what they are without it
+    assert np.isnan(np.asarray(p_bad.wrist_pos[1])).all()
+    others = np.array([0, 2, 3])
+    np.testing.assert_array_equal(p_bad.wrist_pos[others], p_ok.wrist_pos[others])
+    np.testing.assert_array_equal(p_bad.joint_logits[others], p_ok.joint_logits[others])
