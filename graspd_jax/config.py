@@ -112,8 +112,12 @@ class InitConfig:
 
 @dataclass(frozen=True)
 class HandConfig:
+    """num_points: hand surface samples P; self_collision_stride: every k-th sample is tested
+    against the other links (the self-collision term costs P x G primitive distances)."""
+
     num_points: int = 768
     point_seed: int = 0
+    self_collision_stride: int = 4
 
 
 @dataclass(frozen=True)

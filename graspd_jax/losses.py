@@ -9,7 +9,7 @@ Grasp'D (001) terms, with its problem relaxation:
                 pose and the desired forces see)
   penetration   hand samples inside the true object surface: sum_i max(0, -d_i)^2      [mm^2]
   object_in_hand object surface samples inside the hand's geoms                        [mm^2]
-  self_collision hand samples of one link inside another, non-adjacent link            [mm^2]
+  self_collision hand samples (every k-th) inside another, non-adjacent link: sum depth [mm]
   joint_limits  logits beyond +-3 (sigmoid saturating): sum relu(|z| - 3)^2
   joint_prior   joints away from mid-range: sum ((q - mid) / range)^2
 Liu et al. (002) terms, on the labelled grasp points of the hand (lengths in
@@ -152,9 +152,10 @@ def grasp_terms(
         from graspd_jax import liu_losses
 
         with jax.named_scope("self_collision"):
+            k = config.hand.self_collision_stride
             terms["self_collision"] = liu_losses.l_self(
-                hand, hs.geom_pos, hs.geom_mat, hs.points, hand.point_link
-            ) / (_MM**2)
+                hand, hs.geom_pos, hs.geom_mat, hs.points[::k], hand.point_link[::k]
+            ) / _MM
     if w.joint_limits > 0:
         terms["joint_limits"] = jnp.sum(jnp.maximum(0.0, jnp.abs(params.joint_logits) - 3.0) ** 2)
     if w.joint_prior > 0:
