@@ -120,7 +120,6 @@ def test_nan_guard_freezes_one_grasp_only(hand, objects):
     keys = jax.random.split(jax.random.key(3), N)
     open_j = jnp.asarray(hand_lib.default_open_joints(hand))
     params, state = opt._initial(keys, hand, obj.sdf, open_j, config=CONFIG)
-    bad = jax.tree.map(lambda x: x, params)
     bad = type(params)(**{**vars(params), "wrist_pos": params.wrist_pos.at[1].set(jnp.nan)})
     valid = jnp.ones((N,), bool)
     run = lambda p: opt._run_chunk(  # noqa: E731
@@ -128,9 +127,9 @@ def test_nan_guard_freezes_one_grasp_only(hand, objects):
     )
     p_ok, _, v_ok, _ = run(params)
     p_bad, _, v_bad, _ = run(bad)
-    assert bool(v_ok.all()) and not bool(v_bad[1]) and bool(v_bad[[0, 2, 3]].all())
+    others = np.array([0, 2, 3])
+    assert bool(v_ok.all()) and not bool(v_bad[1]) and bool(v_bad[others].all())
     # the frozen grasp keeps its parameters; the others are exactly what they are without it
     assert np.isnan(np.asarray(p_bad.wrist_pos[1])).all()
-    others = np.array([0, 2, 3])
     np.testing.assert_array_equal(p_bad.wrist_pos[others], p_ok.wrist_pos[others])
     np.testing.assert_array_equal(p_bad.joint_logits[others], p_ok.joint_logits[others])
