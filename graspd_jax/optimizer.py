@@ -175,6 +175,15 @@ def _finalize(params, hand, obj, *, config: Config):
     return jax.vmap(one)(params)
 
 
+def initial_params(
+    hand: hand_lib.Hand, obj: GraspObject, *, key: jax.Array, num_grasps: int, config: Config
+) -> params_lib.GraspParams:
+    """The n initial GraspParams `optimize` starts from (batched, internal frame)."""
+    keys = jax.random.split(key, num_grasps)
+    open_joints = jnp.asarray(hand_lib.default_open_joints(hand))
+    return _initial(keys, hand, obj.sdf, open_joints, config=config)[0]
+
+
 def pregrasp_and_squeeze(
     hand: hand_lib.Hand, obj: sdf_lib.ObjectSDF, params: params_lib.GraspParams
 ) -> tuple[jax.Array, jax.Array]:
@@ -256,9 +265,27 @@ def optimize(
         done += length
         if on_chunk is not None:
             on_chunk(done, params, np.asarray(loss))
+    return grasps_from_params(hand, obj, params, config=config, valid=valid, seed=seed)
+
+
+def grasps_from_params(
+    hand: hand_lib.Hand,
+    obj: GraspObject,
+    params: params_lib.GraspParams,
+    *,
+    config: Config,
+    valid: jax.Array | None = None,
+    seed: int = 0,
+) -> Grasps:
+    """Grasps (input mesh frame) of a batch of GraspParams (internal frame), with their final
+    loss terms (r = 0), pregrasp and squeeze joints; e.g. for the initial poses."""
+    sdf = obj.sdf
     loss, terms, quat, q, pre, squeeze = _finalize(params, hand, sdf, config=config)
     offset = np.asarray(obj.mesh.offset, np.float64)
-    valid_np = np.asarray(valid) & np.isfinite(np.asarray(loss))
+    n = int(np.asarray(loss).shape[0])
+    valid_np = (np.ones(n, bool) if valid is None else np.asarray(valid)) & np.isfinite(
+        np.asarray(loss)
+    )
     return Grasps(
         wrist_pos=np.asarray(params.wrist_pos, np.float64) + offset,
         wrist_quat=np.asarray(quat, np.float64),

@@ -16,7 +16,7 @@ from graspd_jax.evaluate.config import EvalConfig
 
 _FAR = 100.0  # m: wrist position substituted for non-finite grasps (no hand near the object)
 _DIGITS = 9  # exact distances are rounded to 1e-9 m
-_PAD = 4096  # interior point counts are padded to a multiple of this (fewer recompilations)
+_PAD = 4096  # interior point counts are padded to a power of two >= this (few recompilations)
 
 METRIC_FIELDS = (
     "contact_area_cm2",
@@ -141,7 +141,7 @@ def _compute_object_data(obj, config: EvalConfig) -> _ObjectData:
     interior, h = metrics.interior_grid(lo, hi, lambda x: sdf_lib.mesh_distance(mesh, x),
                                         config.interior_spacing_m, config.max_interior_points)
     count = len(interior)
-    padded = max(_PAD, -(-len(interior) // _PAD) * _PAD)
+    padded = max(_PAD, 1 << int(np.ceil(np.log2(max(len(interior), 1)))))
     interior = np.concatenate([interior, np.full((padded - len(interior), 3), 10.0 * _FAR)])
     centre, _, _ = simulate.object_inertia(mesh.vertices, mesh.faces, 1.0, mesh.watertight)
     radius = float(np.max(np.linalg.norm(mesh.vertices - centre, axis=1)))
