@@ -190,21 +190,32 @@ class Config:
     def from_file(path: str | Path, base: Config | None = None) -> Config:
         """Reads TOML (.toml) or YAML (.yaml/.yml) with the section names of `Config`."""
         path = Path(path)
-        text = path.read_text()
-        if path.suffix == ".toml":
-            data = tomllib.loads(text)
-        elif path.suffix in (".yaml", ".yml"):
-            import yaml
-
-            data = yaml.safe_load(text) or {}
-        else:
-            raise ValueError(f"{path}: config must be .toml, .yaml or .yml")
-        if not isinstance(data, dict):
-            raise ValueError(f"{path}: config must be a table of sections")
+        data = read_settings_file(path)
         try:
             return Config.from_dict(data, base)
         except (TypeError, ValueError) as e:
             raise ValueError(f"{path}: {e}") from None
+
+
+def read_settings_file(path: str | Path) -> dict[str, Any]:
+    """The table of sections in a TOML (.toml) or YAML (.yaml/.yml) settings file.
+
+    Raises:
+      ValueError: "<path>: reason" for another suffix or a file that is not a table.
+    """
+    path = Path(path)
+    text = path.read_text()
+    if path.suffix == ".toml":
+        data = tomllib.loads(text)
+    elif path.suffix in (".yaml", ".yml"):
+        import yaml
+
+        data = yaml.safe_load(text) or {}
+    else:
+        raise ValueError(f"{path}: settings file must be .toml, .yaml or .yml")
+    if not isinstance(data, dict):
+        raise ValueError(f"{path}: settings file must be a table of sections")
+    return data
 
 
 def _merge(obj: Any, updates: dict[str, Any]) -> Any:

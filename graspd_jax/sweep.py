@@ -268,20 +268,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _read_settings_file(path: Path) -> dict:
-    import tomllib
+    from graspd_jax.config import read_settings_file
 
-    text = path.read_text()
-    if path.suffix == ".toml":
-        data = tomllib.loads(text)
-    elif path.suffix in (".yaml", ".yml"):
-        import yaml
-
-        data = yaml.safe_load(text) or {}
-    else:
-        raise ValueError("settings file must be .toml, .yaml or .yml")
-    if not isinstance(data, dict):
-        raise ValueError("settings file must be a table of sections")
-    return data
+    try:
+        return read_settings_file(path)
+    except ValueError as e:  # the caller prefixes the path
+        raise ValueError(str(e).removeprefix(f"{path}: ")) from None
 
 
 def settings_from_args(args: argparse.Namespace) -> Settings:
