@@ -32,10 +32,11 @@ import numpy as np
 
 from graspd_jax import contact as contact_lib
 from graspd_jax import hand as hand_lib
-from graspd_jax import liu_losses, q1, rotations
 from graspd_jax import losses as losses_lib
 from graspd_jax import params as params_lib
+from graspd_jax import rotations
 from graspd_jax import sdf as sdf_lib
+from graspd_jax.config import LiuConfig
 
 PyTree = dict | list
 
@@ -92,30 +93,22 @@ def liu_terms(
     """
     with jax.named_scope("liu_terms"):
         hs = losses_lib.hand_state(hand, params)
-        gp, gn = liu_losses.grasp_point_frames(hand, hs.geom_pos, hs.geom_mat)
-        gd, gg = jax.vmap(lambda x: sdf_lib.sdf_value_and_grad(obj, x))(gp)
-        g_normals = contact_lib.safe_normalize(gg)
-        s = 1.0 / config.length_unit
-        qv = q1.q1_upper_bound(
-            gp,
-            gn,
-            gd * s,
-            g_normals,
-            mu=config.mu,
+        lc = LiuConfig(
             alpha=config.alpha,
             beta=config.beta,
+            mu=config.mu,
             metric_m=config.metric_m,
             num_directions=config.num_directions,
             torque_scale=config.torque_scale,
+            length_unit=config.length_unit,
         )
-        d = jax.vmap(lambda x: sdf_lib.sdf_value(obj, x))(hs.points)
+        t = losses_lib.liu_terms(hand, obj, hs, lc)
         return {
-            "q1": qv,
-            "exp_q1": jnp.exp(-qv),
-            "coll": liu_losses.l_coll(d) * s**2,
-            "self": liu_losses.l_self(hand, hs.geom_pos, hs.geom_mat, hs.points, hand.point_link)
-            * s,
-            "guide": liu_losses.l_guide(gp, gd, g_normals, gn) * s**2,
+            "q1": t["q1"],
+            "exp_q1": jnp.exp(-t["q1"]),
+            "coll": t["coll"],
+            "self": t["self_liu"],
+            "guide": t["guide"],
         }
 
 

@@ -35,7 +35,7 @@ from graspd_jax import hand as hand_lib
 from graspd_jax import params as params_lib
 from graspd_jax import rotations
 from graspd_jax import sdf as sdf_lib
-from graspd_jax.config import Config
+from graspd_jax.config import Config, LiuConfig
 
 _MM = 1e-3
 
@@ -169,17 +169,33 @@ def grasp_terms(
 def _liu_terms(
     hand: hand_lib.Hand, obj: sdf_lib.ObjectSDF, hs: HandState, config: Config
 ) -> dict[str, jax.Array]:
+    w = config.weights
+    which = tuple(k for k in ("q1", "coll", "self_liu", "guide") if getattr(w, k) > 0)
+    out = liu_terms(hand, obj, hs, config.liu, which=which)
+    if "q1" in out:
+        out["q1"] = jnp.exp(-out["q1"])
+    return out
+
+
+def liu_terms(
+    hand: hand_lib.Hand,
+    obj: sdf_lib.ObjectSDF,
+    hs: HandState,
+    lc: LiuConfig,
+    which: tuple[str, ...] = ("q1", "coll", "self_liu", "guide"),
+) -> dict[str, jax.Array]:
+    """Unweighted 002 terms of one grasp: "q1" (the Q1 upper bound itself), "coll", "self_liu"
+    and "guide", lengths in units of `lc.length_unit` (torques scaled by `lc.torque_scale`)."""
     from graspd_jax import liu_losses, q1
 
-    w = config.weights
-    lc = config.liu
     out: dict[str, jax.Array] = {}
-    gp, gn = liu_losses.grasp_point_frames(hand, hs.geom_pos, hs.geom_mat)
-    gd, gg = jax.vmap(lambda x: sdf_lib.sdf_value_and_grad(obj, x))(gp)
-    g_normals = contact_lib.safe_normalize(gg)
     unit = lc.length_unit
-    if w.q1 > 0:
-        qv = q1.q1_upper_bound(
+    if "q1" in which or "guide" in which:
+        gp, gn = liu_losses.grasp_point_frames(hand, hs.geom_pos, hs.geom_mat)
+        gd, gg = jax.vmap(lambda x: sdf_lib.sdf_value_and_grad(obj, x))(gp)
+        g_normals = contact_lib.safe_normalize(gg)
+    if "q1" in which:
+        out["q1"] = q1.q1_upper_bound(
             gp / unit,
             gn,
             gd / unit,
@@ -191,15 +207,14 @@ def _liu_terms(
             num_directions=lc.num_directions,
             torque_scale=lc.torque_scale * unit,
         )
-        out["q1"] = jnp.exp(-qv)
-    if w.coll > 0:
+    if "coll" in which:
         d = jax.vmap(lambda x: sdf_lib.sdf_value(obj, x))(hs.points)
         out["coll"] = liu_losses.l_coll(d / unit)
-    if w.self_liu > 0:
+    if "self_liu" in which:
         out["self_liu"] = liu_losses.l_self(
             hand, hs.geom_pos, hs.geom_mat, hs.points, hand.point_link
         ) / unit
-    if w.guide > 0:
+    if "guide" in which:
         out["guide"] = liu_losses.l_guide(gp / unit, gd / unit, g_normals, gn)
     return out
 
