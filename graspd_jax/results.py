@@ -39,6 +39,8 @@ from pathlib import Path
 
 import numpy as np
 
+from graspd_jax.evaluate.config import METRIC_FIELDS
+
 SCHEMA_VERSION = 1
 OBJECTS_DIR = "objects"
 ERRORS_DIR = "errors"
@@ -48,17 +50,6 @@ os.umask(_UMASK)
 _FILE_MODE = 0o666 & ~_UMASK
 """Mode of written files (as ``open`` would create them; mkstemp's are private)."""
 
-METRIC_FIELDS = (  # the same names as graspd_jax.evaluate.METRIC_FIELDS (kept JAX-free here)
-    "contact_area_cm2",
-    "penetration_volume_cm3",
-    "max_penetration_mm",
-    "epsilon",
-    "volume",
-    "sim_displacement_cm_mean",
-    "sim_displacement_cm_max",
-    "sim_rotation_deg_max",
-    "sim_success",
-)
 PER_GRASP_ARRAYS = ("wrist_pos", "wrist_quat", "joints", "pregrasp_joints", "squeeze_joints",
                     "loss", "valid") + METRIC_FIELDS
 """Fields with one entry per grasp (leading axis n), besides ``grasp`` and ``loss_<term>``."""

@@ -6,10 +6,10 @@ in :mod:`graspd_jax.evaluate.summary`. The JAX-based names are imported lazily, 
 rollout workers (``graspd_jax.evaluate.simulate``) start without importing JAX.
 """
 
-from graspd_jax.evaluate.config import EvalConfig
+from graspd_jax.evaluate.config import METRIC_FIELDS, EvalConfig
 
 __all__ = ["METRIC_FIELDS", "EvalConfig", "Metrics", "evaluate"]
-_LAZY = ("METRIC_FIELDS", "Metrics", "evaluate")
+_LAZY = ("Metrics", "evaluate")
 
 
 def __getattr__(name: str):

@@ -6,6 +6,19 @@ import dataclasses
 import os
 from dataclasses import dataclass
 
+# Per-grasp metric names of `Metrics` (and of every output file), in output order.
+METRIC_FIELDS = (
+    "contact_area_cm2",
+    "penetration_volume_cm3",
+    "max_penetration_mm",
+    "epsilon",
+    "volume",
+    "sim_displacement_cm_mean",
+    "sim_displacement_cm_max",
+    "sim_rotation_deg_max",
+    "sim_success",
+)
+
 
 @dataclass(frozen=True)
 class EvalConfig:

@@ -12,23 +12,12 @@ import numpy as np
 from graspd_jax import hand as hand_lib
 from graspd_jax import sdf as sdf_lib
 from graspd_jax.evaluate import decompose, metrics, simulate
-from graspd_jax.evaluate.config import EvalConfig
+from graspd_jax.evaluate.config import METRIC_FIELDS, EvalConfig
 
 _FAR = 100.0  # m: wrist position substituted for non-finite grasps (no hand near the object)
 _DIGITS = 9  # exact distances are rounded to 1e-9 m
 _PAD = 4096  # interior point counts are padded to a power of two >= this (few recompilations)
 
-METRIC_FIELDS = (
-    "contact_area_cm2",
-    "penetration_volume_cm3",
-    "max_penetration_mm",
-    "epsilon",
-    "volume",
-    "sim_displacement_cm_mean",
-    "sim_displacement_cm_max",
-    "sim_rotation_deg_max",
-    "sim_success",
-)
 
 
 @dataclass(frozen=True, eq=False)
