@@ -33,7 +33,6 @@ import jax.numpy as jnp
 from graspd_jax import contact as contact_lib
 from graspd_jax import hand as hand_lib
 from graspd_jax import params as params_lib
-from graspd_jax import rotations
 from graspd_jax import sdf as sdf_lib
 from graspd_jax.config import Config, LiuConfig
 
@@ -82,7 +81,7 @@ def hand_state(hand: hand_lib.Hand, params: params_lib.GraspParams) -> HandState
             jnp.zeros(3, dtype), jnp.array([1.0, 0.0, 0.0, 0.0], dtype), q
         )
         gpos, gmat = hand_lib.geom_poses(hand, local)
-        rot = rotations.rot6d_to_mat(params.wrist_rot6d)
+        rot = params_lib.wrist_matrix(params)
         gpos_w = gpos @ rot.T + params.wrist_pos
         gmat_w = jnp.einsum("ij,gjk->gik", rot, gmat)
         points, normals = hand_lib.surface_points_from_poses(hand, gpos_w, gmat_w)

@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from graspd_jax import adam, init_poses, rotations
+from graspd_jax import adam, init_poses
 from graspd_jax import hand as hand_lib
 from graspd_jax import losses as losses_lib
 from graspd_jax import params as params_lib
@@ -169,8 +169,7 @@ def _finalize(params, hand, obj, *, config: Config):
         loss = losses_lib.total_loss(terms, config)
         q = params_lib.joints(hand, p)
         pre, squeeze = pregrasp_and_squeeze(hand, obj, p)
-        quat = rotations.mat_to_quat(rotations.rot6d_to_mat(p.wrist_rot6d))
-        return loss, terms, quat, q, pre, squeeze
+        return loss, terms, params_lib.wrist_quat(p), q, pre, squeeze
 
     return jax.vmap(one)(params)
 
