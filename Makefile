@@ -1,19 +1,23 @@
 # Two commands a newcomer needs: `make run` and `make test`.
-# Both create (or reuse) the project's own virtual environment in .venv.
+# Both create (or reuse) the project's own virtual environment in .venv, installed from the
+# lock file (requirements.lock: every direct and transitive dependency pinned). `make lock`
+# regenerates it from the ranges in pyproject.toml.
 PYTHON ?= python3.11
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
+LOCK := requirements.lock
 
-.PHONY: run test lint bench venv clean
+.PHONY: run test lint bench venv lock clean
 
 venv: $(STAMP)
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml $(LOCK)
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "need $(PYTHON) on PATH (or: make PYTHON=python3 ...)"; exit 1; }
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e ".[dev]"
+	$(PY) -m pip install -q --upgrade "pip>=24"
+	$(PY) -m pip install -q -r $(LOCK)
+	$(PY) -m pip install -q --no-deps --no-build-isolation -e .
 	touch $(STAMP)
 
 run: $(STAMP)
@@ -27,6 +31,12 @@ lint: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) benchmarks/throughput.py
+
+# Regenerate the lock (needs network): every platform, Python >= 3.11, dev extra included.
+lock: $(STAMP)
+	$(PY) -m pip install -q "uv==0.13.15"
+	$(VENV)/bin/uv pip compile pyproject.toml --extra dev --universal --python-version 3.11 \
+	  --index-url https://pypi.org/simple -o $(LOCK)
 
 clean:
 	rm -rf $(VENV) results .pytest_cache

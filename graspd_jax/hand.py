@@ -25,7 +25,7 @@ from mujoco import mjx
 from graspd_jax import geometry
 
 DEFAULT_HAND_PATH = (
-    Path(__file__).resolve().parent.parent / "models" / "shadow_hand" / "shadow_hand.xml"
+    Path(__file__).resolve().parent / "models" / "shadow_hand" / "shadow_hand.xml"
 )
 
 # Palm reference in the root (rh_wrist) frame of the bundled Shadow Hand: the centre of the

@@ -35,7 +35,7 @@ import numpy as np
 from graspd_jax import hand as hand_lib
 
 DEFAULT_GRASP_POINTS_PATH = (
-    Path(__file__).resolve().parent.parent / "models" / "shadow_hand" / "grasp_points.json"
+    Path(__file__).resolve().parent / "models" / "shadow_hand" / "grasp_points.json"
 )
 
 

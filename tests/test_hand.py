@@ -155,9 +155,8 @@ def test_mjcf_puts_in_mjx(mj_model):
 
 def test_default_path_inside_repo():
     assert H.DEFAULT_HAND_PATH.is_file()
-    assert H.DEFAULT_HAND_PATH == (
-        Path(__file__).resolve().parent.parent / "models" / "shadow_hand" / "shadow_hand.xml"
-    )
+    root = Path(__file__).resolve().parent.parent
+    assert H.DEFAULT_HAND_PATH == root / "graspd_jax" / "models" / "shadow_hand" / "shadow_hand.xml"
 
 
 # ---------------------------------------------------------------- Hand structure

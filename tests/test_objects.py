@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 
+import igl
 import numpy as np
 import pytest
 import trimesh
@@ -225,6 +226,19 @@ def test_generated_objects_are_deterministic_and_match_committed(tmp_path):
     pytest.importorskip("manifold3d")
     from graspd_jax import assets
 
-    written = assets.generate_bundled(tmp_path)
-    for new, committed in zip(written, assets.bundled_paths()):
-        assert new.read_bytes() == committed.read_bytes(), new.name
+    # Bit-exact output depends on the geometry library's release (manifold3d's boolean
+    # unions changed in 4.0): determinism is checked byte for byte within one install, the
+    # match with the committed files as geometry (bbox, volume, area, surface distance).
+    written = assets.generate_bundled(tmp_path / "a")
+    again = assets.generate_bundled(tmp_path / "b")
+    for new, twin, committed in zip(written, again, assets.bundled_paths()):
+        assert new.read_bytes() == twin.read_bytes(), new.name
+        a = trimesh.load(new, force="mesh", process=False)
+        b = trimesh.load(committed, force="mesh", process=False)
+        np.testing.assert_allclose(a.bounds, b.bounds, atol=1e-5, err_msg=new.name)
+        assert abs(a.volume - b.volume) <= 1e-3 * abs(b.volume), new.name
+        assert abs(a.area - b.area) <= 1e-3 * b.area, new.name
+        sq, _, _ = igl.point_mesh_squared_distance(
+            np.asarray(a.vertices, np.float64), np.asarray(b.vertices, np.float64),
+            np.asarray(b.faces, np.int64))
+        assert float(np.sqrt(np.max(sq))) < 2e-4, (new.name, float(np.sqrt(np.max(sq))))
