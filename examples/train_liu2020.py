@@ -28,15 +28,17 @@ import numpy as np
 import trimesh
 from scipy.spatial.transform import Rotation
 
-from graspd_jax import adam, learning, liu_losses, q1, rotations
+from graspd_jax import adam, execution, learning, liu_losses, q1, rotations
 from graspd_jax import hand as hand_lib
 from graspd_jax import losses as losses_lib
 from graspd_jax import params as params_lib
 from graspd_jax import sdf as sdf_lib
+from graspd_jax.config import Config
 from graspd_jax.evaluate import EvalConfig, evaluate
 from graspd_jax.objects import load_object
-from graspd_jax.optimizer import Grasps, pregrasp_and_squeeze
+from graspd_jax.optimizer import Grasps
 
+EXEC_CONFIG = Config()  # pregrasp / squeeze settings (its `execution` section)
 FINGER_CONTACT_M = 0.005  # a finger "touches" when one of its samples is within this of the
 MIN_FINGERS = 3  # surface (or inside); a grasp counts when at least this many fingers do
 
@@ -129,6 +131,8 @@ def make_predict(hand, net_config, loss_config):
     """jit(predict(net, sdf) -> per-grasp arrays of the H grasps of one object)."""
     lc = loss_config
 
+    open_q = execution.open_joints(hand)
+
     def one_grasp(p, sdf):
         terms = learning.liu_terms(hand, sdf, p, lc)
         hs = losses_lib.hand_state(hand, p)
@@ -142,7 +146,8 @@ def make_predict(hand, net_config, loss_config):
                                   beta=lc.beta, metric_m=lc.metric_m,
                                   num_directions=lc.num_directions,
                                   torque_scale=lc.torque_scale)
-        pre, squeeze = pregrasp_and_squeeze(hand, sdf, p)
+        pre = execution.pregrasp(hand, sdf, p, EXEC_CONFIG, open_q)
+        squeeze = execution.squeeze(hand, sdf, p, EXEC_CONFIG)
         quat = rotations.mat_to_quat(rotations.rot6d_to_mat(p.wrist_rot6d))
         return dict(
             loss=learning.combine(terms, lc),
@@ -155,7 +160,8 @@ def make_predict(hand, net_config, loss_config):
             wrist_pos=p.wrist_pos,
             wrist_quat=quat,
             joints=params_lib.joints(hand, p),
-            pregrasp=pre,
+            pregrasp=pre.joints,
+            pregrasp_wrist_pos=pre.wrist_pos,
             squeeze=squeeze,
         )
 
@@ -183,6 +189,7 @@ def score(hand, objects, predict, net, eval_config: EvalConfig, seed: int,
             wrist_quat=out["wrist_quat"],
             joints=out["joints"],
             pregrasp_joints=out["pregrasp"],
+            pregrasp_wrist_pos=out["pregrasp_wrist_pos"] + obj.mesh.offset,
             squeeze_joints=out["squeeze"],
             loss=out["loss"],
             terms={},

@@ -30,6 +30,10 @@ class ContactConfig:
       gravity: m/s^2.
       torque_tasks: also ask the grasp to resist torques about +-x, +-y, +-z.
       task_torque: magnitude of the torque tasks, N*m.
+      clearance: the penetration term counts samples closer than this to the surface, m (0 in
+        the main stage; the final stage's target gap).
+      keep_band: samples with signed distance below this are the `surface` term's contact
+        samples, m.
     """
 
     stiffness: float = 1000.0
@@ -42,6 +46,8 @@ class ContactConfig:
     gravity: float = 9.81
     torque_tasks: bool = False
     task_torque: float = 0.01
+    clearance: float = 0.0
+    keep_band: float = 0.003
 
 
 @dataclass(frozen=True)
@@ -59,6 +65,8 @@ class LossWeights:
     coll: float = 0.0  # 002: L_coll
     self_liu: float = 0.0  # 002: L_self
     guide: float = 0.1  # 002: L_guide on the labelled finger-pad/palm points [cm^2]
+    surface: float = 0.0  # contact samples (d < keep_band) pulled to the clearance [mm^2]
+    fingertips: float = 0.3  # thumb tip + the 2 closest other fingertips to the surface [cm^2]
 
 
 @dataclass(frozen=True)
@@ -101,6 +109,57 @@ class OptimConfig:
 
 
 @dataclass(frozen=True)
+class FinalConfig:
+    """The final stage: the last `fraction` of the steps, on the true (undilated, unleaked)
+    surface, with every hand sample tested for self-collision, to leave the grasp free of
+    penetration while keeping its contacts.
+
+    In this stage the actual-force match (which needs penetration to produce force) is off;
+    penetration and self-collision weights are multiplied by `penetration_gain`; samples within
+    `keep_band` of the surface at each step are pulled to `clearance` (the `surface` term), so
+    contacts stay where they are but touch without entering.
+
+    Attributes:
+      fraction: share of `optim.steps` spent in the final stage (0 switches it off).
+      penetration_gain: factor on the penetration, object_in_hand and self_collision weights.
+      clearance: target gap of the contact samples, m (the squeeze closes it).
+      keep_band: samples with signed distance below this are contact samples, m.
+      surface: weight of the `surface` term [mm^2].
+    """
+
+    fraction: float = 0.25
+    penetration_gain: float = 30.0
+    clearance: float = 0.0005
+    keep_band: float = 0.003
+    surface: float = 0.3
+
+
+@dataclass(frozen=True)
+class ExecConfig:
+    """The pregrasp and squeeze that execute a grasp with position-controlled fingers.
+
+    Pregrasp: the wrist backed off along the palm normal by one of `backoff` (m) and the finger
+    dofs opened a fraction `open` of the way to the hand's open pose (plus the contact-normal
+    opening direction), the smallest motion whose straight path to the grasp keeps every hand
+    sample at least `path_clearance` outside the object at `path_samples` points of the path
+    before the last `path_contact_frac` (where contact is made).
+    Squeeze: dof targets = grasp + K_p^-1 J^T f (the hand's actuator gains from its MJCF), f the
+    planned contact forces (the relaxation's desired forces, envelope over the task wrenches)
+    scaled so their total normal force is `squeeze_force` N, each actuator's torque clipped to
+    its force range. `squeeze_mode = "mirror"` is the older rule squeeze = 2 grasp - pregrasp
+    (kept for ablations).
+    """
+
+    backoff: tuple[float, ...] = (0.0, 0.01, 0.02, 0.03, 0.05)
+    open: tuple[float, ...] = (0.3, 0.6, 1.0)
+    path_samples: int = 8
+    path_clearance: float = 0.0
+    path_contact_frac: float = 0.1
+    squeeze_force: float = 10.0
+    squeeze_mode: str = "planned"
+
+
+@dataclass(frozen=True)
 class InitConfig:
     """Initial wrist poses spread around the object (palm towards it)."""
 
@@ -138,6 +197,8 @@ class Config:
     liu: LiuConfig = field(default_factory=LiuConfig)
     optim: OptimConfig = field(default_factory=OptimConfig)
     init: InitConfig = field(default_factory=InitConfig)
+    final: FinalConfig = field(default_factory=FinalConfig)
+    execution: ExecConfig = field(default_factory=ExecConfig)
 
     @staticmethod
     def graspd() -> Config:
@@ -161,6 +222,40 @@ class Config:
             guide=0.1,
         )
         return Config(preset="liu2020", weights=w)
+
+    def final_stage(self) -> Config:
+        """The Config of the final stage (see `FinalConfig`): true surface (no dilation, no
+        leak), no actual-force match, penetration / object-in-hand / self-collision weights
+        times `final.penetration_gain` (floored at the Grasp'D preset's weights, so the Liu
+        preset gets the same stage), every sample tested for self-collision, contact samples
+        pulled to `final.clearance`."""
+        f, w, base = self.final, self.weights, LossWeights()
+        gain = f.penetration_gain
+        weights = dataclasses.replace(
+            w,
+            force_match=0.0,
+            penetration=max(w.penetration, base.penetration) * gain,
+            object_in_hand=max(w.object_in_hand, base.object_in_hand) * gain,
+            self_collision=max(w.self_collision, base.self_collision) * gain,
+            self_liu=0.0,
+            coll=0.0,
+            surface=f.surface,
+        )
+        contact = dataclasses.replace(
+            self.contact, dilation_start=0.0, leak_start=0.0, leak_end=0.0,
+            clearance=f.clearance, keep_band=f.keep_band)
+        hand = dataclasses.replace(self.hand, self_collision_stride=1)
+        return dataclasses.replace(self, weights=weights, contact=contact, hand=hand)
+
+    @property
+    def main_steps(self) -> int:
+        """Steps before the final stage."""
+        return self.optim.steps - self.final_steps
+
+    @property
+    def final_steps(self) -> int:
+        """Steps of the final stage (`final.fraction` of `optim.steps`, rounded)."""
+        return int(round(self.optim.steps * min(max(self.final.fraction, 0.0), 1.0)))
 
     @staticmethod
     def preset_named(name: str) -> Config:
@@ -236,6 +331,9 @@ def _merge(obj: Any, updates: dict[str, Any]) -> Any:
                 value, bool
             ):
                 value = float(value)
+            if isinstance(current, tuple) and isinstance(value, list | tuple):
+                value = tuple(float(v) if isinstance(v, int) and not isinstance(v, bool)
+                              else v for v in value)
             if type(current) is not type(value) and not is_dataclass(current):
                 raise ValueError(
                     f"{key!r} must be {type(current).__name__}, got {type(value).__name__}"

@@ -7,9 +7,13 @@ Grasp'D (001) terms, with its problem relaxation:
                 each task wrench: mean_w |sum_i fhat_w,i + f_ext,w|^2 + |tau/L|^2     [N^2]
                 (staying close to the actual forces is the force_match term, which both the
                 pose and the desired forces see)
-  penetration   hand samples inside the true object surface: sum_i max(0, -d_i)^2      [mm^2]
+  penetration   hand samples inside the true object surface: sum_i max(0, c - d_i)^2    [mm^2]
+                (c = `contact.clearance`: 0 in the main stage, the final stage's target gap)
+  surface       final stage: contact samples (d_i < keep_band) pulled to the clearance:
+                sum (d_i - c)^2                                                        [mm^2]
   object_in_hand object surface samples inside the hand's geoms                        [mm^2]
   self_collision hand samples (every k-th) inside another, non-adjacent link: sum depth [mm]
+  fingertips    thumb tip and the 2 closest other fingertips pulled to the surface     [cm^2]
   joint_limits  logits beyond +-3 (sigmoid saturating): sum relu(|z| - 3)^2
   joint_prior   joints away from mid-range: sum ((q - mid) / range)^2
 Liu et al. (002) terms, on the labelled grasp points of the hand (lengths in
@@ -74,16 +78,23 @@ class HandState(NamedTuple):
 
 def hand_state(hand: hand_lib.Hand, params: params_lib.GraspParams) -> HandState:
     """Forward kinematics: MJX kinematics of the fingers in the wrist frame, then the wrist."""
+    return hand_state_at(
+        hand, params.wrist_pos, params_lib.wrist_matrix(params), params_lib.joints(hand, params)
+    )
+
+
+def hand_state_at(
+    hand: hand_lib.Hand, wrist_pos: jax.Array, wrist_rot: jax.Array, q: jax.Array
+) -> HandState:
+    """Forward kinematics at a wrist position (3,), rotation (3, 3) and joints (J,)."""
     with jax.named_scope("fk"):
-        q = params_lib.joints(hand, params)
         dtype = q.dtype
         local = hand_lib.qpos_from(
             jnp.zeros(3, dtype), jnp.array([1.0, 0.0, 0.0, 0.0], dtype), q
         )
         gpos, gmat = hand_lib.geom_poses(hand, local)
-        rot = params_lib.wrist_matrix(params)
-        gpos_w = gpos @ rot.T + params.wrist_pos
-        gmat_w = jnp.einsum("ij,gjk->gik", rot, gmat)
+        gpos_w = gpos @ wrist_rot.T + wrist_pos
+        gmat_w = jnp.einsum("ij,gjk->gik", wrist_rot, gmat)
         points, normals = hand_lib.surface_points_from_poses(hand, gpos_w, gmat_w)
         return HandState(q, gpos_w, gmat_w, points, normals)
 
@@ -105,7 +116,7 @@ def grasp_terms(
     c = config.contact
     hs = hand_state(hand, params)
     terms: dict[str, jax.Array] = {}
-    need_contacts = w.force_match > 0 or w.task > 0 or w.penetration > 0
+    need_contacts = w.force_match > 0 or w.task > 0 or w.penetration > 0 or w.surface > 0
     if need_contacts:
         con = contact_lib.contacts(
             obj,
@@ -142,7 +153,13 @@ def grasp_terms(
                 scale = jnp.concatenate([jnp.ones(3), jnp.full(3, 1.0) / length])
                 terms["task"] = jnp.mean(jnp.sum((resid * scale) ** 2, axis=-1))
     if w.penetration > 0:
-        terms["penetration"] = jnp.sum(jnp.maximum(0.0, -con.dist / _MM) ** 2)
+        terms["penetration"] = jnp.sum(jnp.maximum(0.0, (c.clearance - con.dist) / _MM) ** 2)
+    if w.surface > 0:
+        with jax.named_scope("surface"):
+            d = con.dist if need_contacts else jax.vmap(
+                lambda x: sdf_lib.sdf_value(obj, x))(hs.points)
+            near = jax.lax.stop_gradient(d < c.keep_band)
+            terms["surface"] = jnp.sum(jnp.where(near, ((d - c.clearance) / _MM) ** 2, 0.0))
     if w.object_in_hand > 0:
         with jax.named_scope("object_in_hand"):
             d = hand_lib.hand_sdf(hand, hs.geom_pos, hs.geom_mat, obj.surface)
@@ -155,6 +172,11 @@ def grasp_terms(
             terms["self_collision"] = liu_losses.l_self(
                 hand, hs.geom_pos, hs.geom_mat, hs.points[::k], hand.point_link[::k]
             ) / _MM
+    if w.fingertips > 0:
+        with jax.named_scope("fingertips"):
+            d = con.dist if need_contacts else jax.vmap(
+                lambda x: sdf_lib.sdf_value(obj, x))(hs.points)
+            terms["fingertips"] = fingertip_opposition(hand, d)
     if w.joint_limits > 0:
         terms["joint_limits"] = jnp.sum(jnp.maximum(0.0, jnp.abs(params.joint_logits) - 3.0) ** 2)
     if w.joint_prior > 0:
@@ -163,6 +185,22 @@ def grasp_terms(
     if w.q1 > 0 or w.coll > 0 or w.self_liu > 0 or w.guide > 0:
         terms.update(_liu_terms(hand, obj, hs, config))
     return terms
+
+
+def fingertip_opposition(hand: hand_lib.Hand, dist: jax.Array, others: int = 2) -> jax.Array:
+    """() squared gap (cm^2) of the thumb's fingertip plus the `others` closest other
+    fingertips to the surface: a grasp that holds opposes the thumb to >= 2 fingertips.
+
+    Args:
+      hand: the hand (fingertip links from its description, see `execution.fingertip_links`).
+      dist: (P,) object signed distance of every hand sample, m.
+    """
+    from graspd_jax import execution
+
+    tips, thumb = execution.fingertip_links(hand)
+    gap = jnp.maximum(execution.fingertip_distances(hand, dist), 0.0) / 0.01  # cm
+    rest = jnp.sort(jnp.delete(gap, thumb))[:others] if len(tips) > 1 else gap[:0]
+    return gap[thumb] ** 2 + jnp.sum(rest**2)
 
 
 def _liu_terms(

@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from graspd_jax import adam, init_poses
+from graspd_jax import adam, execution, init_poses
 from graspd_jax import hand as hand_lib
 from graspd_jax import losses as losses_lib
 from graspd_jax import params as params_lib
@@ -32,8 +32,6 @@ from graspd_jax.objects import GraspObject
 # Number of times the chunk function has been traced (tests use it to prove no retracing).
 TRACE_COUNT = 0
 
-PREGRASP_OPEN = 0.25  # rad: largest joint change from grasp to pregrasp (and to squeeze)
-
 
 @dataclass(frozen=True)
 class Grasps:
@@ -41,11 +39,16 @@ class Grasps:
 
     Attributes:
       wrist_pos: (n, 3) m. wrist_quat: (n, 4) wxyz. joints: (n, J) rad, hand joint order.
-      pregrasp_joints: (n, J) opened start. squeeze_joints: (n, J) pressed target
-        (2 * joints - pregrasp_joints, clipped to the limits).
+      pregrasp_wrist_pos: (n, 3) m, pregrasp_wrist_quat: (n, 4), pregrasp_joints: (n, J): the
+        collision-free start (`execution.pregrasp`: wrist backed off, fingers opened).
+      squeeze_joints: (n, J) pressed target at which the servos exert the planned contact
+        forces (`execution.squeeze`).
       loss: (n,) final total loss. terms: {name: (n,)} final loss terms (unweighted).
       valid: (n,) False where the NaN guard froze the grasp.
-      joint_names: (J,) names. seed: PRNG seed.
+      score: (n,) predicted success in [0, 1] (`grasp_score`), used to rank grasps.
+      features: {name: (n,)} what the score is made of (fingertips in contact, thumb contact,
+        max penetration mm, self-penetration mm, pregrasp path clearance mm, ...).
+      joint_names: (J,) names. seed: PRNG seed (None when a key was passed).
     """
 
     wrist_pos: np.ndarray
@@ -57,7 +60,20 @@ class Grasps:
     terms: dict[str, np.ndarray]
     valid: np.ndarray
     joint_names: tuple[str, ...]
-    seed: int = 0
+    seed: int | None = 0
+    pregrasp_wrist_pos: np.ndarray | None = None
+    pregrasp_wrist_quat: np.ndarray | None = None
+    score: np.ndarray | None = None
+    features: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
+
+    def __post_init__(self):
+        n = len(self.loss)
+        if self.pregrasp_wrist_pos is None:
+            object.__setattr__(self, "pregrasp_wrist_pos", np.array(self.wrist_pos))
+        if self.pregrasp_wrist_quat is None:
+            object.__setattr__(self, "pregrasp_wrist_quat", np.array(self.wrist_quat))
+        if self.score is None:
+            object.__setattr__(self, "score", np.zeros(n))
 
     def __len__(self) -> int:
         return int(self.loss.shape[0])
@@ -68,6 +84,10 @@ class Grasps:
             self,
             wrist_pos=self.wrist_pos[idx],
             wrist_quat=self.wrist_quat[idx],
+            pregrasp_wrist_pos=self.pregrasp_wrist_pos[idx],
+            pregrasp_wrist_quat=self.pregrasp_wrist_quat[idx],
+            score=self.score[idx],
+            features={k: v[idx] for k, v in self.features.items()},
             joints=self.joints[idx],
             pregrasp_joints=self.pregrasp_joints[idx],
             squeeze_joints=self.squeeze_joints[idx],
@@ -160,18 +180,65 @@ def _initial(keys, hand, obj, open_joints, *, config: Config):
 
 
 @partial(jax.jit, static_argnames=("config",))
-def _finalize(params, hand, obj, *, config: Config):
-    """Final terms (r = 0, final alpha), wrist quat, joints, pregrasp and squeeze joints."""
+def _finalize(params, hand, obj, open_q, *, config: Config):
+    """Final terms (r = 0, final alpha; the main stage's weights, so losses compare across
+    settings), wrist quat, joints, pregrasp, squeeze and the score features."""
     sched = losses_lib.schedule(jnp.asarray(config.optim.steps - 1), config)
 
     def one(p):
         terms = losses_lib.grasp_terms(p, hand, obj, sched, config)
         loss = losses_lib.total_loss(terms, config)
         q = params_lib.joints(hand, p)
-        pre, squeeze = pregrasp_and_squeeze(hand, obj, p)
-        return loss, terms, params_lib.wrist_quat(p), q, pre, squeeze
+        pre = execution.pregrasp(hand, obj, p, config, open_q)
+        if config.execution.squeeze_mode == "mirror":
+            squeeze = jnp.clip(2.0 * q - pre.joints, hand.lower, hand.upper)
+        else:
+            squeeze = execution.squeeze(hand, obj, p, config)
+        feats = grasp_features(hand, obj, p, pre, terms)
+        return loss, terms, params_lib.wrist_quat(p), q, pre.wrist_pos, pre.joints, squeeze, feats
 
     return jax.vmap(one)(params)
+
+
+def grasp_features(hand, obj, params, pre, terms) -> dict[str, jax.Array]:
+    """What predicts whether ONE grasp holds, each (): fingertips within 3 mm of the surface,
+    whether the thumb's is, deepest hand sample in the object (mm), deepest self-penetration
+    of a hand sample in another link (mm), the pregrasp path's clearance (mm), the task
+    residual of the relaxation."""
+    from graspd_jax import liu_losses
+
+    hs = losses_lib.hand_state(hand, params)
+    d = jax.vmap(lambda x: sdf_lib.sdf_value(obj, x))(hs.points)
+    tips = execution.fingertip_distances(hand, d)
+    _, thumb = execution.fingertip_links(hand)
+    link_d = hand_lib.link_sdf(hand, hs.geom_pos, hs.geom_mat, hs.points)
+    excluded = jnp.asarray(liu_losses.link_exclusion_mask(hand))[hand.point_link]
+    self_pen = jnp.max(jnp.where(excluded, 0.0, jnp.maximum(0.0, -link_d)))
+    return {
+        "fingertips_in_contact": jnp.sum(tips < execution.CONTACT_BAND_M).astype(jnp.float32),
+        "thumb_in_contact": (tips[thumb] < execution.CONTACT_BAND_M).astype(jnp.float32),
+        "max_penetration_mm": jnp.maximum(0.0, -jnp.min(d)) * 1e3,
+        "self_penetration_mm": self_pen * 1e3,
+        "pregrasp_clearance_mm": pre.clearance * 1e3,
+        "task": terms.get("task", jnp.zeros(())),
+    }
+
+
+def grasp_score(features: dict[str, np.ndarray]) -> np.ndarray:
+    """(n,) predicted success in [0, 1] from `grasp_features` (numpy).
+
+    A product of soft requirements, each ~1 when met: the thumb and >= 2 other fingertips in
+    contact, no penetration beyond 1 mm (object and self), a collision-free approach, and a
+    small relaxation task residual (the desired forces balance the pulls).
+    """
+    sig = lambda x: 1.0 / (1.0 + np.exp(-x))  # noqa: E731
+    f = {k: np.asarray(v, np.float64) for k, v in features.items()}
+    s = sig(4.0 * (f["fingertips_in_contact"] - 2.5))
+    s = s * (0.25 + 0.75 * f["thumb_in_contact"])
+    s = s * sig(4.0 * (1.0 - f["max_penetration_mm"])) * sig(4.0 * (1.0 - f["self_penetration_mm"]))
+    s = s * sig(2.0 * (f["pregrasp_clearance_mm"] + 1.0))
+    s = s * sig(-(np.log10(np.maximum(f["task"], 1e-12)) + 1.0))
+    return np.where(np.isfinite(s), s, 0.0)
 
 
 def initial_params(
@@ -181,34 +248,6 @@ def initial_params(
     keys = jax.random.split(key, num_grasps)
     open_joints = jnp.asarray(hand_lib.default_open_joints(hand))
     return _initial(keys, hand, obj.sdf, open_joints, config=config)[0]
-
-
-def pregrasp_and_squeeze(
-    hand: hand_lib.Hand, obj: sdf_lib.ObjectSDF, params: params_lib.GraspParams
-) -> tuple[jax.Array, jax.Array]:
-    """Opened start and pressed target of one grasp, (J,) each.
-
-    The opening direction is the joint-space gradient of the summed signed distance of the hand
-    samples near the object (within 5 mm): moving along it takes the contacts off the surface.
-    Pregrasp = grasp + PREGRASP_OPEN * g / max|g|, squeeze = 2 * grasp - pregrasp, both clipped
-    to the limits. A grasp with no contacts gets pregrasp = squeeze = grasp.
-    """
-    q = params_lib.joints(hand, params)
-
-    def near_dist(joints):
-        logits = params_lib.joint_logits_from(hand, joints, margin=1e-6)
-        hs = losses_lib.hand_state(hand, dataclasses.replace(params, joint_logits=logits))
-        d = jax.vmap(lambda x: sdf_lib.sdf_value(obj, x))(hs.points)
-        near = jax.lax.stop_gradient(d < 5e-3)
-        return jnp.sum(jnp.where(near, d, 0.0))
-
-    g = jax.grad(near_dist)(q)
-    g = jnp.where(jnp.isfinite(g), g, 0.0)
-    gmax = jnp.max(jnp.abs(g))
-    direction = jnp.where(gmax > 1e-9, g / jnp.maximum(gmax, 1e-9), 0.0)
-    pre = jnp.clip(q + PREGRASP_OPEN * direction, hand.lower, hand.upper)
-    squeeze = jnp.clip(2.0 * q - pre, hand.lower, hand.upper)
-    return pre, squeeze
 
 
 def _batch_sharding(n: int):
@@ -243,7 +282,7 @@ def optimize(
       Grasps with poses in the input mesh frame.
     """
     config = config or Config()
-    seed = int(key) if isinstance(key, int) else 0
+    seed = int(key) if isinstance(key, int) else None
     if isinstance(key, int):
         key = jax.random.key(key)
     keys = jax.random.split(key, num_grasps)
@@ -254,17 +293,32 @@ def optimize(
     sharding = _batch_sharding(num_grasps)
     if sharding is not None:
         params, state, valid = jax.device_put((params, state, valid), sharding)
+    params, state, valid = run_steps(params, state, valid, hand, sdf, config, on_chunk)
+    return grasps_from_params(hand, obj, params, config=config, valid=valid, seed=seed)
+
+
+def run_steps(params, state, valid, hand, sdf, config: Config, on_chunk=None):
+    """All `optim.steps` steps of a batch: the main stage with `config`, then the final stage
+    with `config.final_stage()` (see `FinalConfig`), in chunks of `optim.chunk`.
+
+    Returns:
+      (params, state, valid) after the last step.
+    """
     o = config.optim
+    final = config.final_stage()
     done = 0
     while done < o.steps:
-        length = min(o.chunk, o.steps - done)
+        in_main = done < config.main_steps
+        stage_end = config.main_steps if in_main else o.steps
+        length = min(o.chunk, stage_end - done)
         params, state, valid, loss = _run_chunk(
-            params, state, valid, jnp.asarray(done), hand, sdf, config=config, length=length
+            params, state, valid, jnp.asarray(done), hand, sdf,
+            config=config if in_main else final, length=length,
         )
         done += length
         if on_chunk is not None:
             on_chunk(done, params, np.asarray(loss))
-    return grasps_from_params(hand, obj, params, config=config, valid=valid, seed=seed)
+    return params, state, valid
 
 
 def grasps_from_params(
@@ -279,7 +333,9 @@ def grasps_from_params(
     """Grasps (input mesh frame) of a batch of GraspParams (internal frame), with their final
     loss terms (r = 0), pregrasp and squeeze joints; e.g. for the initial poses."""
     sdf = obj.sdf
-    loss, terms, quat, q, pre, squeeze = _finalize(params, hand, sdf, config=config)
+    loss, terms, quat, q, pre_pos, pre, squeeze, feats = _finalize(
+        params, hand, sdf, execution.open_joints(hand), config=config)
+    feats = {k: np.asarray(v, np.float64) for k, v in feats.items()}
     offset = np.asarray(obj.mesh.offset, np.float64)
     n = int(np.asarray(loss).shape[0])
     valid_np = (np.ones(n, bool) if valid is None else np.asarray(valid)) & np.isfinite(
@@ -296,4 +352,8 @@ def grasps_from_params(
         valid=valid_np,
         joint_names=tuple(hand.joint_names),
         seed=seed,
+        pregrasp_wrist_pos=np.asarray(pre_pos, np.float64) + offset,
+        pregrasp_wrist_quat=np.asarray(quat, np.float64),
+        score=np.where(valid_np, grasp_score(feats), 0.0),
+        features=feats,
     )

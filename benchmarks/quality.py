@@ -1,0 +1,199 @@
+"""Grasp quality in simulation: the bundled objects at several sizes, all grasps and top-5.
+
+    python benchmarks/quality.py                                   # reduced CPU variant
+    python benchmarks/quality.py --sizes 0.12,0.16,0.20,0.24 --grasps 64 --json q.json   # GPU
+    python benchmarks/quality.py --ablations all --sizes 0.16 --grasps 32           # ablations
+
+For every (object, size) — the object rescaled so its bounding-box diagonal is the size — the
+grasps are optimised (seed 0, default settings unless an ablation changes one) and evaluated
+with the rollout protocol of DESIGN.md (MuJoCo C). Printed per (object, size): success of all
+grasps and of the top-5 by the predicted-success score, p50/p95 of max penetration (our
+metric and MuJoCo's contact depth on the simulated geometry), self-penetration, the share of
+grasps with >= 3 fingertips in contact after the squeeze, start-check failures; then the
+overall rows and the Grasp'D table (CA, IV, CA/IV, epsilon, Vol, SD; SD of failed grasps
+capped at the 5 cm success threshold, median beside mean).
+
+Ablations (`--ablations`): each switches one change off alone —
+  no_final       final zero-penetration stage off (final.fraction = 0)
+  no_pregrasp    pregrasp wrist kept at the grasp pose, fingers only opened
+  mirror_squeeze squeeze = 2 grasp - pregrasp (the old rule) instead of planned forces
+  no_fingertips  the fingertip-opposition term off
+  mesh_sdf       optimise against the mesh SDF instead of mesh + simulated convex pieces
+  legacy_eval    the old evaluator settings (EvalConfig.legacy()), same grasps as "none"
+"""
+
+from __future__ import annotations
+
+import argparse
+import inspect
+import json
+import platform
+import time
+
+import jax
+import numpy as np
+
+import graspd_jax as gj
+from graspd_jax import assets
+from graspd_jax.config import Config
+from graspd_jax.evaluate import EvalConfig
+
+ABLATIONS = ("none", "no_final", "no_pregrasp", "mirror_squeeze", "no_fingertips", "mesh_sdf",
+             "legacy_eval")
+SD_CAP_CM = 5.0
+
+
+def ablation_settings(name: str, base: Config) -> tuple[Config, EvalConfig, dict]:
+    """(Config, EvalConfig, load_object kwargs) of one ablation."""
+    ev = EvalConfig()
+    load = {}
+    if name == "none":
+        cfg = base
+    elif name == "no_final":
+        cfg = base.replace(final={"fraction": 0.0})
+    elif name == "no_pregrasp":
+        cfg = base.replace(execution={"backoff": (0.0,)})
+    elif name == "mirror_squeeze":
+        cfg = base.replace(execution={"squeeze_mode": "mirror"})
+    elif name == "no_fingertips":
+        cfg = base.replace(weights={"fingertips": 0.0})
+    elif name == "mesh_sdf":
+        cfg = base
+        load = {"geometry": "mesh"}
+    elif name == "legacy_eval":
+        cfg = base
+        ev = EvalConfig.legacy()
+    else:
+        raise SystemExit(f"unknown ablation {name!r}; choose from {', '.join(ABLATIONS)}")
+    return cfg, ev, load
+
+
+def load_sized(path, size: float, **kwargs):
+    """The object rescaled so its bounding-box diagonal is `size` m."""
+    params = inspect.signature(gj.load_object).parameters
+    if "size" in params:
+        kwargs = {k: v for k, v in kwargs.items() if k in params}
+        return gj.load_object(path, size=size, **kwargs)
+    probe = gj.load_object(path, scale=1.0)
+    diag = float(np.linalg.norm(np.ptp(probe.mesh.vertices, axis=0)))
+    return gj.load_object(path, scale=size / diag)
+
+
+def _pct(x, q):
+    x = np.asarray(x, np.float64)
+    x = x[np.isfinite(x)]
+    return float(np.percentile(x, q)) if x.size else float("nan")
+
+
+def _get(m, name, n):
+    v = getattr(m, name, None)
+    return np.full(n, np.nan) if v is None else np.asarray(v, np.float64)
+
+
+def run(names, sizes, grasps, steps, ablation, base) -> list[dict]:
+    cfg, ev, load = ablation_settings(ablation, base)
+    hand = gj.load_hand(num_points=cfg.hand.num_points)
+    rows = []
+    paths = [p for p in assets.bundled_paths() if not names or p.stem in names]
+    for path in paths:
+        for size in sizes:
+            t0 = time.perf_counter()
+            obj = load_sized(path, size, **load)
+            t1 = time.perf_counter()
+            g = gj.optimize(hand, obj, key=0, num_grasps=grasps, config=cfg)
+            t2 = time.perf_counter()
+            m = gj.evaluate(hand, obj, g, config=ev)
+            t3 = time.perf_counter()
+            n = len(g)
+            succ = np.asarray(m.sim_success, bool)
+            order = np.argsort(-np.asarray(g.score), kind="stable")
+            tips = _get(m, "fingertips_in_contact", n)
+            disp = np.minimum(np.asarray(m.sim_displacement_cm_max, np.float64), SD_CAP_CM)
+            rows.append(dict(
+                object=path.stem, size=size, ablation=ablation, n=n,
+                success=float(np.mean(succ)), top5=float(np.mean(succ[order[:5]])),
+                pen_p50=_pct(m.max_penetration_mm, 50), pen_p95=_pct(m.max_penetration_mm, 95),
+                pen_mean=float(np.mean(m.max_penetration_mm)),
+                simpen_p50=_pct(_get(m, "sim_penetration_mm", n), 50),
+                simpen_p95=_pct(_get(m, "sim_penetration_mm", n), 95),
+                selfpen_p50=_pct(_get(m, "self_penetration_mm", n), 50),
+                selfpen_p95=_pct(_get(m, "self_penetration_mm", n), 95),
+                tips3=float(np.mean(tips >= 3)) if np.all(np.isfinite(tips)) else float("nan"),
+                start_fail=int(np.nansum(_get(m, "sim_start_fail", n))),
+                CA=float(np.mean(m.contact_area_cm2)), IV=float(np.mean(m.penetration_volume_cm3)),
+                eps=float(np.mean(m.epsilon)), vol=float(np.mean(m.volume)),
+                SD_mean=float(np.mean(disp)), SD_median=float(np.median(disp)),
+                score_mean=float(np.mean(g.score)),
+                load_s=t1 - t0, optimize_s=t2 - t1, evaluate_s=t3 - t2,
+            ))
+            r = rows[-1]
+            print(f"{r['object']:>10} {size:.2f}  success {r['success']:.2f}  top5 {r['top5']:.2f}"
+                  f"  pen p50/p95 {r['pen_p50']:.2f}/{r['pen_p95']:.2f} mm"
+                  f"  simpen {r['simpen_p50']:.2f}/{r['simpen_p95']:.2f}"
+                  f"  self {r['selfpen_p50']:.2f}/{r['selfpen_p95']:.2f}"
+                  f"  tips>=3 {r['tips3']:.2f}  start-fail {r['start_fail']}"
+                  f"  ({r['optimize_s']:.1f}+{r['evaluate_s']:.1f} s)", flush=True)
+    return rows
+
+
+def overall(rows: list[dict]) -> dict:
+    """Pooled over (object, size) pairs: grasp-weighted success, mean of the per-pair
+    percentiles, the worst pair."""
+    w = np.array([r["n"] for r in rows], np.float64)
+    out = {k: float(np.average([r[k] for r in rows], weights=w))
+           for k in ("success", "top5", "pen_mean", "tips3", "CA", "IV", "eps", "vol",
+                     "SD_mean", "SD_median")}
+    for k in ("pen_p95", "simpen_p95", "selfpen_p95"):
+        out[k] = float(np.nanmax([r[k] for r in rows]))
+    out["worst_pair"] = min(rows, key=lambda r: r["success"])["object"]
+    out["worst_success"] = float(min(r["success"] for r in rows))
+    out["start_fail"] = int(sum(r["start_fail"] for r in rows))
+    out["pairs"] = len(rows)
+    out["CA/IV"] = out["CA"] / out["IV"] if out["IV"] > 0 else float("inf")
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--sizes", default="0.16", help="bounding-box diagonals, m, comma-separated")
+    ap.add_argument("--grasps", type=int, default=8)
+    ap.add_argument("--steps", type=int, default=400)
+    ap.add_argument("--objects", default="", help="comma-separated bundled object names")
+    ap.add_argument("--preset", default="graspd")
+    ap.add_argument("--ablations", default="none", help="comma-separated, or 'all'")
+    ap.add_argument("--json", default=None)
+    a = ap.parse_args()
+    sizes = [float(s) for s in a.sizes.split(",") if s]
+    names = [s for s in a.objects.split(",") if s]
+    ablations = ABLATIONS if a.ablations == "all" else tuple(a.ablations.split(","))
+    base = Config.preset_named(a.preset).replace(optim={"steps": a.steps})
+    print(f"jax {jax.__version__} {jax.devices()[0].device_kind}; {platform.node()}; preset "
+          f"{a.preset}; {a.grasps} grasps x {a.steps} steps; sizes {sizes}", flush=True)
+    result = {"settings": vars(a), "devices": str(jax.devices()), "runs": {}}
+    for ab in ablations:
+        print(f"--- ablation: {ab}", flush=True)
+        rows = run(names, sizes, a.grasps, a.steps, ab, base)
+        o = overall(rows)
+        result["runs"][ab] = {"rows": rows, "overall": o}
+        print(f"overall [{ab}] pairs {o['pairs']}  success {o['success']:.3f}  top5 "
+              f"{o['top5']:.3f}  worst {o['worst_pair']} {o['worst_success']:.2f}  pen mean "
+              f"{o['pen_mean']:.2f} p95(max pair) {o['pen_p95']:.2f} mm  simpen p95 "
+              f"{o['simpen_p95']:.2f}  self p95 {o['selfpen_p95']:.2f}  tips>=3 "
+              f"{o['tips3']:.2f}  start-fail {o['start_fail']}", flush=True)
+        print(f"Grasp'D table [{ab}]: CA {o['CA']:.2f} cm2  IV {o['IV']:.3f} cm3  CA/IV "
+              f"{o['CA/IV']:.1f}  eps {o['eps']:.4f}  Vol {o['vol']:.4f}  SD mean {o['SD_mean']:.2f}"
+              f" / median {o['SD_median']:.2f} cm (failed capped at {SD_CAP_CM} cm)", flush=True)
+    if len(ablations) > 1:
+        print("\nablation        success  top5  pen_mean  simpen_p95  self_p95  tips>=3  start_fail")
+        for ab, r in result["runs"].items():
+            o = r["overall"]
+            print(f"{ab:<15} {o['success']:7.3f} {o['top5']:5.2f} {o['pen_mean']:9.2f} "
+                  f"{o['simpen_p95']:11.2f} {o['selfpen_p95']:9.2f} {o['tips3']:8.2f} "
+                  f"{o['start_fail']:11d}")
+    if a.json:
+        with open(a.json, "w") as f:
+            json.dump(result, f, indent=1, default=float)
+
+
+if __name__ == "__main__":
+    main()

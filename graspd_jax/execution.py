@@ -1,0 +1,315 @@
+"""How ONE grasp is executed by a position-controlled hand: pregrasp, squeeze, and checks.
+
+A grasp is executed as the field's rollout protocol does it (DESIGN.md): the wrist (a mocap
+body) and the finger targets move by straight interpolation pregrasp -> grasp -> squeeze.
+
+* **Pregrasp** (`pregrasp`): the wrist backed off along the palm's outward normal and the
+  finger dofs opened towards the hand's open pose and along the direction that takes the
+  contact samples off the surface. Candidates (backoff distance x opening fraction, smallest
+  motion first) are checked by sampling the straight path to the grasp; the first whose path
+  keeps every hand sample outside the object (before the last stretch, where contact is made)
+  is taken, else the one with the most clearance.
+* **Squeeze** (`squeeze`): position targets past the grasp chosen so the servos exert the
+  planned contact forces: dof targets = grasp + K_p^-1 J^T f, with f the relaxation's desired
+  forces (mean over the task wrenches: the internal grip they share) scaled to a total normal
+  force, J the Jacobian of the contact points w.r.t. the dofs, and K_p, moment arms and force
+  ranges read from the hand's MJCF actuators (`actuator_model`).
+* **Fingertip contact** (`fingertip_distances`): the closest sample of each fingertip link.
+
+Everything here is for one grasp, unjitted (vmapped by the optimiser's finalisation).
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+
+from graspd_jax import contact as contact_lib
+from graspd_jax import hand as hand_lib
+from graspd_jax import losses as losses_lib
+from graspd_jax import params as params_lib
+from graspd_jax import sdf as sdf_lib
+from graspd_jax.config import Config
+
+CONTACT_BAND_M = 0.003
+"""A hand sample within this distance of the surface is a contact sample (the evaluator's CA
+threshold)."""
+
+
+# --------------------------------------------------------------------------- hand structure
+
+
+def coupling(hand: hand_lib.Hand) -> np.ndarray:
+    """(J, D) joints = coupling @ dofs (identity for a hand without coupled joints)."""
+    c = getattr(hand, "coupling", None)
+    return np.eye(hand.num_joints) if c is None else np.asarray(c, np.float64)
+
+
+class ActuatorModel(NamedTuple):
+    """Position servos of the hand, per optimisation dof (static numpy).
+
+    Attributes:
+      kp: (D,) position gain of the actuator driving each dof, N*m/rad (or N/m).
+      moment: (D,) d(actuator length)/d(dof) (1 for a joint actuator, 2 for a J1+J2 tendon).
+      force_limit: (D,) |actuator force| bound (inf when unlimited).
+    """
+
+    kp: np.ndarray
+    moment: np.ndarray
+    force_limit: np.ndarray
+
+
+@functools.lru_cache(maxsize=8)
+def _actuator_model(path: str, joint_names: tuple[str, ...], coupling_key: bytes,
+                    num_dofs: int) -> ActuatorModel:
+    cpl = np.frombuffer(coupling_key, np.float64).reshape(len(joint_names), num_dofs)
+    m = mujoco.MjModel.from_xml_path(path)
+    kp = np.zeros(num_dofs)
+    moment = np.ones(num_dofs)
+    limit = np.full(num_dofs, np.inf)
+    index = {n: i for i, n in enumerate(joint_names)}
+    for a in range(m.nu):
+        if m.actuator_biastype[a] != mujoco.mjtBias.mjBIAS_AFFINE:
+            continue  # not a position servo
+        gear = float(m.actuator_gear[a, 0])
+        if m.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT:
+            weights = {m.joint(int(m.actuator_trnid[a, 0])).name: gear}
+        elif m.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_TENDON:
+            t = int(m.actuator_trnid[a, 0])
+            adr, num = int(m.tendon_adr[t]), int(m.tendon_num[t])
+            weights = {m.joint(int(m.wrap_objid[w])).name: gear * float(m.wrap_prm[w])
+                       for w in range(adr, adr + num)
+                       if m.wrap_type[w] == mujoco.mjtWrap.mjWRAP_JOINT}
+        else:
+            continue
+        rows = [index[n] for n in weights if n in index]
+        if not rows:
+            continue
+        # d(length)/d(dof) = sum_j w_j * coupling[j, dof]
+        arm = np.zeros(num_dofs)
+        for n, w in weights.items():
+            if n in index:
+                arm += w * cpl[index[n]]
+        dof = int(np.argmax(np.abs(arm)))
+        kp[dof] = float(m.actuator_gainprm[a, 0])
+        moment[dof] = float(arm[dof])
+        if m.actuator_forcelimited[a]:
+            limit[dof] = float(np.max(np.abs(m.actuator_forcerange[a])))
+    return ActuatorModel(kp=kp, moment=moment, force_limit=limit)
+
+
+def actuator_model(hand: hand_lib.Hand) -> ActuatorModel:
+    """The hand's position servos per optimisation dof, read from its MJCF (MuJoCo C).
+
+    A dof with no position actuator gets kp 0 (it is not squeezed)."""
+    cpl = coupling(hand)
+    return _actuator_model(hand.path, tuple(hand.joint_names),
+                           np.ascontiguousarray(cpl).tobytes(), cpl.shape[1])
+
+
+def fingertip_links(hand: hand_lib.Hand) -> tuple[tuple[int, ...], int]:
+    """(fingertip link indices, index of the thumb's fingertip within them).
+
+    From the hand description when it names them (`hand.fingertip_links`, `hand.thumb_link`),
+    else the last link of each finger chain and, for the thumb, the chain whose first link is
+    closest to the wrist in body order of the last chain (Shadow, Allegro, LEAP all list the
+    thumb last or first; the description file should name it).
+    """
+    tips = getattr(hand, "fingertip_links", None)
+    if tips is not None:
+        tips = tuple(int(t) for t in tips)
+        thumb = getattr(hand, "thumb_link", None)
+        return tips, (tips.index(int(thumb)) if thumb is not None and int(thumb) in tips
+                      else len(tips) - 1)
+    fingers = sorted({f for f in hand.finger_of_link if f > 0})
+    tips = tuple(max(i for i, f in enumerate(hand.finger_of_link) if f == finger)
+                 for finger in fingers)
+    names = [hand.link_names[t].lower() for t in tips]
+    thumb = next((i for i, n in enumerate(names) if "th" in n.split("_")[-1][:2]), len(tips) - 1)
+    return tips, thumb
+
+
+def palm_normal_local(hand: hand_lib.Hand) -> jax.Array:
+    """(3,) outward palm normal in the hand's root frame."""
+    n = getattr(hand, "palm_normal_local", None)
+    return jnp.asarray(hand_lib.PALM_NORMAL_LOCAL if n is None else n, jnp.float32)
+
+
+def open_joints(hand: hand_lib.Hand) -> jax.Array:
+    """(J,) the hand's relaxed open pose (concrete: call outside jit)."""
+    q = getattr(hand, "open_joints", None)
+    return jnp.asarray(hand_lib.default_open_joints(hand) if q is None else q, jnp.float32)
+
+
+# --------------------------------------------------------------------------- per grasp
+
+
+def _dofs(hand: hand_lib.Hand, q: jax.Array) -> jax.Array:
+    """(D,) least-squares dofs of joints q (J,)."""
+    return jnp.asarray(np.linalg.pinv(coupling(hand)), q.dtype) @ q
+
+
+def _joints(hand: hand_lib.Hand, dofs: jax.Array) -> jax.Array:
+    return jnp.asarray(coupling(hand), dofs.dtype) @ dofs
+
+
+def fingertip_distances(hand: hand_lib.Hand, dist: jax.Array) -> jax.Array:
+    """(T,) signed distance of the closest sample of each fingertip link, m.
+
+    Args:
+      hand: the hand.
+      dist: (P,) object signed distance of every hand sample.
+    """
+    tips, _ = fingertip_links(hand)
+    link = np.asarray(hand.point_link)
+    return jnp.stack([jnp.min(dist[np.flatnonzero(link == t)]) for t in tips])
+
+
+def _sample_dist(obj: sdf_lib.ObjectSDF, points: jax.Array) -> jax.Array:
+    return jax.vmap(lambda x: sdf_lib.sdf_value(obj, x))(points)
+
+
+def opening_direction(hand: hand_lib.Hand, obj: sdf_lib.ObjectSDF, wrist_pos: jax.Array,
+                      rot: jax.Array, q: jax.Array) -> jax.Array:
+    """(D,) unit-max dof direction that takes the near-contact samples off the surface
+    (gradient of their summed signed distance); zero when nothing is near."""
+
+    def near_dist(dofs):
+        hs = losses_lib.hand_state_at(hand, wrist_pos, rot, _joints(hand, dofs))
+        d = _sample_dist(obj, hs.points)
+        near = jax.lax.stop_gradient(d < 2.0 * CONTACT_BAND_M)
+        return jnp.sum(jnp.where(near, d, 0.0))
+
+    g = jax.grad(near_dist)(_dofs(hand, q))
+    g = jnp.where(jnp.isfinite(g), g, 0.0)
+    gmax = jnp.max(jnp.abs(g))
+    return jnp.where(gmax > 1e-9, g / jnp.maximum(gmax, 1e-9), 0.0)
+
+
+class Pregrasp(NamedTuple):
+    """The chosen pregrasp of one grasp.
+
+    Attributes:
+      wrist_pos: (3,) m, internal frame. joints: (J,) rad.
+      clearance: () smallest signed distance of any hand sample along the checked path, m.
+      clear: () bool, clearance >= the required path clearance.
+      backoff: () m, wrist backoff used. opening: () the opening fraction used.
+    """
+
+    wrist_pos: jax.Array
+    joints: jax.Array
+    clearance: jax.Array
+    clear: jax.Array
+    backoff: jax.Array
+    opening: jax.Array
+
+
+def path_clearance(hand: hand_lib.Hand, obj: sdf_lib.ObjectSDF, rot: jax.Array,
+                   start_pos: jax.Array, start_q: jax.Array, end_pos: jax.Array,
+                   end_q: jax.Array, config: Config) -> jax.Array:
+    """() smallest hand-sample signed distance on the straight path start -> end (wrist
+    position and joints interpolated linearly, fixed rotation), at `path_samples` points of
+    the path's first `1 - path_contact_frac`."""
+    e = config.execution
+    s = jnp.linspace(0.0, 1.0 - e.path_contact_frac, e.path_samples)
+
+    def at(si):
+        hs = losses_lib.hand_state_at(hand, start_pos + si * (end_pos - start_pos), rot,
+                                      start_q + si * (end_q - start_q))
+        return jnp.min(_sample_dist(obj, hs.points))
+
+    return jnp.min(jax.vmap(at)(s))
+
+
+def pregrasp(hand: hand_lib.Hand, obj: sdf_lib.ObjectSDF, params: params_lib.GraspParams,
+             config: Config, open_q: jax.Array) -> Pregrasp:
+    """The pregrasp of one grasp (see the module docstring), internal frame.
+
+    Args:
+      hand, obj, params, config: the grasp and the run's settings (`execution` section).
+      open_q: (J,) the hand's open pose (`open_joints(hand)`, computed outside jit).
+    """
+    e = config.execution
+    rot = params_lib.wrist_matrix(params)
+    q = params_lib.joints(hand, params)
+    dofs = _dofs(hand, q)
+    lower, upper = _dofs(hand, hand.lower), _dofs(hand, hand.upper)
+    approach = rot @ palm_normal_local(hand)  # palm outward normal, towards the object
+    away = opening_direction(hand, obj, params.wrist_pos, rot, q)
+    target = _dofs(hand, open_q)
+    backoff = jnp.asarray(e.backoff, q.dtype)
+    opening = jnp.asarray(e.open, q.dtype)
+    bb, oo = (x.ravel() for x in jnp.meshgrid(backoff, opening, indexing="ij"))
+    # order: smallest motion first (backoff-major is not minimal: sort by a motion measure)
+    motion = bb / jnp.maximum(jnp.max(backoff), 1e-9) + oo / jnp.maximum(jnp.max(opening), 1e-9)
+    order = jnp.argsort(motion)
+    bb, oo = bb[order], oo[order]
+
+    def candidate(b, o):
+        pos = params.wrist_pos - b * approach
+        d = jnp.clip(dofs + o * (target - dofs) + 0.3 * o * away, lower, upper)
+        qc = _joints(hand, d)
+        return pos, qc, path_clearance(hand, obj, rot, pos, qc, params.wrist_pos, q, config)
+
+    pos, qc, clr = jax.vmap(candidate)(bb, oo)
+    ok = clr >= e.path_clearance
+    pick = jnp.where(jnp.any(ok), jnp.argmax(ok), jnp.argmax(clr))
+    return Pregrasp(wrist_pos=pos[pick], joints=qc[pick], clearance=clr[pick], clear=ok[pick],
+                    backoff=bb[pick], opening=oo[pick])
+
+
+def planned_forces(hand: hand_lib.Hand, obj: sdf_lib.ObjectSDF,
+                   params: params_lib.GraspParams, config: Config,
+                   hs: losses_lib.HandState) -> jax.Array:
+    """(P, 3) planned forces on the object at the hand samples: the relaxation's desired
+    forces averaged over the task wrenches (their shared internal grip), zero away from the
+    surface, scaled so the total normal force is `execution.squeeze_force` N."""
+    d, g = jax.vmap(lambda x: sdf_lib.sdf_value_and_grad(obj, x))(hs.points)
+    n = contact_lib.safe_normalize(g)
+    fhat, _ = contact_lib.desired_forces(n, params.force_normal, params.force_tangent,
+                                         mu=config.contact.friction)
+    f = jnp.mean(fhat, axis=0)  # (P, 3)
+    near = d < CONTACT_BAND_M
+    f = jnp.where(near[:, None], f, 0.0)
+    normal = jnp.sum(jnp.maximum(0.0, -jnp.sum(f * n, axis=-1)))
+    scale = jnp.where(normal > 1e-9, config.execution.squeeze_force / jnp.maximum(normal, 1e-9),
+                      0.0)
+    return f * scale
+
+
+def squeeze(hand: hand_lib.Hand, obj: sdf_lib.ObjectSDF, params: params_lib.GraspParams,
+            config: Config) -> jax.Array:
+    """(J,) squeeze joints: position targets at which the servos exert the planned forces.
+
+    dof target = dof + clip(tau / m, +-force_limit) / (kp * m), tau = J^T f the generalized
+    force the planned forces f (on the object) need, m the actuator's moment arm on the dof.
+    Dofs without a position actuator keep the grasp value. A grasp with no planned force
+    closes each dof slightly (0.05 rad) against its opening direction instead.
+    """
+    act = actuator_model(hand)
+    rot = params_lib.wrist_matrix(params)
+    q = params_lib.joints(hand, params)
+    dofs = _dofs(hand, q)
+    hs = losses_lib.hand_state_at(hand, params.wrist_pos, rot, q)
+    f = jax.lax.stop_gradient(planned_forces(hand, obj, params, config, hs))
+
+    def work(x):
+        return jnp.sum(losses_lib.hand_state_at(hand, params.wrist_pos, rot,
+                                                _joints(hand, x)).points * f)
+
+    tau = jax.grad(work)(dofs)  # J^T f
+    kp = jnp.asarray(act.kp, q.dtype)
+    m = jnp.asarray(act.moment, q.dtype)
+    limit = jnp.asarray(act.force_limit, q.dtype)
+    force = jnp.clip(tau / m, -limit, limit)
+    delta = jnp.where(kp > 0, force / jnp.maximum(kp, 1e-9) / m, 0.0)
+    has_force = jnp.sum(jnp.abs(f)) > 0
+    close = -0.05 * opening_direction(hand, obj, params.wrist_pos, rot, q)
+    delta = jnp.where(has_force, delta, close)
+    target = _joints(hand, dofs + delta)
+    return jnp.clip(target, hand.lower, hand.upper)

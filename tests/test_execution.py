@@ -1,0 +1,165 @@
+"""Pregrasp, squeeze and the final stage: oracles are MuJoCo C (actuator forces, Jacobians)
+and dense resampling of the approach path."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+import trimesh
+
+import graspd_jax as gj
+from graspd_jax import adam, execution
+from graspd_jax import losses as losses_lib
+from graspd_jax import optimizer as opt
+from graspd_jax import params as params_lib
+from graspd_jax import sdf as sdf_lib
+
+STEPS = 120
+
+
+@pytest.fixture(scope="module")
+def setup(tmp_path_factory):
+    tm = trimesh.creation.icosphere(subdivisions=3, radius=0.04)
+    path = tmp_path_factory.mktemp("obj") / "sphere.obj"
+    tm.export(path)
+    hand = gj.load_hand(num_points=384)
+    obj = gj.load_object(path, scale=1.0, resolution=32)
+    cfg = gj.Config().replace(optim={"steps": STEPS, "chunk": 30},
+                              hand={"num_points": 384})
+    params = opt.initial_params(hand, obj, key=jax.random.key(1), num_grasps=4, config=cfg)
+    state = jax.vmap(adam.init)(params)
+    valid = jnp.ones((4,), bool)
+    params, _, _ = opt.run_steps(params, state, valid, hand, obj.sdf, cfg)
+    grasps = opt.grasps_from_params(hand, obj, params, config=cfg)
+    return hand, obj, cfg, params, grasps
+
+
+def _one(tree, i):
+    return jax.tree.map(lambda x: x[i], tree)
+
+
+def test_pregrasp_path_is_clear_when_densely_resampled(setup):
+    hand, obj, cfg, params, grasps = setup
+    e = cfg.execution
+    for i in range(len(grasps)):
+        p = _one(params, i)
+        pre = execution.pregrasp(hand, obj.sdf, p, cfg, execution.open_joints(hand))
+        rot = params_lib.wrist_matrix(p)
+        q = params_lib.joints(hand, p)
+        s = np.linspace(0.0, 1.0 - e.path_contact_frac, 41)
+        worst = np.inf
+        for si in s:
+            hs = losses_lib.hand_state_at(hand, pre.wrist_pos + si * (p.wrist_pos - pre.wrist_pos),
+                                          rot, pre.joints + si * (q - pre.joints))
+            d = jax.vmap(lambda x: sdf_lib.sdf_value(obj.sdf, x))(hs.points)
+            worst = min(worst, float(jnp.min(d)))
+        if bool(pre.clear):
+            # between the 8 checked samples the path may dip a little: well under 1 mm
+            assert worst > -1e-3, (i, worst)
+            assert float(pre.clearance) >= e.path_clearance
+        # the pregrasp itself is never deep inside (the start check of the protocol: 1 cm)
+        assert worst > -0.01
+        # the grasp outputs carry the same pregrasp (input frame = internal + offset)
+        np.testing.assert_allclose(grasps.pregrasp_wrist_pos[i] - obj.mesh.offset,
+                                   np.asarray(pre.wrist_pos), atol=1e-5)
+
+
+def test_squeeze_exerts_planned_forces_in_mujoco(setup):
+    """MuJoCo C oracle: at the grasp pose with the squeeze targets as controls, the servos'
+    generalized force (qfrc_actuator) equals J^T f of the planned forces, J from mj_jac."""
+    hand, obj, cfg, params, grasps = setup
+    m = mujoco.MjModel.from_xml_path(hand.path)
+    d = mujoco.MjData(m)
+    act = execution.actuator_model(hand)
+    cpl = execution.coupling(hand)
+    qadr = [m.jnt_qposadr[m.joint(n).id] for n in hand.joint_names]
+    vadr = [m.jnt_dofadr[m.joint(n).id] for n in hand.joint_names]
+    checked = 0
+    for i in range(len(grasps)):
+        p = _one(params, i)
+        hs = losses_lib.hand_state(hand, p)
+        f = np.asarray(execution.planned_forces(hand, obj.sdf, p, cfg, hs), np.float64)
+        if not np.any(f):
+            continue
+        # MuJoCo qpos in the internal (object) frame
+        d.qpos[:3] = np.asarray(p.wrist_pos)
+        d.qpos[3:7] = np.asarray(params_lib.wrist_quat(p))
+        d.qpos[qadr] = grasps.joints[i]
+        mujoco.mj_forward(m, d)
+        # J^T f at the hand samples: each sample's body, point Jacobian
+        pts = np.asarray(hs.points, np.float64)
+        body = [m.body(hand.link_names[k]).id for k in np.asarray(hand.point_link)]
+        tau = np.zeros(m.nv)
+        jacp = np.zeros((3, m.nv))
+        for k in np.flatnonzero(np.any(f != 0, axis=1)):
+            mujoco.mj_jac(m, d, jacp, None, pts[k], body[k])
+            tau += jacp.T @ f[k]
+        tau_dof = cpl.T @ tau[vadr]
+        # servos at the squeeze targets, evaluated at the grasp pose
+        d.ctrl[:] = 0
+        sq = grasps.squeeze_joints[i]
+        d2 = mujoco.MjData(m)
+        d2.qpos[:] = d.qpos
+        d2.qpos[qadr] = sq
+        mujoco.mj_forward(m, d2)
+        d.ctrl[:] = d2.actuator_length
+        mujoco.mj_forward(m, d)
+        qfrc_dof = cpl.T @ d.qfrc_actuator[vadr]
+        lim = act.force_limit * act.moment
+        expect = np.clip(tau_dof, -lim, lim)
+        # joints pushed against their limits cannot follow: compare the others
+        q_dof = np.linalg.pinv(cpl) @ grasps.joints[i]
+        sq_dof = np.linalg.pinv(cpl) @ sq
+        free = (act.kp > 0) & np.isclose(sq_dof - q_dof,
+                                         expect / np.maximum(act.kp, 1e-9) / act.moment**2,
+                                         atol=1e-4)
+        assert free.sum() >= 0.5 * (act.kp > 0).sum()
+        np.testing.assert_allclose(qfrc_dof[free], expect[free], atol=2e-3, rtol=2e-2)
+        checked += 1
+    assert checked >= 1
+
+
+def test_final_stage_config():
+    cfg = gj.Config()
+    f = cfg.final_stage()
+    assert f.weights.force_match == 0.0
+    assert f.weights.penetration == pytest.approx(cfg.weights.penetration
+                                                  * cfg.final.penetration_gain)
+    assert f.contact.dilation_start == 0 and f.contact.leak_end == 0 and f.contact.leak_start == 0
+    assert f.hand.self_collision_stride == 1
+    assert cfg.main_steps + cfg.final_steps == cfg.optim.steps
+    liu = gj.Config.liu2020().final_stage()
+    assert liu.weights.penetration > 0 and liu.weights.self_collision > 0
+    off = cfg.replace(final={"fraction": 0.0})
+    assert off.final_steps == 0 and off.main_steps == cfg.optim.steps
+
+
+def test_final_stage_clears_penetration(setup):
+    hand, obj, cfg, params, grasps = setup
+    pen = grasps.features["max_penetration_mm"]
+    assert np.all(pen < 1.0), pen
+    assert np.all(np.isfinite(grasps.score)) and np.all((grasps.score >= 0) & (grasps.score <= 1))
+
+
+def test_score_orders_by_requirements():
+    feats = dict(fingertips_in_contact=np.array([4.0, 1.0, 4.0]),
+                 thumb_in_contact=np.array([1.0, 1.0, 1.0]),
+                 max_penetration_mm=np.array([0.1, 0.1, 3.0]),
+                 self_penetration_mm=np.zeros(3), pregrasp_clearance_mm=np.ones(3),
+                 task=np.full(3, 1e-3))
+    s = opt.grasp_score(feats)
+    assert s[0] > 0.8 and s[1] < 0.2 and s[2] < 0.2
+
+
+def test_grasps_take_keeps_new_fields(setup):
+    *_, grasps = setup
+    sub = grasps.take(np.array([2, 0]))
+    np.testing.assert_array_equal(sub.pregrasp_wrist_pos, grasps.pregrasp_wrist_pos[[2, 0]])
+    np.testing.assert_array_equal(sub.score, grasps.score[[2, 0]])
+    assert set(sub.features) == set(grasps.features)
+    assert dataclasses.replace(sub).score is sub.score
