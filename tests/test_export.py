@@ -1,4 +1,5 @@
-"""export: benchmark files from a results folder (synthetic results, no optimiser)."""
+"""export --format npz: benchmark npz files from a results folder (synthetic results, no
+optimiser). The flat format is tested in test_export_flat.py."""
 
 from __future__ import annotations
 
@@ -51,7 +52,7 @@ def _result_dir(tmp_path, joint_names, object_id="thing", n=N):
 
 def test_per_object_fields_and_shapes(tmp_path, joint_names):
     res, grasps = _result_dir(tmp_path, joint_names)
-    written = export.export_results(res, tmp_path / "ex")
+    written = export.export_results(res, tmp_path / "ex", format="npz")
     assert [p.name for p in written] == ["thing.npz"]
     with np.load(written[0], allow_pickle=False) as z:
         d = {k: z[k] for k in z.files}
@@ -73,7 +74,7 @@ def test_per_object_fields_and_shapes(tmp_path, joint_names):
 def test_qpos_drives_the_mjcf(tmp_path, joint_names):
     """An exported grasp_qpos is a valid qpos of the hand MJCF (root pose, then joints)."""
     res, grasps = _result_dir(tmp_path, joint_names)
-    with np.load(export.export_results(res, tmp_path / "ex")[0]) as z:
+    with np.load(export.export_results(res, tmp_path / "ex", format="npz")[0]) as z:
         qpos = z["grasp_qpos"][0]
     model = mujoco.MjModel.from_xml_path(str(DEFAULT_HAND_PATH))
     data = mujoco.MjData(model)
@@ -88,14 +89,15 @@ def test_qpos_drives_the_mjcf(tmp_path, joint_names):
 
 def test_per_grasp_files_and_filters(tmp_path, joint_names):
     res, grasps = _result_dir(tmp_path, joint_names)
-    written = export.export_results(res, tmp_path / "ex", per_grasp=True, only_valid=True)
+    written = export.export_results(res, tmp_path / "ex", format="npz", per_grasp=True,
+                                     only_valid=True)
     assert sorted(p.relative_to(tmp_path / "ex").as_posix() for p in written) == [
         "thing/00000.npz", "thing/00002.npz", "thing/00003.npz"]
     with np.load(written[1]) as z:
         assert z["grasp_qpos"].shape == (7 + J,) and z["obj_pose"].shape == (7,)
         assert int(z["grasp_index"]) == 2 and z["joint_names"].shape == (J,)
         np.testing.assert_array_equal(z["grasp_qpos"][7:], grasps.joints[2])
-    ok = export.export_results(res, tmp_path / "ok", only_success=True)
+    ok = export.export_results(res, tmp_path / "ok", format="npz", only_success=True)
     with np.load(ok[0]) as z:
         assert z["grasp_index"].tolist() == [0, 2] and z["grasp_qpos"].shape == (2, 7 + J)
 
@@ -103,8 +105,16 @@ def test_per_grasp_files_and_filters(tmp_path, joint_names):
 def test_cli(tmp_path, joint_names):
     res, _ = _result_dir(tmp_path, joint_names)
     with contextlib.redirect_stdout(io.StringIO()) as out:
-        assert export.main([str(res), "--out", str(tmp_path / "ex")]) == 0
+        assert export.main([str(res), "--out", str(tmp_path / "ex"), "--format", "npz"]) == 0
     assert "1 files written" in out.getvalue()
+    with contextlib.redirect_stderr(io.StringIO()) as err:
+        assert export.main([str(tmp_path / "nowhere"), "--out", str(tmp_path / "ex"),
+                            "--format", "npz"]) == 2
+    assert err.getvalue().count("\n") == 1 and "not a sweep results folder" in err.getvalue()
+    # the default (flat) needs the mesh the sweep read: this synthetic one does not exist
+    with contextlib.redirect_stderr(io.StringIO()) as err:
+        assert export.main([str(res), "--out", str(tmp_path / "flat")]) == 2
+    assert err.getvalue().startswith("error: ") and "/data/thing.stl" in err.getvalue()
     with pytest.raises(SystemExit) as e, contextlib.redirect_stderr(io.StringIO()):
-        export.main([str(tmp_path / "nowhere"), "--out", str(tmp_path / "ex")])
+        export.main([str(res), "--out", str(tmp_path / "ex"), "--per-grasp"])
     assert e.value.code == 2
