@@ -99,27 +99,35 @@ def _joint_limits(names):
 # ------------------------------------------------------------- the evaluator's path, alone
 
 
-def _evaluator_scene(asset_dir: Path, grasp: dict, qpos_key: str):
-    """Hand + object built from the asset folder only, as the field's evaluator builds it."""
+def _evaluator_model(asset_dir: Path, obj_scale: float):
+    """Hand + object built from the asset folder only, as the field's evaluator builds it.
+
+    Returns:
+      (model, object piece geom ids, object body id).
+    """
     info = _read_json(asset_dir / "info" / "simplified.json")
     coef = info["mass"] / (info["density"] * info["scale"] ** 3)
-    density = OBJECT_MASS_KG / (coef * grasp["obj_scale"] ** 3)
+    density = OBJECT_MASS_KG / (coef * obj_scale**3)
     spec = mujoco.MjSpec.from_file(str(DEFAULT_HAND_PATH))
     body = spec.worldbody.add_body(name="object")
     body.add_freejoint(name="obj_freejoint")
     pieces = sorted((asset_dir / "urdf" / "meshes").iterdir(),
                     key=lambda p: int(p.stem.removeprefix("convex_piece_")))
-    s = float(grasp["obj_scale"])
     for f in pieces:
-        spec.add_mesh(name=f.stem, file=str(f.absolute()), scale=[s, s, s])
+        spec.add_mesh(name=f.stem, file=str(f.absolute()), scale=[obj_scale] * 3)
         body.add_geom(name=f"object_collision_{f.stem}", type=mujoco.mjtGeom.mjGEOM_MESH,
                       meshname=f.stem, density=density)
     model = spec.compile()
+    obj_geoms = [model.geom(f"object_collision_{f.stem}").id for f in pieces]
+    return model, obj_geoms, model.body("object").id
+
+
+def _place_exported(model, grasp: dict, qpos_key: str):
+    """The evaluator's state: qpos = [hand root (7), joints (J), object pose (7)]."""
     data = mujoco.MjData(model)
     data.qpos[:] = np.concatenate([grasp[qpos_key], grasp["obj_pose"]])
     mujoco.mj_kinematics(model, data)
-    obj_geoms = [model.geom(f"object_collision_{f.stem}").id for f in pieces]
-    return model, data, obj_geoms, model.body("object").id
+    return data
 
 
 def _read_json(path):
@@ -128,18 +136,23 @@ def _read_json(path):
     return json.loads(Path(path).read_text())
 
 
-def _our_scene(setup, i: int, joints_field: str):
-    """Our evaluator's scene (internal frame), the hand placed at grasp i."""
+@pytest.fixture(scope="module")
+def our_scene(setup):
+    """Our evaluator's scene of the object (internal frame)."""
     g, mesh = setup["grasps"], setup["mesh"]
-    scene = simulate.build_scene(str(DEFAULT_HAND_PATH), g.joint_names, setup["parts"],
-                                 mesh.vertices, mesh.faces, mesh.watertight, setup["eval_cfg"])
-    model, data = scene.model, mujoco.MjData(scene.model)
+    return simulate.build_scene(str(DEFAULT_HAND_PATH), g.joint_names, setup["parts"],
+                                mesh.vertices, mesh.faces, mesh.watertight, setup["eval_cfg"])
+
+
+def _place_ours(setup, scene, i: int, joints_field: str):
+    """Our scene's state with the hand at grasp i (wrist moved into the internal frame)."""
+    g, mesh = setup["grasps"], setup["mesh"]
+    data = mujoco.MjData(scene.model)
     data.mocap_pos[0] = g.wrist_pos[i] - mesh.offset
     data.mocap_quat[0] = g.wrist_quat[i]
     data.qpos[scene.hand_qposadr] = getattr(g, joints_field)[i]
-    mujoco.mj_kinematics(model, data)
-    obj_geoms = [k for k in range(model.ngeom) if model.geom_bodyid[k] == scene.object_body]
-    return model, data, obj_geoms
+    mujoco.mj_kinematics(scene.model, data)
+    return data
 
 
 def _hand_geoms(model):
@@ -163,7 +176,7 @@ def _distances(model, data, hand_names, obj_geoms):
 
 
 @pytest.mark.parametrize("obj_pose", [None, "rotated"])
-def test_round_trip_in_the_evaluators_model(setup, tmp_path, obj_pose):
+def test_round_trip_in_the_evaluators_model(setup, our_scene, tmp_path, obj_pose):
     pose = None
     if obj_pose == "rotated":
         pose = np.concatenate([[0.3, -0.2, 0.5],
@@ -173,29 +186,30 @@ def test_round_trip_in_the_evaluators_model(setup, tmp_path, obj_pose):
     flat = export.load_flat(tmp_path / "ex")
     assert [f.index for f in flat] == list(range(N))
     g = setup["grasps"]
+    model, obj_geoms, obj_body = _evaluator_model(flat[0].asset_dir, flat[0].data["obj_scale"])
+    assert model.nq == 29 + 7 and len(obj_geoms) == len(setup["parts"])
+    # MuJoCo stores mesh vertices as float32: its volume agrees to ~1e-8
+    np.testing.assert_allclose(model.body_subtreemass[obj_body], OBJECT_MASS_KG, rtol=1e-6)
+    ours = our_scene.model
+    our_obj = [k for k in range(ours.ngeom) if ours.geom_bodyid[k] == our_scene.object_body]
+    names = _hand_geoms(ours)
+    assert len(names) == 36
     for f in flat:
-        i = f.index
         np.testing.assert_allclose(f.data["obj_pose"], np.array(
             [0, 0, 0, 1, 0, 0, 0]) if pose is None else pose, atol=1e-15)
         for key, field in (("grasp_qpos", "joints"), ("squeeze_qpos", "squeeze_joints"),
                            ("pregrasp_qpos", "pregrasp_joints")):
-            model, data, obj_geoms, obj_body = _evaluator_scene(f.asset_dir, f.data, key)
-            ours, our_data, our_obj = _our_scene(setup, i, field)
-            assert model.nq == 29 + 7 and len(obj_geoms) == len(setup["parts"])
-            # MuJoCo stores mesh vertices as float32: its volume agrees to ~1e-8
-            np.testing.assert_allclose(model.body_subtreemass[obj_body], OBJECT_MASS_KG,
-                                       rtol=1e-6)
-            names = _hand_geoms(ours)
-            assert len(names) == 36
+            data = _place_exported(model, f.data, key)
             d_export = _distances(model, data, names, obj_geoms)
-            d_ours = _distances(ours, our_data, names, our_obj)
+            d_ours = _distances(ours, _place_ours(setup, our_scene, f.index, field), names,
+                                our_obj)
             assert np.ptp(d_ours) > 0.01  # a real spread of distances, not all at distmax
             np.testing.assert_allclose(d_export, d_ours, rtol=0, atol=DIST_TOL_M)
             # the hand's joints land on the same names
             for name, value in zip(_order(), f.data[key][7:], strict=True):
                 assert data.qpos[model.jnt_qposadr[model.joint(name).id]] == value
-            np.testing.assert_array_equal(
-                f.data[key][7:], getattr(g, field)[i][[g.joint_names.index(n) for n in _order()]])
+            np.testing.assert_array_equal(f.data[key][7:], getattr(g, field)[f.index][
+                [g.joint_names.index(n) for n in _order()]])
 
 
 def _order():
