@@ -122,8 +122,22 @@ class HandConfig:
 
 @dataclass(frozen=True)
 class ObjectConfig:
+    """The object the optimiser sees (`objects.load_object`; `objects.object_kwargs` maps it).
+
+    resolution: SDF grid nodes per axis; num_surface: object surface samples.
+    geometry: "union" (mesh ∪ the convex collision pieces the simulator uses; default),
+      "mesh" (the mesh alone: ablation) or "parts" (the pieces alone).
+    convex_tolerance, coacd_threshold, coacd_max_hulls, coacd_seed: how the mesh is split into
+      those pieces (`decomposition.DecompositionConfig`).
+    """
+
     resolution: int = 64
     num_surface: int = 512
+    geometry: str = "union"
+    convex_tolerance: float = 0.01
+    coacd_threshold: float = 0.05
+    coacd_max_hulls: int = -1
+    coacd_seed: int = 0
 
 
 @dataclass(frozen=True)

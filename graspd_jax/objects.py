@@ -2,8 +2,13 @@
 
 A :class:`Mesh` lives in the *internal frame*: metres (after ``scale``), translated so the
 centre of its axis-aligned bounding box is at the origin. ``offset`` undoes that:
-``input_frame = internal + offset``. Every way a file can be unusable raises
-:class:`MeshError` with a one-line message ``"<path>: <reason>"``.
+``input_frame = internal + offset``, where the input frame is the file's coordinates times the
+applied scale (also when the scale comes from a requested ``size``). Every way a file can be
+unusable raises :class:`MeshError` with a one-line message ``"<path>: <reason>"``.
+
+:func:`load_object` also decomposes the mesh into the convex pieces the simulator collides
+(:mod:`graspd_jax.decomposition`, cached) and builds the signed-distance grid of the solid
+the optimiser sees (:mod:`graspd_jax.solid`: by default the mesh ∪ those pieces).
 """
 
 from __future__ import annotations
@@ -13,13 +18,19 @@ import hashlib
 import io
 import os
 import stat
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import trimesh
 
+from graspd_jax import decomposition as _decomposition
 from graspd_jax import sdf as _sdf
+from graspd_jax import solid as _solid
+
+if TYPE_CHECKING:
+    from graspd_jax.config import ObjectConfig
 
 SUPPORTED_EXTENSIONS = (".obj", ".stl", ".ply", ".off", ".glb")
 _TEXT_FORMATS = (".obj", ".off")
@@ -50,7 +61,8 @@ class Mesh:
       faces: (F,3) int64 vertex indices, no degenerate or duplicate faces.
       offset: (3,) float64; a point in the input file's frame (after scale) is
         ``internal + offset``.
-      scale: factor applied to the file's coordinates to get metres.
+      scale: factor applied to the file's coordinates to get metres (the one derived from
+        ``size`` when a size was requested).
       name: file stem.
       path: absolute path of the file.
       sha256: hex digest of the file bytes and the scale.
@@ -66,18 +78,39 @@ class Mesh:
     sha256: str
     watertight: bool
 
+    @property
+    def diagonal(self) -> float:
+        """Bounding-box diagonal, metres."""
+        return float(np.linalg.norm(np.ptp(self.vertices, axis=0)))
 
-@dataclass(frozen=True)
+
+@dataclass(frozen=True, eq=False)
 class GraspObject:
-    """What :func:`load_object` returns: the mesh and its signed-distance grid.
+    """What :func:`load_object` returns: the mesh, its collision pieces and the SDF grid.
 
     Attributes:
       mesh: the validated mesh (internal frame).
-      sdf: its :class:`graspd_jax.sdf.ObjectSDF` (same frame).
+      sdf: the :class:`graspd_jax.sdf.ObjectSDF` of the solid chosen by ``geometry``
+        (same frame).
+      geometry: ``"union"`` (mesh ∪ collision pieces), ``"mesh"`` or ``"parts"``: what ``sdf``
+        and :func:`surface_distance` describe.
+      collision_parts: (V_i,3) float64 vertex arrays (internal frame), each collided by the
+        simulator as its convex hull; None for objects built without them (the evaluator then
+        decomposes with its own parameters).
+      geometry_report: how the simulated shape deviates from the mesh
+        (:meth:`graspd_jax.solid.Solid.report`: ``num_parts``, ``bulge_max_mm``,
+        ``bulge_mean_mm``, ``mesh_outside_parts_max_mm``, ``volume_mesh_cm3``,
+        ``volume_parts_cm3``, ``volume_union_cm3``, ``volume_excess_pct``, ``geometry``).
+      solid: the numpy-side :class:`graspd_jax.solid.Solid` (exact distances); None with
+        ``collision_parts`` None.
     """
 
     mesh: Mesh
     sdf: _sdf.ObjectSDF
+    geometry: str = "mesh"
+    collision_parts: tuple[np.ndarray, ...] | None = None
+    geometry_report: dict = field(default_factory=dict)
+    solid: _solid.Solid | None = field(default=None, repr=False)
 
 
 def _fail(path: str | os.PathLike, reason: str) -> MeshError:
@@ -158,7 +191,7 @@ def _thickness(vertices: np.ndarray) -> float:
     return float(np.min(np.ptp(vertices @ rotation.T, axis=0)))
 
 
-def load_mesh(path: str | os.PathLike, scale: float = 1.0) -> Mesh:
+def load_mesh(path: str | os.PathLike, scale: float = 1.0, size: float | None = None) -> Mesh:
     """Loads, validates, cleans and centres a triangle mesh.
 
     Formats: OBJ, STL, PLY, OFF, GLB (scenes are concatenated with their transforms).
@@ -169,6 +202,9 @@ def load_mesh(path: str | os.PathLike, scale: float = 1.0) -> Mesh:
     Args:
       path: mesh file.
       scale: factor from file units to metres (0.001 for millimetres).
+      size: if given, the bounding-box diagonal in metres to rescale the cleaned mesh to;
+        the scale that achieves it is applied and recorded in ``Mesh.scale``. Excludes a
+        ``scale`` other than 1.
 
     Returns:
       The :class:`Mesh` in the internal frame (bounding-box centre at the origin).
@@ -177,11 +213,21 @@ def load_mesh(path: str | os.PathLike, scale: float = 1.0) -> Mesh:
       MeshError: missing file, directory, symlink loop, unsupported extension, unparsable
         bytes, no faces, non-finite vertices, fewer than ``MIN_FACES`` non-degenerate faces,
         zero area, bounding-box diagonal outside [``MIN_DIAGONAL_M``, ``MAX_DIAGONAL_M``],
-        oriented-bounding-box thickness below ``MIN_THICKNESS_M``.
+        oriented-bounding-box thickness below ``MIN_THICKNESS_M``, ``size`` with a scale
+        other than 1, ``size`` not positive and finite.
     """
     scale = float(scale)
     if not (np.isfinite(scale) and scale > 0):
         raise _fail(path, f"scale must be a positive finite number, got {scale!r}")
+    if size is not None:
+        size = float(size)
+        if not (np.isfinite(size) and size > 0):
+            raise _fail(path, f"size must be a positive finite diagonal in metres, got {size!r}")
+        if scale != 1.0:
+            raise _fail(path, f"give either size ({size:g} m) or scale ({scale:g}), not both")
+        if not MIN_DIAGONAL_M <= size <= MAX_DIAGONAL_M:
+            raise _fail(path, f"size {size:g} m outside [{MIN_DIAGONAL_M:g}, "
+                              f"{MAX_DIAGONAL_M:g}] m (bounding-box diagonal in metres)")
     data = _read_bytes(path)
     vertices, faces = _parse(path, data)
     if len(faces) == 0:
@@ -206,6 +252,12 @@ def load_mesh(path: str | os.PathLike, scale: float = 1.0) -> Mesh:
 
     lo, hi = mesh.bounds
     diagonal = float(np.linalg.norm(hi - lo))
+    if size is not None and diagonal > 0:  # cleaned at scale 1, then rescaled exactly
+        factor = size / diagonal
+        mesh.apply_scale(factor)
+        scale *= factor
+        lo, hi = mesh.bounds
+        diagonal = float(np.linalg.norm(hi - lo))
     if diagonal > MAX_DIAGONAL_M:
         raise _fail(
             path,
@@ -251,19 +303,69 @@ def load_object(
     resolution: int = 64,
     cache_dir: str | os.PathLike | None = None,
     num_surface: int = 512,
+    size: float | None = None,
+    geometry: str = "union",
+    decomposition: _decomposition.DecompositionConfig | None = None,
 ) -> GraspObject:
-    """Loads a mesh and builds (or reads from cache) its signed-distance grid.
+    """Loads a mesh, its convex collision pieces and the SDF grid of the solid to optimise on.
+
+    The collision pieces (:func:`graspd_jax.decomposition.collision_parts`: the hull of a
+    convex mesh, CoACD pieces otherwise) are computed once here, cached on disk, and kept on
+    the object so the evaluator simulates exactly them. The grid, the surface samples and
+    :func:`surface_distance` describe the solid chosen by ``geometry``.
 
     Args:
       path: mesh file (see :func:`load_mesh`).
       scale: factor from file units to metres.
       resolution: grid nodes per axis R.
-      cache_dir: SDF cache folder (default: see :func:`graspd_jax.sdf.build_sdf`).
+      cache_dir: SDF cache folder (decompositions go in its ``coacd`` sub-folder); default:
+        ``<cache root>/sdf`` and ``<cache root>/coacd`` (:mod:`graspd_jax.cache`).
       num_surface: surface samples K.
+      size: bounding-box diagonal in metres to rescale the mesh to (excludes ``scale``);
+        poses stay in the input file's frame times the applied scale (``mesh.scale``).
+      geometry: ``"union"`` (mesh ∪ pieces, default), ``"mesh"`` (the mesh alone; ablation)
+        or ``"parts"`` (the pieces alone).
+      decomposition: CoACD / convexity parameters (``None``: the defaults).
 
     Returns:
-      :class:`GraspObject` with the mesh and its ``ObjectSDF`` (grid (R,R,R), surface (K,3)).
+      :class:`GraspObject` with the mesh, its ``ObjectSDF`` (grid (R,R,R), surface (K,3)),
+      ``collision_parts`` and ``geometry_report``.
     """
-    mesh = load_mesh(path, scale)
-    grid = _sdf.build_sdf(mesh, resolution, cache_dir=cache_dir, num_surface=num_surface)
-    return GraspObject(mesh=mesh, sdf=grid)
+    if geometry not in _solid.GEOMETRIES:
+        raise ValueError(f"geometry must be one of {_solid.GEOMETRIES}, got {geometry!r}")
+    mesh = load_mesh(path, scale, size)
+    parts_dir = Path(cache_dir).expanduser() / "coacd" if cache_dir is not None else None
+    parts = _decomposition.collision_parts(mesh, decomposition, cache_dir=parts_dir)
+    solid = _solid.Solid(mesh, _solid.convex_pieces(parts), geometry)
+    grid, report = _sdf.build_sdf_and_report(mesh, resolution, cache_dir=cache_dir,
+                                             num_surface=num_surface, solid=solid)
+    return GraspObject(mesh=mesh, sdf=grid, geometry=geometry,
+                       collision_parts=solid.pieces.parts, geometry_report=report, solid=solid)
+
+
+def object_kwargs(config: ObjectConfig) -> dict:
+    """``load_object`` keyword arguments of a :class:`graspd_jax.config.ObjectConfig`:
+    ``load_object(path, scale, size=size, **object_kwargs(cfg.object))``."""
+    return dict(
+        resolution=config.resolution, num_surface=config.num_surface, geometry=config.geometry,
+        decomposition=_decomposition.DecompositionConfig(
+            convex_tolerance=config.convex_tolerance, coacd_threshold=config.coacd_threshold,
+            coacd_max_hulls=config.coacd_max_hulls, coacd_seed=config.coacd_seed))
+
+
+def surface_distance(obj: GraspObject, x: np.ndarray) -> np.ndarray:
+    """Exact signed distance from points to the object's solid (numpy, float64).
+
+    The same solid as ``obj.sdf`` (``obj.geometry``): for ``"union"`` the minimum of the exact
+    mesh distance (sign by the exact winding number) and the hulls' exact distances.
+
+    Args:
+      obj: the object.
+      x: (M,3) points, internal frame.
+
+    Returns:
+      (M,) metres, negative inside.
+    """
+    if obj.solid is None:
+        return _sdf.mesh_distance(obj.mesh, x)
+    return obj.solid.distance(x)

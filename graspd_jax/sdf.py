@@ -1,19 +1,21 @@
 """Signed-distance grid of an object and its differentiable JAX lookup.
 
-The grid covers the mesh's bounding box padded by ``padding`` metres on every side; node
-``idx`` sits at ``lo + spacing * idx``. Values are exact point-to-mesh distances (libigl)
-signed by the generalized (fast) winding number, so open (non-watertight) meshes get
-sensible signs: negative inside. Lookups interpolate trilinearly; outside the grid the value is the
-value at the clamped point plus the distance to the grid box, so it keeps growing outwards.
-Grids are cached on disk as ``.npz`` keyed by the mesh content and the build parameters.
+The grid covers the solid's bounding box padded by ``padding`` metres on every side; node
+``idx`` sits at ``lo + spacing * idx``. Values are exact point-to-surface distances (libigl):
+of the mesh alone, signed by the generalized (fast) winding number so open (non-watertight)
+meshes get sensible signs, or of a :class:`graspd_jax.solid.Solid` (the mesh ∪ its convex
+collision pieces, by default, when built through ``load_object``): negative inside. Lookups
+interpolate trilinearly; outside the grid the value is the value at the clamped point plus the
+distance to the grid box, so it keeps growing outwards. Grids are cached on disk as ``.npz``
+(:mod:`graspd_jax.cache`) keyed by the mesh content, the solid (geometry, pieces), the build
+parameters and the library versions; an unreadable entry is rebuilt with a warning.
 """
 
 from __future__ import annotations
 
 import hashlib
+import json
 import os
-import tempfile
-import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -24,14 +26,18 @@ import jax.numpy as jnp
 import numpy as np
 import trimesh
 
+from graspd_jax import cache as cache_lib
+from graspd_jax.cache import CACHE_ENV_VAR, CACHE_FORMAT_VERSION, DEFAULT_CACHE_ROOT
+
 if TYPE_CHECKING:
     from graspd_jax.objects import Mesh
+    from graspd_jax.solid import Solid
 
-CACHE_ENV_VAR = "GRASPD_JAX_CACHE"
-"""Environment variable naming the graspd_jax cache root; SDF grids go in its ``sdf/``."""
-DEFAULT_CACHE_ROOT = Path("~/.cache/graspd_jax")
-CACHE_FORMAT_VERSION = 2
-"""Bumped whenever the way grids are computed or stored changes (invalidates old caches)."""
+__all__ = ["CACHE_ENV_VAR", "CACHE_FORMAT_VERSION", "DEFAULT_CACHE_ROOT", "ObjectSDF",
+           "build_sdf", "build_sdf_and_report", "default_cache_dir", "mesh_distance",
+           "mesh_surface_samples", "outward_normals", "sdf_value", "sdf_value_and_grad",
+           "sdf_values", "winding_signed_distance"]
+
 SURFACE_SEED = 0
 """Seed of the area-weighted surface sampling (fixed: same mesh, same samples)."""
 NORMAL_PROBE_FRACTION = 1e-3
@@ -40,6 +46,8 @@ WINDING_MAX_EDGE_FRACTION = 0.05
 """Longest triangle edge, as a fraction of the diagonal, fed to the fast winding number."""
 
 _CACHE_FIELDS = ("grid", "lo", "spacing", "surface", "surface_normals")
+_REPORT_FIELD = "report"
+_LIBRARIES = ("libigl", "trimesh", "numpy", "scipy")
 
 
 @jax.tree_util.register_dataclass
@@ -51,7 +59,7 @@ class ObjectSDF:
       grid: (R,R,R) signed distance at the grid nodes, metres, negative inside.
       lo: (3,) position of node [0,0,0], metres (internal object frame).
       spacing: (3,) node spacing per axis, metres.
-      surface: (K,3) area-uniform surface samples.
+      surface: (K,3) area-uniform samples of the solid's surface.
       surface_normals: (K,3) outward unit normals at the samples.
     """
 
@@ -82,15 +90,23 @@ def _fast_winding_number(vertices: np.ndarray, faces: np.ndarray, x: np.ndarray)
     )
 
 
-def _grid_distance(vertices: np.ndarray, faces: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """Exact unsigned distance, signed by the fast winding number (inside: |w| > 1/2), (M,)."""
+def winding_signed_distance(vertices: np.ndarray, faces: np.ndarray, x: np.ndarray, *,
+                            sign_only: bool = False) -> np.ndarray:
+    """Exact unsigned distance to a triangle mesh, signed by the fast winding number, (M,).
+
+    Inside where ``|w| > 1/2``. With ``sign_only`` only the sign is computed (-1 inside,
+    +1 outside), for volume estimates.
+    """
+    x = np.ascontiguousarray(np.asarray(x, dtype=np.float64).reshape(-1, 3))
+    inside = np.abs(_fast_winding_number(vertices, faces, x)) > 0.5
+    if sign_only:
+        return np.where(inside, -1.0, 1.0)
     unsigned, _, _, _ = igl.signed_distance(
-        np.ascontiguousarray(x, dtype=np.float64),
+        x,
         np.ascontiguousarray(vertices, dtype=np.float64),
         np.ascontiguousarray(faces, dtype=np.int64),
         igl.SignedDistanceType.SIGNED_DISTANCE_TYPE_UNSIGNED,
     )
-    inside = np.abs(_fast_winding_number(vertices, faces, x)) > 0.5
     return np.where(inside, -unsigned, unsigned)
 
 
@@ -115,87 +131,126 @@ def mesh_distance(mesh: Mesh, x: np.ndarray) -> np.ndarray:
     return signed
 
 
-def _surface_samples(mesh: Mesh, num_surface: int) -> tuple[np.ndarray, np.ndarray]:
-    """Area-weighted surface samples and outward face normals, (K,3) each.
+def outward_normals(mesh: Mesh, points: np.ndarray, normals: np.ndarray) -> np.ndarray:
+    """Face normals at surface points flipped to point outwards, (K,3).
 
-    Normals are oriented by the winding number (outside where it is smaller), so inverted or
-    inconsistently wound faces of open meshes still give outward normals.
+    Orientation by the winding number (outside where it is smaller, probed a step of
+    ``NORMAL_PROBE_FRACTION`` of the diagonal each way), so inverted or inconsistently wound
+    faces of open meshes still give outward normals.
     """
-    tm = trimesh.Trimesh(mesh.vertices, mesh.faces, process=False, validate=False)
-    points, face_index = trimesh.sample.sample_surface(tm, num_surface, seed=SURFACE_SEED)
-    normals = np.asarray(tm.face_normals[face_index], dtype=np.float64)
     step = NORMAL_PROBE_FRACTION * float(np.linalg.norm(np.ptp(mesh.vertices, axis=0)))
     probes = np.concatenate([points + step * normals, points - step * normals])
     winding = np.abs(_fast_winding_number(mesh.vertices, mesh.faces, probes))
     w_plus, w_minus = np.split(winding, 2)
     flip = w_plus > w_minus
-    normals = np.where(flip[:, None], -normals, normals)
-    return np.asarray(points), normals
+    return np.where(flip[:, None], -normals, normals)
 
 
-def _grid_frame(mesh: Mesh, resolution: int, padding: float) -> tuple[np.ndarray, np.ndarray]:
-    lo = mesh.vertices.min(axis=0) - padding
-    hi = mesh.vertices.max(axis=0) + padding
-    return lo, (hi - lo) / (resolution - 1)
+def mesh_surface_samples(mesh: Mesh, num_surface: int, seed: int = SURFACE_SEED
+                         ) -> tuple[np.ndarray, np.ndarray]:
+    """Area-weighted samples of the mesh surface and outward face normals, (K,3) each."""
+    tm = trimesh.Trimesh(mesh.vertices, mesh.faces, process=False, validate=False)
+    points, face_index = trimesh.sample.sample_surface(tm, num_surface, seed=seed)
+    normals = np.asarray(tm.face_normals[face_index], dtype=np.float64)
+    return np.asarray(points), outward_normals(mesh, np.asarray(points), normals)
 
 
-def _compute(mesh: Mesh, resolution: int, num_surface: int, padding: float) -> dict:
-    lo, spacing = _grid_frame(mesh, resolution, padding)
+def _compute(mesh: Mesh, resolution: int, num_surface: int, padding: float,
+             solid: Solid | None = None) -> dict:
+    if solid is None:
+        lo, hi = mesh.vertices.min(axis=0), mesh.vertices.max(axis=0)
+    else:
+        lo, hi = solid.bounds()
+    lo, hi = lo - padding, hi + padding
+    spacing = (hi - lo) / (resolution - 1)
     idx = np.arange(resolution, dtype=np.float64)
     axes = [lo[a] + spacing[a] * idx for a in range(3)]
     nodes = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
-    grid = _grid_distance(mesh.vertices, mesh.faces, nodes).reshape((resolution,) * 3)
-    surface, normals = _surface_samples(mesh, num_surface)
-    arrays = dict(grid=grid, lo=lo, spacing=spacing, surface=surface, surface_normals=normals)
-    return {k: np.asarray(v, dtype=np.float32) for k, v in arrays.items()}
+    if solid is None:
+        grid = winding_signed_distance(mesh.vertices, mesh.faces, nodes)
+        surface, normals = mesh_surface_samples(mesh, num_surface)
+        report = {"geometry": "mesh"}
+    else:
+        grid = solid.distance(nodes, fast=True)
+        surface, normals = solid.sample_surface(num_surface)
+        report = solid.report()
+    arrays = dict(grid=grid.reshape((resolution,) * 3), lo=lo, spacing=spacing,
+                  surface=surface, surface_normals=normals)
+    arrays = {k: np.asarray(v, dtype=np.float32) for k, v in arrays.items()}
+    arrays[_REPORT_FIELD] = np.array(json.dumps(report, sort_keys=True))
+    return arrays
 
 
-def _cache_key(mesh: Mesh, resolution: int, num_surface: int, padding: float) -> str:
+def _cache_key(mesh: Mesh, resolution: int, num_surface: int, padding: float,
+               solid: Solid | None = None) -> str:
     h = hashlib.sha256()
     h.update(np.ascontiguousarray(mesh.vertices, dtype=np.float64).tobytes())
     h.update(np.ascontiguousarray(mesh.faces, dtype=np.int64).tobytes())
-    h.update(f"R={resolution};pad={padding!r};K={num_surface};v={CACHE_FORMAT_VERSION}".encode())
+    h.update(f"R={resolution};pad={padding!r};K={num_surface};"
+             f"{cache_lib.library_versions(*_LIBRARIES)}".encode())
+    h.update(b"solid=" + (solid.key() if solid is not None else b"mesh"))
     return h.hexdigest()
 
 
 def default_cache_dir() -> Path:
     """``$GRASPD_JAX_CACHE/sdf`` if the variable is set, else ``~/.cache/graspd_jax/sdf``."""
-    root = os.environ.get(CACHE_ENV_VAR)
-    return (Path(root) if root else DEFAULT_CACHE_ROOT).expanduser() / "sdf"
+    return cache_lib.cache_root() / "sdf"
 
 
 def _read_cache(path: Path, resolution: int, num_surface: int) -> dict | None:
-    """Arrays of a cache file, or None when it is missing, corrupt or of the wrong shape."""
-    if not path.is_file():
-        return None
+    """Arrays of a cache file; None when missing, or (with a warning naming the file) when
+    unreadable, truncated, or of the wrong keys, shapes or dtypes."""
     shapes = dict(
         grid=(resolution,) * 3, lo=(3,), spacing=(3,),
         surface=(num_surface, 3), surface_normals=(num_surface, 3),
     )
-    try:
-        with np.load(path, allow_pickle=False) as f:
-            arrays = {k: np.array(f[k]) for k in _CACHE_FIELDS}
-    except Exception:
+
+    def check(arrays: dict) -> str | None:
+        for k in _CACHE_FIELDS:
+            v = arrays[k]
+            if v.shape != shapes[k] or v.dtype != np.float32:
+                return f"{k} has shape {v.shape} and dtype {v.dtype}, expected {shapes[k]}"
+            if not np.isfinite(v).all():
+                return f"non-finite values in {k}"
+        report = arrays[_REPORT_FIELD]
+        if report.shape != () or report.dtype.kind != "U":
+            return "malformed report"
+        try:
+            if not isinstance(json.loads(str(report)), dict):
+                return "malformed report"
+        except ValueError:
+            return "malformed report"
         return None
-    for k, v in arrays.items():
-        if v.shape != shapes[k] or v.dtype != np.float32 or not np.isfinite(v).all():
-            return None
-    return arrays
+
+    return cache_lib.read_entry(path, check, _CACHE_FIELDS + (_REPORT_FIELD,), what="SDF grid")
 
 
-def _write_cache(path: Path, arrays: dict) -> None:
-    """Writes atomically (temporary file + os.replace); a failure only warns."""
-    tmp = None
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.stem, suffix=".tmp")
-        with os.fdopen(fd, "wb") as f:
-            np.savez(f, **arrays)
-        os.replace(tmp, path)
-    except OSError as e:
-        warnings.warn(f"{path}: SDF cache not written: {e}", stacklevel=3)
-        if tmp is not None and os.path.exists(tmp):
-            os.unlink(tmp)
+def build_sdf_and_report(
+    mesh: Mesh,
+    resolution: int = 64,
+    *,
+    cache_dir: str | os.PathLike | None = None,
+    num_surface: int = 512,
+    padding: float = 0.04,
+    solid: Solid | None = None,
+) -> tuple[ObjectSDF, dict]:
+    """:func:`build_sdf`, also returning the solid's deviation report
+    (:meth:`graspd_jax.solid.Solid.report`; ``{"geometry": "mesh"}`` without a solid),
+    cached with the grid."""
+    if resolution < 2:
+        raise ValueError(f"resolution must be >= 2, got {resolution}")
+    if num_surface < 1:
+        raise ValueError(f"num_surface must be >= 1, got {num_surface}")
+    if not padding >= 0:
+        raise ValueError(f"padding must be >= 0, got {padding}")
+    cache = Path(cache_dir).expanduser() if cache_dir is not None else default_cache_dir()
+    path = cache / f"{_cache_key(mesh, resolution, num_surface, padding, solid)}.npz"
+    arrays = _read_cache(path, resolution, num_surface)
+    if arrays is None:
+        arrays = _compute(mesh, resolution, num_surface, padding, solid)
+        cache_lib.write_entry(path, arrays, what="SDF")
+    sdf = ObjectSDF(**{k: jnp.asarray(arrays[k]) for k in _CACHE_FIELDS})
+    return sdf, json.loads(str(arrays[_REPORT_FIELD]))
 
 
 def build_sdf(
@@ -205,36 +260,29 @@ def build_sdf(
     cache_dir: str | os.PathLike | None = None,
     num_surface: int = 512,
     padding: float = 0.04,
+    solid: Solid | None = None,
 ) -> ObjectSDF:
-    """Builds the signed-distance grid of a mesh, or reads it from the disk cache.
+    """Builds the signed-distance grid of a mesh (or of a solid), or reads it from the cache.
 
     Args:
       mesh: the object mesh (internal frame).
       resolution: grid nodes per axis R (>= 2).
       cache_dir: folder of cached grids; default ``$GRASPD_JAX_CACHE/sdf`` or
         ``~/.cache/graspd_jax/sdf``. Files are keyed by the sha256 of the vertices, faces,
-        resolution, padding, num_surface and ``CACHE_FORMAT_VERSION``; corrupt files are
-        ignored and rebuilt.
+        resolution, padding, num_surface, the solid (geometry and pieces), the libigl /
+        trimesh / numpy / scipy versions and ``CACHE_FORMAT_VERSION``; unreadable files are
+        rebuilt with a warning naming them.
       num_surface: surface samples K.
       padding: margin added to the bounding box on every side, metres.
+      solid: the :class:`graspd_jax.solid.Solid` whose distance the grid holds (its mesh must
+        be ``mesh``); None: the mesh alone.
 
     Returns:
       :class:`ObjectSDF` with grid (R,R,R), lo (3,), spacing (3,), surface (K,3),
       surface_normals (K,3), all float32.
     """
-    if resolution < 2:
-        raise ValueError(f"resolution must be >= 2, got {resolution}")
-    if num_surface < 1:
-        raise ValueError(f"num_surface must be >= 1, got {num_surface}")
-    if not padding >= 0:
-        raise ValueError(f"padding must be >= 0, got {padding}")
-    cache = Path(cache_dir).expanduser() if cache_dir is not None else default_cache_dir()
-    path = cache / f"{_cache_key(mesh, resolution, num_surface, padding)}.npz"
-    arrays = _read_cache(path, resolution, num_surface)
-    if arrays is None:
-        arrays = _compute(mesh, resolution, num_surface, padding)
-        _write_cache(path, arrays)
-    return ObjectSDF(**{k: jnp.asarray(arrays[k]) for k in _CACHE_FIELDS})
+    return build_sdf_and_report(mesh, resolution, cache_dir=cache_dir, num_surface=num_surface,
+                                padding=padding, solid=solid)[0]
 
 
 # --------------------------------------------------------------------------- lookup

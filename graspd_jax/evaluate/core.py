@@ -10,6 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from graspd_jax import hand as hand_lib
+from graspd_jax import objects
 from graspd_jax import sdf as sdf_lib
 from graspd_jax.evaluate import decompose, metrics, simulate
 from graspd_jax.evaluate.config import METRIC_FIELDS, EvalConfig
@@ -194,7 +195,7 @@ def evaluate(hand, obj, grasps, *, config: EvalConfig | None = None) -> Metrics:
     if np.any(near):
         # libigl's result jitters by ~1 ulp between calls; nanometre rounding makes the metrics
         # reproducible (evaluating the same grasps twice gives identical numbers).
-        d_exact[near] = np.round(sdf_lib.mesh_distance(obj.mesh, pts[near]), _DIGITS)
+        d_exact[near] = np.round(objects.surface_distance(obj, pts[near]), _DIGITS)
     area = np.asarray(hand.point_area, np.float64)
     in_contact = np.abs(d_exact) <= thr
     ca = np.sum(np.where(in_contact, area[None, :], 0.0), axis=1) * 1e4
@@ -223,7 +224,9 @@ def evaluate(hand, obj, grasps, *, config: EvalConfig | None = None) -> Metrics:
                       sim_reference="object pose before the fingers close",
                       sim_directions="+x,-x,+y,-y,+z,-z")
     if config.simulate:
-        parts = decompose.collision_parts(obj.mesh, config)
+        parts = getattr(obj, "collision_parts", None)
+        if parts is None:  # an object built without parts: decompose with these parameters
+            parts = decompose.collision_parts(obj.mesh, config)
         thresholds.update(collision_parts=len(parts))
         scene = simulate.build_scene(hand.path, hand.joint_names, parts, obj.mesh.vertices,
                                      obj.mesh.faces, obj.mesh.watertight, config)
