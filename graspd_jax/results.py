@@ -39,7 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
-from graspd_jax.evaluate.config import METRIC_FIELDS
+from graspd_jax.evaluate.config import BOOL_METRIC_FIELDS, METRIC_FIELDS
 
 SCHEMA_VERSION = 1
 OBJECTS_DIR = "objects"
@@ -249,7 +249,7 @@ def pack_object(
     for t in terms:
         arrays[f"loss_{t}"] = np.asarray(grasps.terms[t], np.float64)
     for f in METRIC_FIELDS:
-        dtype = bool if f == "sim_success" else np.float64
+        dtype = bool if f in BOOL_METRIC_FIELDS else np.float64
         arrays[f] = np.asarray(getattr(metrics, f), dtype)
     return arrays
 

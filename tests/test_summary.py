@@ -17,15 +17,21 @@ from graspd_jax.evaluate.summary import (
 )
 
 
-def _metrics(ca, iv, pen, success, sd=None):
+def _metrics(ca, iv, pen, success, sd=None, sim_pen=None, self_pen=None):
     n = len(ca)
     sd = np.arange(n, dtype=float) if sd is None else np.asarray(sd, float)
+    sim_pen = np.zeros(n) if sim_pen is None else np.asarray(sim_pen, float)
+    self_pen = np.zeros(n) if self_pen is None else np.asarray(self_pen, float)
     return Metrics(
         contact_area_cm2=np.asarray(ca, float), penetration_volume_cm3=np.asarray(iv, float),
         max_penetration_mm=np.asarray(pen, float), epsilon=np.full(n, 0.1),
         volume=np.full(n, 2.0), sim_displacement_cm_mean=sd, sim_displacement_cm_max=sd,
         sim_rotation_deg_max=np.zeros(n), sim_success=np.asarray(success, bool),
-        thresholds={"contact_threshold_m": 0.003})
+        sim_directions_held=np.where(np.asarray(success, bool), 6.0, 5.0),
+        sim_start_fail=np.zeros(n, bool), pregrasp_penetration_mm=np.zeros(n),
+        sim_penetration_mm=sim_pen, self_penetration_mm=self_pen,
+        fingertips_in_contact=np.full(n, 3.0),
+        thresholds={"contact_threshold_m": 0.003, "success_translation_cm": 5.0})
 
 
 def test_rank_by_loss_puts_nonfinite_last():
@@ -51,6 +57,15 @@ def test_summary_rows_topk_and_overall():
     assert o2["CA_cm2"] == pytest.approx((45.0 + 8.0) / 2)
     assert o2["success_rate"] == pytest.approx(5 / 8)
     assert o2["max_pen_mm"] == pytest.approx(12 / 8)
+    # SD beside its capped mean and median: grasps 4, 3, 2, 1, 0 have SD 4, 3, 2, 1, 0 cm
+    c = _metrics(ca=[1] * 4, iv=[1] * 4, pen=[2, 2, 2, 2], success=[1, 1, 0, 0],
+                 sd=[1.0, 3.0, 40.0, 400.0], sim_pen=[1, 2, 3, 6], self_pen=[0, 0, 0, 4])
+    r = {x["subset"]: x for x in summary_rows({"c": (c, np.arange(4.0))}, top=(2, 4))}
+    assert r["top2"]["SD_cm"] == 2.0 and r["top2"]["SD_capped_cm"] == 2.0
+    assert r["top4"]["SD_cm"] == 111.0
+    assert r["top4"]["SD_capped_cm"] == (1 + 3 + 5 + 5) / 4  # failures count as the 5 cm cap
+    assert r["top4"]["SD_median_cm"] == (3 + 40) / 2
+    assert r["top2"]["sim_pen_mm"] == 3.0 and r["top2"]["self_pen_mm"] == 1.0  # all grasps
     text = format_table(rows, a.thresholds)
     assert "overall" in text and "CA/IV_per_cm" in text and "contact_threshold_m=0.003" in text
 

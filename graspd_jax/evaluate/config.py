@@ -17,7 +17,21 @@ METRIC_FIELDS = (
     "sim_displacement_cm_max",
     "sim_rotation_deg_max",
     "sim_success",
+    "sim_directions_held",
+    "sim_start_fail",
+    "pregrasp_penetration_mm",
+    "sim_penetration_mm",
+    "self_penetration_mm",
+    "fingertips_in_contact",
 )
+BOOL_METRIC_FIELDS = ("sim_success", "sim_start_fail")
+"""The boolean fields of METRIC_FIELDS (every other one is float64)."""
+
+PROTOCOL = "dexgraspbench"
+"""Name of the default (the field's) rollout protocol; ``EvalConfig.legacy()`` is ``"legacy"``."""
+
+_INTEGRATORS = ("euler", "rk4", "implicit", "implicitfast")
+_CONES = ("pyramidal", "elliptic")
 
 
 @dataclass(frozen=True)
@@ -40,20 +54,54 @@ class EvalConfig:
         contact averaged into its nearest seed) before the wrench hull is built.
       batch_size: grasps per vectorised chunk of the analytic metrics.
 
-    Simulation (DexGraspBench / BODex force-closure protocol):
-      simulate: run the MuJoCo rollouts at all (False: sim fields are NaN-free zeros/False).
-      object_mass_kg: mass of the free object.
-      friction: sliding friction of the object and of the hand's collision geoms in the sim.
+    Simulation (the DexGraspBench / BODex force-closure protocol by default; the module
+    docstring of :mod:`graspd_jax.evaluate.simulate` describes it step by step). Gravity is
+    always off.
+      simulate: run the MuJoCo rollouts at all (False: sim fields are NaN / False).
+      protocol: name of the parameter set (``"dexgraspbench"``; ``legacy()`` gives
+        ``"legacy"``), recorded with the thresholds.
+      object_mass_kg: mass of the free object (inertia of its solid, see ``object_inertia``).
+      friction, torsional_friction, rolling_friction: set on EVERY geom of the hand and of the
+        object (MuJoCo combines a contact's two geoms by max, so no geom may keep its own).
+      condim: contact dimensionality set on every geom (4: sliding + torsional friction).
       timestep_s: MuJoCo timestep.
-      grasp_time_s: fingers' position targets ramp linearly pregrasp → grasp over this time.
-      squeeze_time_s: then grasp → squeeze over this time.
-      force_time_s: then a constant external force is applied for this long, per direction.
-      force_n: magnitude of that force; ``None`` is the object's weight (mass × 9.81).
-      success_translation_cm: success when the object moves less than this ...
-      success_rotation_deg: ... and rotates less than this, in every direction; both measured
-        at the end of the force phase against the object's pose before the fingers close.
-      max_initial_penetration_mm: a grasp whose (analytic) max penetration exceeds this fails
-        outright.
+      integrator: ``"implicitfast"`` etc.; ``None`` keeps the hand MJCF's.
+      cone: ``"elliptic"`` or ``"pyramidal"``; ``None`` keeps the hand MJCF's.
+      noslip_iterations: MuJoCo ``noslip_iterations``; ``None`` keeps the hand MJCF's.
+      impratio: MuJoCo ``impratio``; ``None`` keeps the hand MJCF's.
+      hand_solref, hand_solimp: first 2 / 3 entries of every hand geom's solref / solimp
+        (DexGraspBench forces the Shadow Hand's stiff values on every hand geom); ``None``
+        keeps each geom's own.
+      object_solref, object_solimp: the same for the object's collision geoms (default:
+        MuJoCo's defaults, which DexGraspBench leaves); ``None`` copies a hand collision
+        geom's values (the legacy behaviour).
+      wrist_mount: ``"weld"``: the hand root keeps its free joint and is welded to a separate
+        mocap body (DexGraspBench); ``"mocap"``: the hand root itself is the mocap body.
+      wrist_from_pregrasp: the wrist (mocap) starts at the grasps' pregrasp wrist pose (when
+        they have one) and is interpolated to the grasp pose; False holds it at the grasp pose
+        from the start (legacy).
+      grasp_time_s: pregrasp → grasp phase: wrist pose and finger position targets are
+        interpolated over this time ...
+      squeeze_time_s: ... then grasp → squeeze over this time (wrist at the grasp pose).
+      close_waypoints: each of those two phases is ``close_waypoints`` held targets (straight
+        interpolation, the last one the phase's end), each held for
+        ``phase time / close_waypoints``; ``None`` changes the targets at every step (a ramp).
+      force_time_s: then, per direction ±x, ±y, ±z, a constant external force on the object's
+        centre of mass for at most this long ...
+      force_n: ... of this magnitude in N; ``None`` is the object's weight (mass × 9.81).
+      check_interval_s: the displacement / rotation test is applied every this long during the
+        pull; the first failing check ends that direction's test (verdict and recorded
+        displacement are those of that check). ``None``: one test at the end (legacy).
+      success_translation_cm: a check passes when the object moved less than this ...
+      success_rotation_deg: ... and rotated less than this, against its pose at the start
+        (before the fingers close). Success: every check of all six directions passes.
+      start_check: ``"pregrasp"``: a grasp whose hand penetrates the object's collision
+        geometry by more than ``max_initial_penetration_mm`` at the pregrasp (MuJoCo contact
+        distances after ``mj_forward``) fails outright (``sim_start_fail``); ``"analytic"``:
+        the analytic ``max_penetration_mm`` at the grasp is used instead (legacy).
+      max_initial_penetration_mm: that threshold.
+      fingertip_suffix: hand bodies whose name ends with this are fingertips (for
+        ``fingertips_in_contact``) unless the hand names its ``fingertip_links``.
       num_workers: parallel rollout threads/processes; ``None`` uses every CPU core.
       backend: ``"rollout"`` (``mujoco.rollout``, C threads) or ``"process"``
         (``ProcessPoolExecutor``, model sent once per worker).
@@ -76,16 +124,34 @@ class EvalConfig:
     batch_size: int = 16
 
     simulate: bool = True
+    protocol: str = PROTOCOL
     object_mass_kg: float = 0.1
-    friction: float = 0.7
-    timestep_s: float = 0.002
+    friction: float = 0.6
+    torsional_friction: float = 0.02
+    rolling_friction: float = 0.0001
+    condim: int = 4
+    timestep_s: float = 0.004
+    integrator: str | None = "implicitfast"
+    cone: str | None = "elliptic"
+    noslip_iterations: int | None = 2
+    impratio: float | None = None
+    hand_solref: tuple[float, ...] | None = (0.005, 1.0)
+    hand_solimp: tuple[float, ...] | None = (0.5, 0.99, 0.0001)
+    object_solref: tuple[float, ...] | None = (0.02, 1.0)
+    object_solimp: tuple[float, ...] | None = (0.9, 0.95, 0.001)
+    wrist_mount: str = "weld"
+    wrist_from_pregrasp: bool = True
     grasp_time_s: float = 0.4
     squeeze_time_s: float = 0.4
+    close_waypoints: int | None = 10
     force_time_s: float = 2.0
-    force_n: float | None = None
+    force_n: float | None = 1.0
+    check_interval_s: float | None = 0.2
     success_translation_cm: float = 5.0
     success_rotation_deg: float = 15.0
+    start_check: str = "pregrasp"
     max_initial_penetration_mm: float = 10.0
+    fingertip_suffix: str = "distal"
     num_workers: int | None = None
     backend: str = "rollout"
 
@@ -94,6 +160,41 @@ class EvalConfig:
     coacd_max_hulls: int = -1
     coacd_seed: int = 0
     cache_dir: str | None = None
+
+    def __post_init__(self):
+        checks = (
+            ("integrator", self.integrator, (None, *_INTEGRATORS)),
+            ("cone", self.cone, (None, *_CONES)),
+            ("wrist_mount", self.wrist_mount, ("weld", "mocap")),
+            ("start_check", self.start_check, ("pregrasp", "analytic")),
+            ("backend", self.backend, ("rollout", "process")),
+        )
+        for name, value, allowed in checks:
+            if value not in allowed:
+                raise ValueError(f"EvalConfig.{name}={value!r}: expected one of {allowed}")
+        for name in ("hand_solref", "hand_solimp", "object_solref", "object_solimp"):
+            v = getattr(self, name)
+            if v is not None:  # lists from TOML/JSON become tuples (the config stays hashable)
+                object.__setattr__(self, name, tuple(float(x) for x in v))
+        if self.timestep_s <= 0 or self.force_time_s <= 0:
+            raise ValueError("EvalConfig: timestep_s and force_time_s must be positive")
+
+    @classmethod
+    def legacy(cls, **overrides) -> EvalConfig:
+        """The rollout parameters used before the protocol defaults (``protocol="legacy"``):
+        friction 0.7 (torsional 0.005, rolling 0.0001: the bundled hand's own), condim 3,
+        2 ms steps, the hand MJCF's integrator / cone / noslip / impratio and solref / solimp
+        (copied to the object), the hand root as the mocap body held at the grasp pose from
+        the start, targets ramped every step, pull = the object's weight, one test at the end
+        of the 2 s pull, and the analytic penetration for the start check."""
+        values = dict(protocol="legacy", friction=0.7, torsional_friction=0.005,
+                      rolling_friction=0.0001, condim=3, timestep_s=0.002, integrator=None,
+                      cone=None, noslip_iterations=None, impratio=None, hand_solref=None,
+                      hand_solimp=None, object_solref=None, object_solimp=None,
+                      wrist_mount="mocap", wrist_from_pregrasp=False, close_waypoints=None,
+                      force_n=None, check_interval_s=None, start_check="analytic")
+        values.update(overrides)
+        return cls(**values)
 
     @property
     def force(self) -> float:
@@ -107,4 +208,5 @@ class EvalConfig:
 
     def as_dict(self) -> dict:
         """All fields as a plain dict (JSON-ready)."""
-        return dataclasses.asdict(self)
+        d = dataclasses.asdict(self)
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}

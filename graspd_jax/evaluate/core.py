@@ -33,10 +33,21 @@ class Metrics:
       sim_displacement_cm_mean: (n,) object displacement, mean over the six force directions.
       sim_displacement_cm_max: (n,) its max over the directions.
       sim_rotation_deg_max: (n,) object rotation, max over the directions.
-      sim_success: (n,) bool, held in all six directions and initial penetration allowed.
+      sim_success: (n,) bool, held in all six directions and not ``sim_start_fail``.
+      sim_directions_held: (n,) float, how many of the six directions held (0..6).
+      sim_start_fail: (n,) bool, failed the start check (hand–object penetration above
+        ``max_initial_penetration_mm`` at the pregrasp, on the simulated geometry).
+      pregrasp_penetration_mm: (n,) deepest hand–object MuJoCo contact at the pregrasp.
+      sim_penetration_mm: (n,) deepest hand–object MuJoCo contact at the grasp pose (hand
+        placed kinematically, object at rest; the geometry that is simulated).
+      self_penetration_mm: (n,) deepest hand–hand MuJoCo contact at the grasp pose (the pairs
+        the hand MJCF collides).
+      fingertips_in_contact: (n,) float, fingertip bodies touching the object after the
+        squeeze, before any pull.
       thresholds: every parameter used (EvalConfig fields plus derived values such as the
         interior spacing actually used, torque length and collision-part count).
-    Sim fields are NaN when ``simulate=False`` (not measured); nothing else is ever NaN.
+    Sim fields (``sim_*`` and the MuJoCo penetrations / contact count) are NaN, and the
+    booleans False, when ``simulate=False`` (not measured); nothing else is ever NaN.
     """
 
     contact_area_cm2: np.ndarray
@@ -48,6 +59,12 @@ class Metrics:
     sim_displacement_cm_max: np.ndarray
     sim_rotation_deg_max: np.ndarray
     sim_success: np.ndarray
+    sim_directions_held: np.ndarray
+    sim_start_fail: np.ndarray
+    pregrasp_penetration_mm: np.ndarray
+    sim_penetration_mm: np.ndarray
+    self_penetration_mm: np.ndarray
+    fingertips_in_contact: np.ndarray
     thresholds: dict
 
     def __len__(self) -> int:
@@ -141,21 +158,47 @@ def _compute_object_data(obj, config: EvalConfig) -> _ObjectData:
 
 
 def _internal_poses(grasps, hand, offset):
-    """Input-frame grasps → sanitised internal-frame arrays and a finite mask."""
+    """Input-frame grasps → sanitised internal-frame arrays and a finite mask.
+
+    Returns:
+      finite (n,), grasp wrist pos (n,3) and quat (n,4), pregrasp wrist pos and quat (the
+      grasps' ``pregrasp_wrist_pos`` / ``pregrasp_wrist_quat`` when present, else the grasp
+      wrist pose), [pregrasp, grasp, squeeze] joints (n,J) in the hand's joint order.
+    """
     order = [list(grasps.joint_names).index(n) for n in hand.joint_names]
     joints = [np.asarray(getattr(grasps, f), np.float64)[:, order]
               for f in ("pregrasp_joints", "joints", "squeeze_joints")]
-    pos = np.asarray(grasps.wrist_pos, np.float64) - offset
-    quat = np.asarray(grasps.wrist_quat, np.float64)
-    norm = np.linalg.norm(np.nan_to_num(quat), axis=1)
-    finite = np.all(np.isfinite(pos), 1) & np.all(np.isfinite(quat), 1) & (norm > 1e-9)
+    pre_pos = getattr(grasps, "pregrasp_wrist_pos", None)
+    pre_quat = getattr(grasps, "pregrasp_wrist_quat", None)
+    poses = [(grasps.wrist_pos, grasps.wrist_quat),
+             (grasps.wrist_pos if pre_pos is None else pre_pos,
+              grasps.wrist_quat if pre_quat is None else pre_quat)]
+    poses = [(np.asarray(p, np.float64) - offset, np.asarray(q, np.float64)) for p, q in poses]
+    finite = np.ones(len(joints[0]), bool)
+    for pos, quat in poses:
+        norm = np.linalg.norm(np.nan_to_num(quat), axis=1)
+        finite &= np.all(np.isfinite(pos), 1) & np.all(np.isfinite(quat), 1) & (norm > 1e-9)
     for j in joints:
         finite &= np.all(np.isfinite(j), 1)
-    pos = np.where(finite[:, None], np.nan_to_num(pos), _FAR)
-    quat = np.where(finite[:, None], np.nan_to_num(quat) / np.maximum(norm, 1e-9)[:, None],
-                    np.array([1.0, 0.0, 0.0, 0.0]))
+    out = []
+    for pos, quat in poses:
+        norm = np.linalg.norm(np.nan_to_num(quat), axis=1)
+        out.append(np.where(finite[:, None], np.nan_to_num(pos), _FAR))
+        out.append(np.where(finite[:, None],
+                            np.nan_to_num(quat) / np.maximum(norm, 1e-9)[:, None],
+                            np.array([1.0, 0.0, 0.0, 0.0])))
     joints = [np.where(finite[:, None], np.nan_to_num(j), 0.0) for j in joints]
-    return finite, pos, quat, joints
+    return (finite, *out, joints)
+
+
+def _fingertip_names(hand) -> tuple[str, ...] | None:
+    """``hand.fingertip_links`` as body names (indices into ``hand.link_names`` or names);
+    ``None`` when the hand has none (the simulation then uses ``fingertip_suffix``)."""
+    tips = getattr(hand, "fingertip_links", None)
+    if tips is None:
+        return None
+    return tuple(hand.link_names[int(t)] if isinstance(t, (int, np.integer)) else str(t)
+                 for t in tips)
 
 
 def evaluate(hand, obj, grasps, *, config: EvalConfig | None = None) -> Metrics:
@@ -165,7 +208,9 @@ def evaluate(hand, obj, grasps, *, config: EvalConfig | None = None) -> Metrics:
       hand: the :class:`graspd_jax.hand.Hand` the grasps are for.
       obj: the :class:`graspd_jax.objects.GraspObject`.
       grasps: :class:`graspd_jax.optimizer.Grasps` (poses in the input mesh frame; any object
-        with the same fields works), n grasps.
+        with the same fields works), n grasps; optional ``pregrasp_wrist_pos`` (n,3) /
+        ``pregrasp_wrist_quat`` (n,4), where the simulated approach starts (default: the grasp
+        wrist pose).
       config: thresholds and parameters (``None``: the defaults).
 
     Returns:
@@ -175,7 +220,8 @@ def evaluate(hand, obj, grasps, *, config: EvalConfig | None = None) -> Metrics:
     """
     config = EvalConfig() if config is None else config
     n = len(grasps.wrist_pos)
-    finite, pos, quat, (pre, gra, squ) = _internal_poses(grasps, hand, obj.mesh.offset)
+    finite, pos, quat, pre_pos, pre_quat, (pre, gra, squ) = _internal_poses(
+        grasps, hand, obj.mesh.offset)
     od = _object_data(obj, config)
 
     # --- distance terms (JAX, batched) ---
@@ -217,26 +263,42 @@ def evaluate(hand, obj, grasps, *, config: EvalConfig | None = None) -> Metrics:
 
     # --- rollouts ---
     thresholds = config.as_dict()
+    sch = simulate.schedule(config)
     thresholds.update(interior_spacing_used_m=od.spacing, interior_points=od.num_interior,
                       torque_length_used_m=od.torque_length,
                       force_used_n=config.force, contact_definition="|d| <= contact_threshold_m",
-                      sim_reference="object pose before the fingers close",
-                      sim_directions="+x,-x,+y,-y,+z,-z")
+                      sim_reference="object pose at the start, before the fingers close",
+                      sim_directions="+x,-x,+y,-y,+z,-z", sim_gravity="off",
+                      sim_steps=dict(grasp=[sch.grasp_waypoints, sch.grasp_substeps],
+                                     squeeze=[sch.squeeze_waypoints, sch.squeeze_substeps],
+                                     pull=[sch.checks, sch.check_steps]))
+    nan = np.full(n, np.nan)
+    sim_fields = dict(sim_displacement_cm_mean=nan, sim_displacement_cm_max=nan,
+                      sim_rotation_deg_max=nan, sim_success=np.zeros(n, bool),
+                      sim_directions_held=nan, sim_start_fail=np.zeros(n, bool),
+                      pregrasp_penetration_mm=nan, sim_penetration_mm=nan,
+                      self_penetration_mm=nan, fingertips_in_contact=nan)
     if config.simulate:
         parts = decompose.collision_parts(obj.mesh, config)
         thresholds.update(collision_parts=len(parts))
         scene = simulate.build_scene(hand.path, hand.joint_names, parts, obj.mesh.vertices,
-                                     obj.mesh.faces, obj.mesh.watertight, config)
-        sim = simulate.simulate(scene, np.where(finite[:, None], pos, _FAR), quat, pre, gra,
-                                squ, config=config, penetration_mm=pen)
+                                     obj.mesh.faces, obj.mesh.watertight, config,
+                                     fingertip_bodies=_fingertip_names(hand))
+        sim = simulate.simulate(scene, pos, quat, pre, gra, squ, config=config,
+                                pregrasp_wrist_pos=pre_pos, pregrasp_wrist_quat=pre_quat,
+                                penetration_mm=pen)
         disp, rot = sim.displacement_cm, sim.rotation_deg
-        d_mean, d_max, r_max = disp.mean(axis=1), disp.max(axis=1), rot.max(axis=1)
-        success = sim.success & finite
-    else:
-        d_mean = d_max = r_max = np.full(n, np.nan)
-        success = np.zeros(n, bool)
+        zero = np.where(finite, 1.0, 0.0)  # non-finite grasps: no hand near the object
+        sim_fields = dict(
+            sim_displacement_cm_mean=disp.mean(axis=1), sim_displacement_cm_max=disp.max(axis=1),
+            sim_rotation_deg_max=rot.max(axis=1), sim_success=sim.success & finite,
+            sim_directions_held=sim.held.sum(axis=1).astype(np.float64),
+            sim_start_fail=sim.start_fail & finite,
+            pregrasp_penetration_mm=sim.pregrasp_penetration_mm * zero,
+            sim_penetration_mm=sim.penetration_mm * zero,
+            self_penetration_mm=sim.self_penetration_mm * zero,
+            fingertips_in_contact=sim.fingertips_in_contact.astype(np.float64) * zero)
+    sim_fields["sim_success"] = np.asarray(sim_fields["sim_success"], bool)
+    sim_fields["sim_start_fail"] = np.asarray(sim_fields["sim_start_fail"], bool)
     return Metrics(contact_area_cm2=ca, penetration_volume_cm3=iv, max_penetration_mm=pen,
-                   epsilon=eps, volume=vol, sim_displacement_cm_mean=d_mean,
-                   sim_displacement_cm_max=d_max, sim_rotation_deg_max=r_max,
-                   sim_success=np.asarray(success, bool), thresholds=thresholds)
-
+                   epsilon=eps, volume=vol, **sim_fields, thresholds=thresholds)

@@ -1,21 +1,46 @@
 """MuJoCo CPU rollouts of grasps: the DexGraspBench / BODex force-closure test.
 
-Protocol (one object, one model for all its grasps):
-  * the hand's free root joint is removed and its root body made a mocap body, so the wrist is
-    held fixed at the grasp pose; gravity is off;
-  * the object is a free body (mass ``object_mass_kg``, inertia of its solid mesh, body frame at
-    its centre of mass) colliding through its convex hull if convex, else through its CoACD
-    parts; hand and object share sliding friction ``friction``;
-  * the fingers start at ``pregrasp``; their position targets ramp linearly to ``grasp`` over
-    ``grasp_time_s`` and then to ``squeeze`` over ``squeeze_time_s``;
-  * from that state, six rollouts: a constant force of ``force`` N (default the object's weight)
-    on the object's centre of mass along +x, -x, +y, -y, +z, -z (object frame axes) for
-    ``force_time_s``, targets held at ``squeeze``;
-  * displacement / rotation: object pose at the end of each rollout against its pose before the
-    fingers closed; success when every direction stays within the translation and rotation
-    bounds and the grasp's initial penetration is at most ``max_initial_penetration_mm``.
+The protocol (defaults of :class:`EvalConfig`, ``protocol="dexgraspbench"``; one object and
+one compiled model for all its grasps):
 
-Rollouts run on all cores, either through ``mujoco.rollout`` (C threads) or worker processes.
+  * Scene: the hand MJCF with its own collision bits, ``<exclude>`` s and contact pairs
+    (hand–hand contacts are whatever the MJCF collides), its own actuators (by joint or by
+    tendon) and impratio; gravity off; timestep 4 ms, implicitfast, elliptic cones, noslip 2
+    iterations; every geom of the hand and of the object gets friction 0.6 sliding /
+    0.02 torsional / 0.0001 rolling and condim 4 (MuJoCo combines two geoms by max, so no
+    geom may keep its own). Hand geoms get solref (0.005, 1) / solimp (0.5, 0.99, 0.0001),
+    the object keeps MuJoCo's defaults (as DexGraspBench does).
+  * Wrist: the hand root keeps its free joint and is welded to a separate mocap body
+    (DexGraspBench's weld, solimp (0.9, 0.95, 0.001, 0.5, 2)); ``wrist_mount="mocap"`` makes
+    the root itself the mocap body instead.
+  * Object: a free body of 0.1 kg, inertia of its solid mesh (hull if not watertight), body
+    frame at its centre of mass, at rest, identity orientation; it collides through its
+    convex hull if convex, else through its CoACD parts (:mod:`decompose`).
+  * Start: hand at the pregrasp joints, wrist (free root and mocap) at the pregrasp wrist pose
+    (the grasp pose when the grasps have none), ``mj_forward``. A hand–object contact deeper
+    than 10 mm (MuJoCo contact ``dist``) fails the grasp outright (``start_fail``).
+  * Approach, pregrasp → grasp: 10 waypoints, each held for 10 steps: wrist mocap pose
+    interpolated linearly in position and by slerp in orientation, finger position targets
+    (actuator lengths at the joint configurations, so tendon actuators get J1 + J2) linearly;
+    waypoint k of 10 is the fraction k/10 (the last is the grasp).
+  * Squeeze, grasp → squeeze: the same, 10 × 10 steps, wrist held at the grasp pose.
+  * Pull: six rollouts continuing from there (one per direction +x, -x, +y, -y, +z, -z, world
+    axes = the object's internal frame), a constant 1 N force on the object's centre of mass,
+    targets held at squeeze, for up to 10 × 50 steps; after every 50 steps (0.2 s) the object
+    pose is tested against its pose at the start: moved < 5 cm and rotated < 15°. The first
+    failing check ends that direction's test; its displacement / rotation are those of that
+    check (else of the last check). Success: not ``start_fail`` and every direction held.
+
+Each direction's rollout re-runs the closing phase from the start state, as DexGraspBench does
+(the six closings are identical), so the solver's warm start is never reset mid-trajectory;
+the object trajectory is post-processed at the check times (the test reads only those poses).
+
+Measurements on the simulated geometry (hand placed kinematically, object at rest,
+``mj_forward``, contact distances): deepest hand–object and hand–hand penetration at the grasp
+pose and at the pregrasp; fingertip bodies touching the object after the squeeze.
+
+``EvalConfig.legacy()`` gives the earlier parameters (see there). Rollouts run on all cores,
+either through ``mujoco.rollout`` (C threads) or worker processes.
 """
 
 from __future__ import annotations
@@ -23,6 +48,7 @@ from __future__ import annotations
 import concurrent.futures as cf
 import multiprocessing as mp
 import pickle
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import mujoco
@@ -36,27 +62,43 @@ DIRECTIONS = np.array([[1.0, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1]
 """(6,3) directions of the external force, in this order."""
 
 OBJECT_BODY = "graspd_object"
+MOCAP_BODY = "graspd_wrist_mocap"
+WELD_SOLIMP = (0.9, 0.95, 0.001, 0.5, 2.0)
+"""solimp of the mocap–root weld (DexGraspBench's); its solref is MuJoCo's default."""
 _STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
 # rollout's initial state is FULLPHYSICS (no mocap): the wrist pose travels with the controls.
 _CONTROL = (mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_XFRC_APPLIED
             | mujoco.mjtState.mjSTATE_MOCAP_POS | mujoco.mjtState.mjSTATE_MOCAP_QUAT)
 _FAR = 100.0  # m: where the wrist of a non-finite grasp is put (no hand near the object)
-_CHUNK = 16  # grasps per rollout call (bounds the (6 * chunk, nstep, nstate) output)
+_CHUNK_BYTES = 256 * 2**20  # bound on one rollout call's control + state arrays
 
 
 @dataclass(frozen=True)
 class SimResult:
-    """Rollout outcomes of n grasps.
+    """Rollout outcomes and simulated-geometry measurements of n grasps.
 
     Attributes:
-      displacement_cm: (n, 6) object displacement per force direction (``DIRECTIONS`` order).
-      rotation_deg: (n, 6) object rotation angle per direction.
-      success: (n,) bool.
+      displacement_cm: (n, 6) object displacement per force direction (``DIRECTIONS`` order),
+        at the first failing check or the last one.
+      rotation_deg: (n, 6) object rotation angle per direction, at the same check.
+      held: (n, 6) bool, every check of that direction passed.
+      success: (n,) bool: held in all six directions, finite and not ``start_fail``.
+      start_fail: (n,) bool: failed the start check (see ``EvalConfig.start_check``).
+      pregrasp_penetration_mm: (n,) deepest hand–object contact at the pregrasp.
+      penetration_mm: (n,) deepest hand–object contact at the grasp pose.
+      self_penetration_mm: (n,) deepest hand–hand contact at the grasp pose.
+      fingertips_in_contact: (n,) int, fingertip bodies touching the object after the squeeze.
     """
 
     displacement_cm: np.ndarray
     rotation_deg: np.ndarray
+    held: np.ndarray
     success: np.ndarray
+    start_fail: np.ndarray
+    pregrasp_penetration_mm: np.ndarray
+    penetration_mm: np.ndarray
+    self_penetration_mm: np.ndarray
+    fingertips_in_contact: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -64,18 +106,74 @@ class SimScene:
     """A compiled hand + object model and the indices the rollouts need.
 
     Attributes:
-      model: the MjModel (hand root as mocap body 0, object a free body).
+      model: the MjModel (object a free body; hand root welded to a mocap body or itself one).
       hand_qposadr: (J,) qpos address of each finger joint, hand joint order.
+      root_qposadr: qpos address of the hand root's free joint; -1 when the root is the mocap
+        body (``wrist_mount="mocap"``).
+      mocap_id: index of the wrist's mocap body in ``mocap_pos`` / ``mocap_quat``.
       object_qposadr: qpos address of the object's free joint.
       object_body: body id of the object.
       object_com: (3,) object centre of mass, internal frame (its body frame origin).
+      hand_body: (nbody,) bool, the bodies of the hand (the root's subtree).
+      fingertip_bodies: (F,) body ids of the fingertips.
     """
 
     model: mujoco.MjModel
     hand_qposadr: np.ndarray
+    root_qposadr: int
+    mocap_id: int
     object_qposadr: int
     object_body: int
     object_com: np.ndarray
+    hand_body: np.ndarray
+    fingertip_bodies: np.ndarray
+
+
+@dataclass(frozen=True)
+class Schedule:
+    """Step counts of the protocol (derived from ``EvalConfig``).
+
+    Attributes:
+      grasp_waypoints, grasp_substeps: pregrasp → grasp targets and steps each is held.
+      squeeze_waypoints, squeeze_substeps: grasp → squeeze.
+      checks, check_steps: pull tests and steps between them (the first after check_steps).
+    """
+
+    grasp_waypoints: int
+    grasp_substeps: int
+    squeeze_waypoints: int
+    squeeze_substeps: int
+    checks: int
+    check_steps: int
+
+    @property
+    def close_steps(self) -> int:
+        return (self.grasp_waypoints * self.grasp_substeps
+                + self.squeeze_waypoints * self.squeeze_substeps)
+
+    @property
+    def pull_steps(self) -> int:
+        return self.checks * self.check_steps
+
+
+def schedule(config: EvalConfig) -> Schedule:
+    """The protocol's step counts: waypoints × steps per phase, checks × steps of the pull."""
+    dt = config.timestep_s
+
+    def phase(time_s):
+        if config.close_waypoints is None:
+            return max(1, round(time_s / dt)), 1
+        w = max(1, int(config.close_waypoints))
+        return w, max(1, round(time_s / (dt * w)))
+
+    gw, gs = phase(config.grasp_time_s)
+    sw, ss = phase(config.squeeze_time_s)
+    if config.check_interval_s is None:
+        checks, steps = 1, max(1, round(config.force_time_s / dt))
+    else:
+        steps = max(1, round(config.check_interval_s / dt))
+        checks = max(1, round(config.force_time_s / config.check_interval_s))
+    return Schedule(gw, gs, sw, ss, checks, steps)
 
 
 def object_inertia(mesh_vertices: np.ndarray, mesh_faces: np.ndarray, mass: float,
@@ -92,15 +190,16 @@ def object_inertia(mesh_vertices: np.ndarray, mesh_faces: np.ndarray, mass: floa
         tm = tm.convex_hull
     com = np.asarray(tm.center_mass, np.float64)
     inertia = np.asarray(tm.moment_inertia, np.float64) * (mass / tm.mass)
-    diag = np.zeros(3)
     quat = np.zeros(4)
-    mujoco.mju_mat2Quat(quat, np.eye(3).ravel())
     moments, axes = np.linalg.eigh(inertia)
     if np.linalg.det(axes) < 0:
         axes[:, 0] = -axes[:, 0]
     mujoco.mju_mat2Quat(quat, np.ascontiguousarray(axes).ravel())
-    diag[:] = np.maximum(moments, 1e-12)
-    return com, diag, quat
+    return com, np.maximum(moments, 1e-12), quat
+
+
+def _enum(kind, prefix: str, name: str):
+    return getattr(kind, f"{prefix}{name.upper()}")
 
 
 def build_scene(
@@ -111,6 +210,8 @@ def build_scene(
     mesh_faces: np.ndarray,
     watertight: bool,
     config: EvalConfig,
+    *,
+    fingertip_bodies: Sequence[str] | None = None,
 ) -> SimScene:
     """Builds the simulation model of one object with the hand.
 
@@ -120,6 +221,8 @@ def build_scene(
       parts: convex collision pieces (V_i,3), internal frame (see ``decompose``).
       mesh_vertices, mesh_faces, watertight: the object mesh (for mass properties).
       config: simulation parameters.
+      fingertip_bodies: names of the fingertip bodies; ``None``: the hand bodies whose name
+        ends with ``config.fingertip_suffix``.
 
     Returns:
       the :class:`SimScene`.
@@ -129,15 +232,56 @@ def build_scene(
     if len(free) != 1:
         raise ValueError(f"{hand_path}: expected one free joint (the hand root), found {len(free)}")
     root = free[0].parent
-    spec.delete(free[0])
-    root.mocap = True
-    spec.option.gravity = [0.0, 0.0, 0.0]
-    spec.option.timestep = config.timestep_s
+    if not root.name:
+        root.name = "graspd_hand_root"
+    root_name = root.name
+    opt = spec.option
+    opt.gravity = [0.0, 0.0, 0.0]
+    opt.timestep = config.timestep_s
+    if config.integrator is not None:
+        opt.integrator = _enum(mujoco.mjtIntegrator, "mjINT_", config.integrator)
+    if config.cone is not None:
+        opt.cone = _enum(mujoco.mjtCone, "mjCONE_", config.cone)
+    if config.noslip_iterations is not None:
+        opt.noslip_iterations = int(config.noslip_iterations)
+    if config.impratio is not None:
+        opt.impratio = float(config.impratio)
+
+    friction = [config.friction, config.torsional_friction, config.rolling_friction]
     solref, solimp = None, None
+    contype = conaffinity = 0
     for g in spec.geoms:
+        g.friction = friction
+        g.condim = config.condim
+        if config.hand_solref is not None:
+            g.solref[:2] = config.hand_solref[:2]
+        if config.hand_solimp is not None:
+            g.solimp[:3] = config.hand_solimp[:3]
         if g.contype or g.conaffinity:
-            g.friction = [config.friction, g.friction[1], g.friction[2]]
             solref, solimp = list(g.solref), list(g.solimp)
+            contype |= int(g.conaffinity)  # the object collides with every colliding hand geom
+            conaffinity |= int(g.contype)
+    for p in spec.pairs:
+        p.friction = [config.friction, config.friction, config.torsional_friction,
+                      config.rolling_friction, config.rolling_friction]
+        p.condim = config.condim
+    if config.object_solref is not None:
+        solref = list(config.object_solref)
+    if config.object_solimp is not None:
+        solimp = list(config.object_solimp)
+
+    if config.wrist_mount == "mocap":
+        spec.delete(free[0])
+        root.mocap = True
+    else:
+        spec.worldbody.add_body(name=MOCAP_BODY, mocap=True)
+        eq = spec.add_equality(name="graspd_wrist_weld", type=mujoco.mjtEq.mjEQ_WELD,
+                               objtype=mujoco.mjtObj.mjOBJ_BODY, name1=MOCAP_BODY,
+                               name2=root_name)
+        data = np.zeros(len(eq.data))  # anchor (3), relpose pos (3) + quat (4), torquescale
+        data[6], data[10] = 1.0, 1.0  # identity relative pose: root pose = mocap pose
+        eq.data = data
+        eq.solimp = list(WELD_SOLIMP)
 
     com, diag, iquat = object_inertia(mesh_vertices, mesh_faces, config.object_mass_kg,
                                       watertight)
@@ -151,34 +295,102 @@ def build_scene(
     for i, verts in enumerate(parts):
         spec.add_mesh(name=f"{OBJECT_BODY}_part{i}", uservert=(verts - com).ravel())
         geom = body.add_geom(type=mujoco.mjtGeom.mjGEOM_MESH, meshname=f"{OBJECT_BODY}_part{i}",
-                             contype=1, conaffinity=1, condim=3, margin=0.0, gap=0.0,
-                             friction=[config.friction, 0.005, 0.0001])
+                             contype=contype or 1, conaffinity=conaffinity or 1,
+                             condim=config.condim, margin=0.0, gap=0.0, friction=friction)
         if solref is not None:
-            geom.solref, geom.solimp = solref, solimp
+            geom.solref[:2] = solref[:2]
+        if solimp is not None:
+            geom.solimp[:3] = solimp[:3]
     model = spec.compile()
+
     qposadr = np.array([model.jnt_qposadr[model.joint(n).id] for n in joint_names], np.int64)
     obj = model.body(OBJECT_BODY).id
-    return SimScene(model=model, hand_qposadr=qposadr,
+    root_id = model.body(root_name).id
+    if config.wrist_mount == "mocap":
+        root_qposadr, mocap_body = -1, root_id
+    else:
+        root_qposadr = int(model.jnt_qposadr[model.body_jntadr[root_id]])
+        mocap_body = model.body(MOCAP_BODY).id
+    hand_body = np.asarray(model.body_rootid == root_id)
+    names = [model.body(b).name for b in range(model.nbody)]
+    if fingertip_bodies is None:
+        tips = [b for b in range(model.nbody)
+                if hand_body[b] and names[b].endswith(config.fingertip_suffix)]
+    else:
+        missing = [t for t in fingertip_bodies if t not in names]
+        if missing:
+            raise ValueError(f"{hand_path}: fingertip bodies {missing} not in the hand")
+        tips = [names.index(t) for t in fingertip_bodies]
+    return SimScene(model=model, hand_qposadr=qposadr, root_qposadr=root_qposadr,
+                    mocap_id=int(model.body_mocapid[mocap_body]),
                     object_qposadr=int(model.jnt_qposadr[model.body_jntadr[obj]]),
-                    object_body=obj, object_com=com)
+                    object_body=obj, object_com=com, hand_body=hand_body,
+                    fingertip_bodies=np.asarray(tips, np.int64))
 
 
 def _sanitize(wrist_pos, wrist_quat, joints_sets):
     """Non-finite grasps → wrist far away, identity rotation, zero joints; finite mask."""
-    finite = np.all(np.isfinite(wrist_pos), 1) & np.all(np.isfinite(wrist_quat), 1)
+    finite = np.ones(len(wrist_pos[0]), bool)
+    for p in wrist_pos:
+        finite &= np.all(np.isfinite(p), 1)
+    norms = []
+    for q in wrist_quat:
+        norm = np.linalg.norm(np.nan_to_num(q), axis=1)
+        finite &= np.all(np.isfinite(q), 1) & (norm > 1e-9)
+        norms.append(norm)
     for j in joints_sets:
         finite &= np.all(np.isfinite(j), 1)
-    norm = np.linalg.norm(np.nan_to_num(wrist_quat), axis=1)
-    finite &= norm > 1e-9
-    pos = np.where(finite[:, None], np.nan_to_num(wrist_pos), _FAR)
-    quat = np.where(finite[:, None], np.nan_to_num(wrist_quat) / np.maximum(norm, 1e-9)[:, None],
-                    np.array([1.0, 0, 0, 0]))
+    pos = [np.where(finite[:, None], np.nan_to_num(p), _FAR) for p in wrist_pos]
+    quat = [np.where(finite[:, None], np.nan_to_num(q) / np.maximum(n, 1e-9)[:, None],
+                     np.array([1.0, 0, 0, 0])) for q, n in zip(wrist_quat, norms)]
     joints_sets = [np.where(finite[:, None], np.nan_to_num(j), 0.0) for j in joints_sets]
     return finite, pos, quat, joints_sets
 
 
+def _place(scene: SimScene, data: mujoco.MjData, pos, quat, joints) -> None:
+    """Resets ``data`` to the hand at (wrist pose, finger joints), object at rest at its start
+    pose, and runs ``mj_forward`` (contacts included)."""
+    m = scene.model
+    mujoco.mj_resetData(m, data)
+    data.qpos[scene.hand_qposadr] = joints
+    if scene.root_qposadr >= 0:
+        data.qpos[scene.root_qposadr:scene.root_qposadr + 3] = pos
+        data.qpos[scene.root_qposadr + 3:scene.root_qposadr + 7] = quat
+    data.mocap_pos[scene.mocap_id] = pos
+    data.mocap_quat[scene.mocap_id] = quat
+    a = scene.object_qposadr
+    data.qpos[a:a + 3] = scene.object_com
+    data.qpos[a + 3:a + 7] = [1.0, 0, 0, 0]
+    mujoco.mj_forward(m, data)
+
+
+def contact_depths(scene: SimScene, data: mujoco.MjData) -> tuple[float, float, int]:
+    """Penetrations and fingertip contacts of the contacts in ``data`` (after mj_forward).
+
+    Returns:
+      (deepest hand–object penetration m, deepest hand–hand penetration m, number of
+      fingertip bodies with a contact with the object); depths are >= 0.
+    """
+    n = data.ncon
+    if n == 0:
+        return 0.0, 0.0, 0
+    geom = np.asarray(data.contact.geom[:n])
+    dist = np.asarray(data.contact.dist[:n])
+    body = scene.model.geom_bodyid[geom]
+    hand = scene.hand_body[body]
+    obj = body == scene.object_body
+    ho = (hand[:, 0] & obj[:, 1]) | (hand[:, 1] & obj[:, 0])
+    hh = hand[:, 0] & hand[:, 1]
+    ho_depth = float(max(0.0, np.max(-dist[ho], initial=0.0)))
+    hh_depth = float(max(0.0, np.max(-dist[hh], initial=0.0)))
+    hand_side = np.where(obj[:, 1], body[:, 0], body[:, 1])[ho]
+    tips = int(np.isin(scene.fingertip_bodies, hand_side).sum())
+    return ho_depth, hh_depth, tips
+
+
 def _controls(scene: SimScene, data: mujoco.MjData, joints: np.ndarray) -> np.ndarray:
-    """Actuator targets (position actuators: actuator lengths) at the given finger joints."""
+    """Actuator targets at the given finger joints: actuator lengths (joint or tendon
+    transmission, e.g. J1 + J2 for a coupling tendon), not clipped (MuJoCo clamps ctrl)."""
     m = scene.model
     out = np.empty((len(joints), m.nu))
     for i, q in enumerate(joints):
@@ -189,57 +401,93 @@ def _controls(scene: SimScene, data: mujoco.MjData, joints: np.ndarray) -> np.nd
         mujoco.mj_tendon(m, data)
         mujoco.mj_transmission(m, data)
         out[i] = data.actuator_length
-    lo, hi = m.actuator_ctrlrange[:, 0], m.actuator_ctrlrange[:, 1]
-    limited = m.actuator_ctrllimited.astype(bool)
-    return np.where(limited, np.clip(out, lo, hi), out)
-
-
-def _initial_states(scene, data, wrist_pos, wrist_quat, pregrasp) -> np.ndarray:
-    m = scene.model
-    out = np.empty((len(pregrasp), mujoco.mj_stateSize(m, _STATE)))
-    for i in range(len(pregrasp)):
-        mujoco.mj_resetData(m, data)
-        data.qpos[scene.hand_qposadr] = pregrasp[i]
-        a = scene.object_qposadr
-        data.qpos[a:a + 3] = scene.object_com
-        data.qpos[a + 3:a + 7] = [1.0, 0, 0, 0]
-        data.mocap_pos[0] = wrist_pos[i]
-        data.mocap_quat[0] = wrist_quat[i]
-        mujoco.mj_getState(m, data, out[i], _STATE)
     return out
 
 
-def _run(model, nthread, init, control, nstep) -> np.ndarray:
-    """Final full-physics states of rollouts, (B, nstate)."""
-    datas = [mujoco.MjData(model) for _ in range(max(1, min(nthread, len(init))))]
-    state, _ = mj_rollout.rollout(model, datas, init, control, control_spec=_CONTROL,
-                                  nstep=nstep)
-    return np.array(state[:, -1, :])
+def slerp(q0: np.ndarray, q1: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Spherical linear interpolation of unit quaternions (wxyz), shortest arc.
+
+    Args:
+      q0, q1: (n,4); t: (W,) fractions.
+
+    Returns:
+      (n, W, 4) unit quaternions.
+    """
+    dot = np.sum(q0 * q1, axis=1)
+    q1 = np.where(dot[:, None] < 0, -q1, q1)
+    dot = np.clip(np.abs(dot), 0.0, 1.0)
+    theta = np.arccos(dot)[:, None]
+    sin = np.sin(theta)
+    small = sin < 1e-9
+    t = np.asarray(t, np.float64)[None, :]
+    w0 = np.where(small, 1.0 - t, np.sin((1.0 - t) * theta) / np.where(small, 1.0, sin))
+    w1 = np.where(small, t, np.sin(t * theta) / np.where(small, 1.0, sin))
+    q = w0[..., None] * q0[:, None, :] + w1[..., None] * q1[:, None, :]
+    return q / np.linalg.norm(q, axis=-1, keepdims=True)
 
 
-def _rollout_chunk(model, nthread, init, mocap, close_ctrl, squeeze_ctrl, obj_body, force,
-                   n_force):
-    """Closing phase then six force rollouts; returns (B, 6, nstate) final states.
+def _targets(start, end, waypoints, substeps):
+    """(n, waypoints * substeps, k): straight interpolation, waypoint i = (i+1)/waypoints."""
+    s = (np.arange(1, waypoints + 1) / waypoints)[None, :, None]
+    way = start[:, None, :] + s * (end - start)[:, None, :]
+    return np.repeat(way, substeps, axis=1)
 
-    ``mocap`` is (B, 7): wrist position and quaternion (control layout: ctrl, xfrc_applied,
-    mocap_pos, mocap_quat).
+
+def _controls_array(model, sch: Schedule, u_pre, u_gra, u_squ, pos_pre, quat_pre, pos, quat,
+                    mocap_id, obj_body, force) -> np.ndarray:
+    """(n, 6, nstep, ncontrol) open-loop controls (ctrl, xfrc_applied, mocap pos and quat);
+    mocap bodies other than the wrist's stay at their model pose."""
+    n = len(u_pre)
+    ncontrol = mujoco.mj_stateSize(model, _CONTROL)
+    nclose, nstep = sch.close_steps, sch.close_steps + sch.pull_steps
+    c = np.zeros((n, nstep, ncontrol))
+    g = sch.grasp_waypoints * sch.grasp_substeps
+    c[:, :g, :model.nu] = _targets(u_pre, u_gra, sch.grasp_waypoints, sch.grasp_substeps)
+    c[:, g:nclose, :model.nu] = _targets(u_gra, u_squ, sch.squeeze_waypoints,
+                                         sch.squeeze_substeps)
+    c[:, nclose:, :model.nu] = u_squ[:, None, :]
+    mp_at = model.nu + 6 * model.nbody
+    mq_at = mp_at + 3 * model.nmocap
+    pos_path = _targets(pos_pre, pos, sch.grasp_waypoints, sch.grasp_substeps)
+    quat_path = np.repeat(slerp(quat_pre, quat, np.arange(1, sch.grasp_waypoints + 1)
+                                / sch.grasp_waypoints), sch.grasp_substeps, axis=1)
+    bodies = np.flatnonzero(model.body_mocapid >= 0)
+    rest_pos, rest_quat = np.zeros((model.nmocap, 3)), np.zeros((model.nmocap, 4))
+    rest_pos[model.body_mocapid[bodies]] = model.body_pos[bodies]
+    rest_quat[model.body_mocapid[bodies]] = model.body_quat[bodies]
+    c[:, :, mp_at:mq_at] = rest_pos.ravel()
+    c[:, :, mq_at:mq_at + 4 * model.nmocap] = rest_quat.ravel()
+    wp = slice(mp_at + 3 * mocap_id, mp_at + 3 * mocap_id + 3)
+    wq = slice(mq_at + 4 * mocap_id, mq_at + 4 * mocap_id + 4)
+    c[:, :g, wp], c[:, g:, wp] = pos_path, pos[:, None, :]
+    c[:, :g, wq], c[:, g:, wq] = quat_path, quat[:, None, :]
+    out = np.repeat(c[:, None], len(DIRECTIONS), axis=1)
+    xfrc = model.nu + 6 * obj_body
+    out[:, :, nclose:, xfrc:xfrc + 3] = (force * DIRECTIONS)[None, :, None, :]
+    return out
+
+
+def _rollout_chunk(model, nthread, init, control, check_idx, close_idx, qpos_at):
+    """Rollouts of nb grasps × 6 directions.
+
+    Args:
+      init: (nb, nstate) start states; control: (nb, 6, nstep, ncontrol).
+      check_idx: (K,) step indices whose state is tested; close_idx: step index after the
+        squeeze; qpos_at: offset of the object's qpos in the state vector.
+
+    Returns:
+      object qpos at the checks (nb, 6, K, 7) and the states after the squeeze (nb, nstate).
     """
     nb = len(init)
-    ncontrol = mujoco.mj_stateSize(model, _CONTROL)
-    nsteps_close = close_ctrl.shape[1]
-    mocap_at = model.nu + 6 * model.nbody
-    c1 = np.zeros((nb, nsteps_close, ncontrol))
-    c1[:, :, :model.nu] = close_ctrl
-    c1[:, :, mocap_at:mocap_at + 7] = mocap[:, None, :]
-    closed = _run(model, nthread, init, c1, nsteps_close)
-    init2 = np.repeat(closed, len(DIRECTIONS), axis=0)
-    c2 = np.zeros((nb, len(DIRECTIONS), 1, ncontrol))
-    c2[:, :, 0, :model.nu] = squeeze_ctrl[:, None, :]
-    xfrc = model.nu + 6 * obj_body
-    c2[:, :, 0, xfrc:xfrc + 3] = force * DIRECTIONS[None, :, :]
-    c2[:, :, 0, mocap_at:mocap_at + 7] = mocap[:, None, :]
-    final = _run(model, nthread, init2, c2.reshape(nb * len(DIRECTIONS), 1, ncontrol), n_force)
-    return final.reshape(nb, len(DIRECTIONS), -1)
+    nd = len(DIRECTIONS)
+    init6 = np.repeat(init, nd, axis=0)
+    ctrl = control.reshape(nb * nd, control.shape[2], control.shape[3])
+    datas = [mujoco.MjData(model) for _ in range(max(1, min(nthread, len(init6))))]
+    state, _ = mj_rollout.rollout(model, datas, init6, ctrl, control_spec=_CONTROL,
+                                  nstep=ctrl.shape[1])
+    state = state.reshape(nb, nd, ctrl.shape[1], -1)
+    obj = np.array(state[:, :, check_idx, qpos_at:qpos_at + 7])
+    return obj, np.array(state[:, 0, close_idx])
 
 
 _WORKER_MODEL: mujoco.MjModel | None = None
@@ -254,22 +502,6 @@ def _worker_task(args):
     return _rollout_chunk(_WORKER_MODEL, 1, *args)
 
 
-def _object_poses(scene: SimScene, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Object position (…,3) and quaternion (…,4) from full-physics states (…, nstate)."""
-    m = scene.model
-    data = mujoco.MjData(m)
-    flat = states.reshape(-1, states.shape[-1])
-    pos = np.empty((len(flat), 3))
-    quat = np.empty((len(flat), 4))
-    a = scene.object_qposadr
-    for i, s in enumerate(flat):
-        mujoco.mj_setState(m, data, s, _STATE)
-        pos[i] = data.qpos[a:a + 3]
-        quat[i] = data.qpos[a + 3:a + 7]
-    lead = states.shape[:-1]
-    return pos.reshape(*lead, 3), quat.reshape(*lead, 4)
-
-
 def simulate(
     scene: SimScene,
     wrist_pos: np.ndarray,
@@ -279,72 +511,118 @@ def simulate(
     squeeze: np.ndarray,
     *,
     config: EvalConfig,
+    pregrasp_wrist_pos: np.ndarray | None = None,
+    pregrasp_wrist_quat: np.ndarray | None = None,
     penetration_mm: np.ndarray | None = None,
 ) -> SimResult:
-    """Runs the six force rollouts of every grasp.
+    """Runs the protocol (module docstring) for every grasp.
 
     Args:
       scene: from :func:`build_scene`.
-      wrist_pos: (n,3) wrist position, internal (object) frame, m.
+      wrist_pos: (n,3) grasp wrist position, internal (object) frame, m.
       wrist_quat: (n,4) wxyz.
       pregrasp, grasp, squeeze: (n,J) finger joints, hand joint order.
       config: simulation parameters.
-      penetration_mm: (n,) initial penetration; above ``max_initial_penetration_mm`` fails.
+      pregrasp_wrist_pos, pregrasp_wrist_quat: (n,3), (n,4) the wrist pose the approach
+        starts from (internal frame); ``None`` (or ``config.wrist_from_pregrasp=False``): the
+        grasp wrist pose.
+      penetration_mm: (n,) analytic penetration, used by ``start_check="analytic"`` only.
 
     Returns:
       :class:`SimResult`. Non-finite grasps are simulated without a hand near the object (so
       they fail with large, finite displacement).
     """
-    n = len(wrist_pos)
     m = scene.model
-    finite, pos, quat, (pre, gra, squ) = _sanitize(
-        np.asarray(wrist_pos, np.float64), np.asarray(wrist_quat, np.float64),
-        [np.asarray(x, np.float64) for x in (pregrasp, grasp, squeeze)])
+    n = len(wrist_pos)
+    f64 = [np.asarray(x, np.float64) for x in (wrist_pos, wrist_quat, pregrasp, grasp, squeeze)]
+    pos_pre_in = f64[0] if pregrasp_wrist_pos is None else np.asarray(pregrasp_wrist_pos,
+                                                                        np.float64)
+    quat_pre_in = f64[1] if pregrasp_wrist_quat is None else np.asarray(pregrasp_wrist_quat,
+                                                                          np.float64)
+    if not config.wrist_from_pregrasp:
+        pos_pre_in, quat_pre_in = f64[0], f64[1]
+    finite, (pos, pos_pre), (quat, quat_pre), (pre, gra, squ) = _sanitize(
+        [f64[0], pos_pre_in], [f64[1], quat_pre_in], f64[2:])
+    sch = schedule(config)
     data = mujoco.MjData(m)
     u_pre, u_gra, u_squ = (_controls(scene, data, q) for q in (pre, gra, squ))
-    init = _initial_states(scene, data, pos, quat, pre)
 
-    n1 = max(1, round(config.grasp_time_s / config.timestep_s))
-    n2 = max(1, round(config.squeeze_time_s / config.timestep_s))
-    n3 = max(1, round(config.force_time_s / config.timestep_s))
-    s1 = (np.arange(1, n1 + 1) / n1)[None, :, None]
-    s2 = (np.arange(1, n2 + 1) / n2)[None, :, None]
-    close = np.concatenate([u_pre[:, None] + s1 * (u_gra - u_pre)[:, None],
-                            u_gra[:, None] + s2 * (u_squ - u_gra)[:, None]], axis=1)
+    nstate = mujoco.mj_stateSize(m, _STATE)
+    init = np.empty((n, nstate))
+    pen_pre, pen_grasp, pen_self = np.zeros(n), np.zeros(n), np.zeros(n)
+    for i in range(n):
+        _place(scene, data, pos[i], quat[i], gra[i])
+        pen_grasp[i], pen_self[i], _ = contact_depths(scene, data)
+        _place(scene, data, pos_pre[i], quat_pre[i], pre[i])
+        pen_pre[i], _, _ = contact_depths(scene, data)
+        mujoco.mj_getState(m, data, init[i], _STATE)
 
-    chunks = [slice(i, min(i + _CHUNK, n)) for i in range(0, n, _CHUNK)]
-    mocap = np.concatenate([pos, quat], axis=1)
-    tasks = [(init[c], mocap[c], close[c], u_squ[c], scene.object_body, config.force, n3)
-             for c in chunks]
+    nstep = sch.close_steps + sch.pull_steps
+    check_idx = sch.close_steps + sch.check_steps * np.arange(1, sch.checks + 1) - 1
+    close_idx = sch.close_steps - 1
+    qpos_at = mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_TIME) + scene.object_qposadr
+    ncontrol = mujoco.mj_stateSize(m, _CONTROL)
+    per_grasp = len(DIRECTIONS) * nstep * (nstate + 2 * ncontrol) * 8
+    chunk = max(1, _CHUNK_BYTES // per_grasp)
     workers = config.workers
+    if config.backend == "rollout":
+        groups = [np.arange(i, min(i + chunk, n)) for i in range(0, n, chunk)]
+    else:
+        groups = [g for g in np.array_split(np.arange(n), max(1, min(n, 4 * workers)))
+                  if len(g)]
+
+    def task(idx):
+        control = _controls_array(m, sch, u_pre[idx], u_gra[idx], u_squ[idx], pos_pre[idx],
+                                  quat_pre[idx], pos[idx], quat[idx], scene.mocap_id,
+                                  scene.object_body, config.force)
+        return init[idx], control, check_idx, close_idx, qpos_at
+
     if n == 0:
-        finals = np.zeros((0, len(DIRECTIONS), init.shape[1]))
+        outs = []
     elif config.backend == "rollout":
-        finals = np.concatenate([_rollout_chunk(m, workers, *t) for t in tasks])
-    elif config.backend == "process":
-        split = np.array_split(np.arange(n), min(n, 4 * workers))
-        small = [(init[i], mocap[i], close[i], u_squ[i], scene.object_body, config.force, n3)
-                 for i in split]
+        outs = [_rollout_chunk(m, workers, *task(g)) for g in groups]
+    else:
         # forkserver: workers fork from a clean server that imported this module once (no fork
         # of the multithreaded JAX parent, no per-pool re-import as with spawn)
         ctx = mp.get_context("forkserver")
         ctx.set_forkserver_preload([__name__])
-        with cf.ProcessPoolExecutor(max_workers=min(workers, n), mp_context=ctx,
+        with cf.ProcessPoolExecutor(max_workers=min(workers, len(groups)), mp_context=ctx,
                                     initializer=_worker_init,
                                     initargs=(pickle.dumps(m),)) as pool:
-            finals = np.concatenate(list(pool.map(_worker_task, small)))
-    else:
-        raise ValueError(f"unknown backend {config.backend!r} (rollout | process)")
+            outs = list(pool.map(_worker_task, (task(g) for g in groups)))
+    obj = (np.concatenate([o[0] for o in outs]) if outs
+           else np.zeros((0, len(DIRECTIONS), sch.checks, 7)))
+    closed = np.concatenate([o[1] for o in outs]) if outs else np.zeros((0, nstate))
 
-    p, q = _object_poses(scene, finals)
-    disp = np.linalg.norm(p - scene.object_com, axis=-1) * 100.0
+    tips = np.zeros(n, np.int64)
+    for i in range(n):
+        mujoco.mj_setState(m, data, closed[i], _STATE)
+        data.mocap_pos[scene.mocap_id] = pos[i]
+        data.mocap_quat[scene.mocap_id] = quat[i]
+        mujoco.mj_forward(m, data)
+        _, _, tips[i] = contact_depths(scene, data)
+
+    p, q = obj[..., :3], obj[..., 3:]
+    disp = np.linalg.norm(p - scene.object_com, axis=-1) * 100.0  # (n, 6, K)
     w = np.clip(np.abs(q[..., 0]) / np.maximum(np.linalg.norm(q, axis=-1), 1e-12), 0.0, 1.0)
     rot = np.degrees(2.0 * np.arccos(w))
     disp = np.where(np.isfinite(disp), disp, np.finfo(np.float64).max)
     rot = np.where(np.isfinite(rot), rot, 180.0)
-    ok = (np.all(disp < config.success_translation_cm, axis=1)
-          & np.all(rot < config.success_rotation_deg, axis=1) & finite)
-    if penetration_mm is not None:
+    ok = (disp < config.success_translation_cm) & (rot < config.success_rotation_deg)
+    held = np.all(ok, axis=-1)
+    at = np.where(held, sch.checks - 1, np.argmin(ok, axis=-1))[..., None]  # first failure
+    disp_at = np.take_along_axis(disp, at, axis=-1)[..., 0]
+    rot_at = np.take_along_axis(rot, at, axis=-1)[..., 0]
+
+    if config.start_check == "pregrasp":
+        start_fail = pen_pre * 1e3 > config.max_initial_penetration_mm
+    elif penetration_mm is not None:
         pen = np.asarray(penetration_mm, np.float64)
-        ok &= np.isfinite(pen) & (pen <= config.max_initial_penetration_mm)
-    return SimResult(displacement_cm=disp, rotation_deg=rot, success=ok)
+        start_fail = ~(np.isfinite(pen) & (pen <= config.max_initial_penetration_mm))
+    else:
+        start_fail = np.zeros(n, bool)
+    success = np.all(held, axis=1) & finite & ~start_fail
+    return SimResult(displacement_cm=disp_at, rotation_deg=rot_at, held=held, success=success,
+                     start_fail=start_fail, pregrasp_penetration_mm=pen_pre * 1e3,
+                     penetration_mm=pen_grasp * 1e3, self_penetration_mm=pen_self * 1e3,
+                     fingertips_in_contact=tips)

@@ -4,7 +4,19 @@ Per object, grasps are ranked by the optimiser's own loss (ascending; non-finite
 ties by index). For each k the columns are means over that object's top-k grasps; CA/IV is the
 ratio of those means (as in the paper's table; ``inf`` when IV is 0). ``success`` and
 ``max_pen_mm`` are over all of the object's grasps. The ``overall`` rows average the per-object
-top-k values over objects, and pool all grasps for success rate and mean max penetration.
+top-k values over objects, and pool all grasps for success rate and the penetration means.
+
+SD (simulation displacement, cm) is a grasp's object displacement averaged over the six pull
+directions (``sim_displacement_cm_mean``). A failed direction's displacement is wherever the
+object was at the failing check (5 cm to metres with the legacy protocol), so the plain mean
+``SD_cm`` is dominated by failures; beside it:
+  * ``SD_capped_cm``: the mean of ``min(SD, cap)``, cap = the success threshold
+    ``success_translation_cm`` of the grasps' thresholds (5 cm): a grasp that lost the object
+    counts as 5 cm, a held one as its real displacement, so the figure lies in [0, 5];
+  * ``SD_median_cm``: the median SD (uncapped) of the top-k grasps.
+``sim_pen_mm`` and ``self_pen_mm`` are the mean deepest hand–object and hand–hand MuJoCo
+contact at the grasp pose (the simulated geometry), over all of the object's grasps, next to
+the analytic ``max_pen_mm``.
 """
 
 from __future__ import annotations
@@ -23,8 +35,14 @@ import numpy as np
 from graspd_jax.evaluate.core import Metrics
 
 COLUMNS = ("object", "subset", "n", "CA_cm2", "IV_cm3", "CA/IV_per_cm", "epsilon", "volume",
-           "SD_cm", "success_rate", "max_pen_mm")
-_AVERAGED = ("CA_cm2", "IV_cm3", "epsilon", "volume", "SD_cm")
+           "SD_cm", "SD_capped_cm", "SD_median_cm", "success_rate", "max_pen_mm", "sim_pen_mm",
+           "self_pen_mm")
+_AVERAGED = ("CA_cm2", "IV_cm3", "epsilon", "volume", "SD_cm", "SD_capped_cm", "SD_median_cm")
+_POOLED = {"success_rate": "sim_success", "max_pen_mm": "max_penetration_mm",
+           "sim_pen_mm": "sim_penetration_mm", "self_pen_mm": "self_penetration_mm"}
+"""Columns over all of an object's grasps (pooled over all grasps in the overall rows)."""
+DEFAULT_SD_CAP_CM = 5.0
+"""The SD cap when the thresholds do not name ``success_translation_cm``."""
 
 
 def rank_by_loss(loss: np.ndarray) -> np.ndarray:
@@ -42,13 +60,17 @@ def _ratio(ca: float, iv: float) -> float:
 
 def _topk(m: Metrics, order: np.ndarray, k: int) -> dict:
     idx = order[:k]
+    sd = np.asarray(m.sim_displacement_cm_mean, np.float64)[idx]
+    cap = float(m.thresholds.get("success_translation_cm", DEFAULT_SD_CAP_CM))
     row = {
         "n": int(len(idx)),
         "CA_cm2": float(np.mean(m.contact_area_cm2[idx])),
         "IV_cm3": float(np.mean(m.penetration_volume_cm3[idx])),
         "epsilon": float(np.mean(m.epsilon[idx])),
         "volume": float(np.mean(m.volume[idx])),
-        "SD_cm": float(np.mean(m.sim_displacement_cm_mean[idx])),
+        "SD_cm": float(np.mean(sd)),
+        "SD_capped_cm": float(np.mean(np.minimum(sd, cap))),  # NaN (not simulated) stays NaN
+        "SD_median_cm": float(np.median(sd)),
     }
     row["CA/IV_per_cm"] = _ratio(row["CA_cm2"], row["IV_cm3"])
     return row
@@ -68,30 +90,28 @@ def summary_rows(
     """
     rows: list[dict] = []
     per_k: dict[int, list[dict]] = {k: [] for k in top}
-    all_success, all_pen = [], []
+    pooled: dict[str, list[np.ndarray]] = {c: [] for c in _POOLED}
     for name, (m, loss) in per_object.items():
         if len(m) == 0:
             continue
         order = rank_by_loss(loss)
-        success = float(np.mean(m.sim_success))
-        pen = float(np.mean(m.max_penetration_mm))
-        all_success.append(m.sim_success)
-        all_pen.append(m.max_penetration_mm)
+        values = {c: np.asarray(getattr(m, f), np.float64) for c, f in _POOLED.items()}
+        for c, v in values.items():
+            pooled[c].append(v)
+        means = {c: float(np.mean(v)) for c, v in values.items()}
         for k in top:
-            row = {"object": name, "subset": f"top{k}", **_topk(m, order, k),
-                   "success_rate": success, "max_pen_mm": pen}
+            row = {"object": name, "subset": f"top{k}", **_topk(m, order, k), **means}
             rows.append(row)
             per_k[k].append(row)
-    if all_success:
-        success = float(np.mean(np.concatenate(all_success)))
-        pen = float(np.mean(np.concatenate(all_pen)))
+    if pooled["success_rate"]:
+        means = {c: float(np.mean(np.concatenate(v))) for c, v in pooled.items()}
         for k in top:
             group = per_k[k]
             row = {"object": "overall", "subset": f"top{k}",
                    "n": int(sum(r["n"] for r in group))}
             row.update({c: float(np.mean([r[c] for r in group])) for c in _AVERAGED})
             row["CA/IV_per_cm"] = _ratio(row["CA_cm2"], row["IV_cm3"])
-            row.update(success_rate=success, max_pen_mm=pen)
+            row.update(means)
             rows.append(row)
     return [{c: r[c] for c in COLUMNS} for r in rows]
 
@@ -111,8 +131,8 @@ def format_table(rows: list[dict], thresholds: Mapping | None = None) -> str:
     lines.insert(1, "  ".join("-" * w for w in widths))
     if thresholds:
         keys = ("contact_threshold_m", "interior_spacing_m", "friction_mu", "num_cone_edges",
-                "object_mass_kg", "friction", "force_time_s", "success_translation_cm",
-                "success_rotation_deg", "max_initial_penetration_mm")
+                "protocol", "object_mass_kg", "friction", "force_used_n", "force_time_s",
+                "success_translation_cm", "success_rotation_deg", "max_initial_penetration_mm")
         lines.append("thresholds: " + ", ".join(f"{k}={thresholds[k]}" for k in keys
                                                  if k in thresholds))
     return "\n".join(lines)
