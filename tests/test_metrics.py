@@ -208,3 +208,31 @@ def test_metrics_equal_after_npz_round_trip(scene, tmp_path):
     rows = m1.to_rows()
     assert len(rows) == 3 and set(rows[0]) >= {"grasp", "contact_area_cm2", "sim_success"}
     assert m1.penetration_volume_cm3.min() > 0
+
+
+def test_evaluate_starts_the_approach_at_the_grasps_pregrasp_wrist(scene):
+    """Grasps with ``pregrasp_wrist_pos``: the start check reads MuJoCo's contacts there (the
+    sphere 'hand' 15 mm / 0 mm deep in the sphere object), the grasp pose is clear."""
+    off = scene.sphere.mesh.offset
+    g = _grasps(off + np.array([[0.1, 0, 0], [0.1, 0, 0]]), ("f1",))
+    g.pregrasp_wrist_pos = off + np.array([[SPHERE_R + HAND_R - 0.015, 0, 0], [0.2, 0, 0]])
+    g.pregrasp_wrist_quat = g.wrist_quat.copy()
+    m = evaluate(scene.sphere_hand, scene.sphere, g, config=EvalConfig(
+        grasp_time_s=0.02, squeeze_time_s=0.02, force_time_s=0.2))
+    assert m.sim_start_fail.tolist() == [True, False]
+    assert m.pregrasp_penetration_mm[0] == pytest.approx(15.0, abs=0.5)  # mesh facets
+    assert m.pregrasp_penetration_mm[1] == 0.0
+    assert np.all(m.sim_penetration_mm == 0.0) and np.all(m.self_penetration_mm == 0.0)
+    assert not m.sim_success.any()
+    assert m.sim_directions_held[1] <= 1  # only the pull towards the hand 5 cm away may stop
+    assert m.thresholds["protocol"] == "dexgraspbench" and m.thresholds["force_used_n"] == 1.0
+
+
+def test_fingertip_links_name_hand_bodies():
+    from graspd_jax.evaluate.core import _fingertip_names
+
+    hand = SimpleNamespace(link_names=("palm", "a_tip", "b_tip"), fingertip_links=(2, 1))
+    assert _fingertip_names(hand) == ("b_tip", "a_tip")
+    hand.fingertip_links = ("a_tip",)
+    assert _fingertip_names(hand) == ("a_tip",)
+    assert _fingertip_names(SimpleNamespace(link_names=("palm",))) is None
