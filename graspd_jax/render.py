@@ -602,17 +602,27 @@ import mujoco, numpy as np
 m = mujoco.MjModel.from_xml_string('<mujoco><worldbody><light pos="0 0 1"/>'
     '<geom type="sphere" size="0.1"/></worldbody></mujoco>')
 d = mujoco.MjData(m); mujoco.mj_forward(m, d)
-r = mujoco.Renderer(m, 32, 32); r.update_scene(d); img = r.render(); r.close()
+r = mujoco.Renderer(m, 32, 32); r.update_scene(d); img = r.render()
+from OpenGL import GL
+name = GL.glGetString(GL.GL_RENDERER)
+r.close()
 assert img.shape == (32, 32, 3) and img.std() > 0
+print("renderer:", name.decode() if isinstance(name, bytes) else name)
 print("ok")
 """
+SOFTWARE_GL = ("llvmpipe", "softpipe", "swrast", "software rasterizer")
+"""GL_RENDERER names of CPU implementations (slower than the numpy path here)."""
 
 
-@functools.lru_cache(maxsize=1)
-def gl_backend(timeout_s: float = 60.0) -> str | None:
+@functools.lru_cache(maxsize=2)
+def gl_backend(timeout_s: float = 60.0, allow_software_gl: bool = False) -> str | None:
     """The first of EGL, OSMesa with which ``mujoco.Renderer`` draws a test picture, tried
     in subprocesses (a failing GL initialisation can abort a process); None if neither.
-    ``GRASPD_JAX_RENDER=software`` skips the probe (returns None)."""
+
+    A CPU GL implementation (Mesa llvmpipe / softpipe, ``SOFTWARE_GL``) counts only with
+    ``allow_software_gl``: on a 2-core CPU it takes seconds per picture where the numpy path
+    takes a fraction of one. ``GRASPD_JAX_RENDER=software`` skips the probe (returns None).
+    """
     if os.environ.get("GRASPD_JAX_RENDER", "").lower() == "software":
         return None
     for backend in ("egl", "osmesa"):
@@ -623,7 +633,9 @@ def gl_backend(timeout_s: float = 60.0) -> str | None:
         except (OSError, subprocess.TimeoutExpired):
             continue
         if p.returncode == 0 and p.stdout.strip().endswith("ok"):
-            return backend
+            name = next((x for x in p.stdout.splitlines() if x.startswith("renderer:")), "")
+            if allow_software_gl or not any(s in name.lower() for s in SOFTWARE_GL):
+                return backend
     return None
 
 
@@ -678,22 +690,24 @@ def _gl_worker(folder: str) -> None:
         arrays = {k: z[k] for k in z.files}
     ms = mujoco.MjSpec.from_file(spec["hand_xml"])
     rgba = np.asarray(OBJECT_COLOR + (255,)) / 255
-    if "object_vertices" in arrays:
+    has_object = "object_vertices" in arrays
+    if has_object:
         ms.add_mesh(name="graspd_object", uservert=arrays["object_vertices"].ravel().tolist(),
                     userface=arrays["object_faces"].ravel().tolist())
-        ms.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_MESH, meshname="graspd_object",
-                              contype=0, conaffinity=0, group=3, rgba=rgba)
-    ms.worldbody.add_light(pos=[0, 0, 2], dir=[0, 0, -1], directional=True)
+        ms.worldbody.add_geom(name="graspd_object", type=mujoco.mjtGeom.mjGEOM_MESH,
+                              meshname="graspd_object", contype=0, conaffinity=0, group=3)
     model = ms.compile()
     drawn = drawn_geoms(model)
+    obj_id = model.geom("graspd_object").id if has_object else -1
+    drawn = drawn[drawn != obj_id]
+    model.geom_rgba[:, 3] = 0.0  # only the drawn geoms and the object are visible
     model.geom_rgba[drawn] = np.asarray(HAND_COLOR + (255,)) / 255
-    if "object_vertices" in arrays:
-        model.geom_rgba[model.ngeom - 1] = rgba
     model.geom_group[drawn] = 3
-    others = np.setdiff1d(np.arange(model.ngeom), drawn)
-    if "object_vertices" in arrays:
-        others = others[others != model.ngeom - 1]
-    model.geom_rgba[others, 3] = 0.0
+    if has_object:
+        model.geom_rgba[obj_id] = rgba
+    model.vis.headlight.ambient[:] = 0.35
+    model.vis.headlight.diffuse[:] = 0.65
+    model.vis.headlight.specular[:] = 0.05
     data = mujoco.MjData(model)
     option = mujoco.MjvOption()
     option.geomgroup[:] = 0
@@ -725,7 +739,12 @@ def _gl_worker(folder: str) -> None:
                                 np.array([0.002, 0, 0]), p, np.eye(3).ravel(),
                                 np.asarray(CONTACT_COLOR + (255,), np.float32) / 255)
             r.scene.ngeom += 1
-        save_png(job["path"], r.render())
+        image = r.render()
+        r.enable_segmentation_rendering()
+        seg = r.render()[:, :, 0]
+        r.disable_segmentation_rendering()
+        image[seg < 0] = BACKGROUND
+        save_png(job["path"], image)
     for r in renderers.values():
         r.close()
 
