@@ -64,6 +64,8 @@ outputs (in --out DIR):
   summary.json/.csv     the Grasp'D table (top-2 / top-5 grasps per object by loss)
   errors.jsonl          one line per object that could not be done, with the reason
   run.json              settings, versions, devices and command line
+  report/index.html     one page: counts, table, plots, pictures of the best grasps
+                        (skip with --no-report; redo with python -m graspd_jax.report DIR)
 
 Rerunning the same command skips finished objects and retries failed ones. Folder inputs
 contribute files ending in .obj .stl .ply .off .glb (any case); a file named explicitly is
@@ -264,6 +266,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rerun", metavar="FILE.rrd",
                    help="write a rerun-sdk recording (open with `rerun FILE.rrd`)")
     p.add_argument("--quiet", action="store_true", help="no progress bar or table; errors only")
+    p.add_argument("--no-report", action="store_true",
+                   help="do not write DIR/report/index.html (graspd_jax.report) at the end")
     return p
 
 
@@ -699,6 +703,13 @@ def run(args: argparse.Namespace, settings: Settings, hand, argv: Sequence[str] 
               f"({run_info['grasps_per_s'] or 0:.2f} grasps/s); results in {out}")
         if stats.failed:
             print(f"errors: {out / 'errors.jsonl'}")
+    if not getattr(args, "no_report", False) and not interrupted:  # pictures never cost results
+        try:
+            from graspd_jax.report import build_report
+
+            print(f"report: {build_report(out)}", flush=True)
+        except Exception as e:
+            print(f"warning: no report: {type(e).__name__}: {e}", file=sys.stderr)
     if interrupted:
         return 130
     if stats.succeeded + stats.already_done > 0:
