@@ -26,13 +26,12 @@ from graspd_jax.evaluate import EvalConfig, simulate
 
 def palm_grasps(hand, obj, n: int, seed: int = 0):
     """n palm-on-surface grasps in the input mesh frame (see module docstring)."""
-    from graspd_jax.hand import PALM_CENTER_LOCAL, default_open_joints
-
     rng = np.random.default_rng(seed)
     surf = np.asarray(obj.sdf.surface, np.float64)
     nrm = np.asarray(obj.sdf.surface_normals, np.float64)
     lo, hi = np.asarray(hand.lower), np.asarray(hand.upper)
-    q_open = np.asarray(default_open_joints(hand), np.float64)
+    q_open = np.asarray(hand.open_joints, np.float64)
+    palm_center = np.asarray(hand.palm_center_local, np.float64)
     pos, quat, joints = [], [], []
     for _ in range(n):
         k = rng.integers(len(surf))
@@ -43,10 +42,10 @@ def palm_grasps(hand, obj, n: int, seed: int = 0):
         q = np.zeros(4)
         mujoco.mju_mat2Quat(q, rot.ravel())
         palm = surf[k] + y * rng.uniform(0.0, 0.01)
-        pos.append(palm - rot @ PALM_CENTER_LOCAL + obj.mesh.offset)
+        pos.append(palm - rot @ palm_center + obj.mesh.offset)
         quat.append(q)
         joints.append(q_open + rng.uniform(0.0, 0.6, len(lo)) * (hi - q_open))
-    joints = np.array(joints)
+    joints = np.array(joints) @ (hand.coupling @ np.linalg.pinv(hand.coupling)).T  # coupled
     pre = np.tile(q_open, (n, 1))
     return SimpleNamespace(wrist_pos=np.array(pos), wrist_quat=np.array(quat), joints=joints,
                            pregrasp_joints=pre, squeeze_joints=np.clip(2 * joints - pre, lo, hi),

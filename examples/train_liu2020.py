@@ -292,7 +292,7 @@ def main(argv=None) -> dict:
         net_config = learning.NetConfig(num_heads=args.heads)
         loss_config = learning.LiuLoss(length_unit=args.length_unit)
         key = jax.random.key(args.seed)
-        net0 = learning.init_grasp_net(key, hand.num_joints, net_config)
+        net0 = learning.init_grasp_net(key, hand.num_dof, net_config)
         # 4 mm interior grid for IV: fewer padded sizes, so fewer recompilations per object
         eval_config = EvalConfig(simulate=not args.no_sim, force_time_s=args.force_time,
                                  interior_spacing_m=0.004, cache_dir=str(folder / "eval"))

@@ -1,10 +1,19 @@
-"""Analytic signed distance functions of MuJoCo primitives, in the geom's own frame.
+"""Signed distance functions of MuJoCo collision geoms, in the geom's own frame.
 
 Conventions follow MuJoCo's ``geom_size``: a sphere has radius ``size[0]``; a capsule has
-radius ``size[0]`` and half-length ``size[1]`` of its axis segment along local z; a box has
-half-sizes ``size[:3]``. Distances are negative inside. Every function is for one query point
-and has finite gradients everywhere, including the centre of a sphere, the axis of a capsule
-and the centre of a box (there the gradient is some finite subgradient).
+radius ``size[0]`` and half-length ``size[1]`` of its axis segment along local z; a cylinder
+radius ``size[0]`` and half-height ``size[1]`` along local z; a box has half-sizes
+``size[:3]``. A mesh geom collides in MuJoCo through the convex hull of its (compiled,
+re-centred) vertices; here it is that convex polytope, given by its face planes
+``n . x <= d`` (``planes`` rows ``(n_x, n_y, n_z, d)``, unit outward n).
+
+Distances are negative inside. The primitives' SDFs are exact. The polytope's SDF is
+``max_f (n_f . x - d_f)``: exact inside and on the surface, a lower bound outside (exact where
+the nearest surface point is inside a face; below the true distance near edges and vertices,
+by a factor ~cos of the angle between the adjacent face normals). Every function is for one
+query point and has finite gradients everywhere, including the centre of a sphere, the axis
+of a capsule or cylinder, the centre of a box and a polytope's edges and vertices (there the
+gradient is some finite subgradient).
 """
 
 import jax
@@ -14,11 +23,15 @@ import numpy as np
 
 _TINY = 1e-24  # squared length (m^2) below which a vector counts as zero
 
-SUPPORTED_GEOM_TYPES = (
-    int(mujoco.mjtGeom.mjGEOM_SPHERE),
-    int(mujoco.mjtGeom.mjGEOM_CAPSULE),
-    int(mujoco.mjtGeom.mjGEOM_BOX),
-)
+SPHERE = int(mujoco.mjtGeom.mjGEOM_SPHERE)
+CAPSULE = int(mujoco.mjtGeom.mjGEOM_CAPSULE)
+CYLINDER = int(mujoco.mjtGeom.mjGEOM_CYLINDER)
+BOX = int(mujoco.mjtGeom.mjGEOM_BOX)
+MESH = int(mujoco.mjtGeom.mjGEOM_MESH)
+
+PRIMITIVE_GEOM_TYPES = (SPHERE, CAPSULE, CYLINDER, BOX)
+SUPPORTED_GEOM_TYPES = PRIMITIVE_GEOM_TYPES + (MESH,)
+_PRIMITIVES = "sphere, capsule, cylinder or box"
 
 
 def safe_norm(v: jax.Array) -> jax.Array:
@@ -80,45 +93,98 @@ def box_sdf(x: jax.Array, half_size: jax.Array) -> jax.Array:
     return outside + jnp.where(qmax <= 0, qmax, 0.0)
 
 
+def cylinder_sdf(x: jax.Array, radius: jax.Array, half_height: jax.Array) -> jax.Array:
+    """Exact signed distance to a cylinder with axis z, z in [-half_height, half_height].
+
+    Args:
+      x: (3,) query point, geom frame.
+      radius: () cylinder radius.
+      half_height: () half of the cylinder's height.
+
+    Returns:
+      () signed distance.
+    """
+    q = jnp.stack([safe_norm(x[:2]) - radius, jnp.abs(x[2]) - half_height])
+    # outside both the radius and the height: distance to the rim circle; otherwise the
+    # larger of the two (exact inside, and outside beside the side or the caps)
+    return jnp.where(jnp.all(q > 0), safe_norm(q), jnp.max(q))
+
+
+def convex_sdf(x: jax.Array, planes: jax.Array) -> jax.Array:
+    """Signed distance to the convex polytope ``{y : n_f . y <= d_f for all f}``.
+
+    Exact inside and on the surface; outside the largest plane distance, a lower bound of the
+    true distance (see the module docstring). Planes may repeat (padding).
+
+    Args:
+      x: (3,) query point, geom frame.
+      planes: (F, 4) rows (n, d), unit outward normals n.
+
+    Returns:
+      () signed distance.
+    """
+    return max_plane(planes[:, :3] @ x - planes[:, 3])
+
+
+def max_plane(heights: jax.Array) -> jax.Array:
+    """Max over the last axis whose gradient goes to ONE maximiser (the first), not split
+    among ties like ``jnp.max``'s: at a polytope's edge or vertex the gradient stays a unit
+    face normal.
+
+    Args:
+      heights: (..., F) plane heights ``n . x - d``.
+
+    Returns:
+      (...) their maximum.
+    """
+    best = jnp.argmax(jax.lax.stop_gradient(heights), axis=-1)
+    return jnp.take_along_axis(heights, best[..., None], axis=-1)[..., 0]
+
+
 def primitive_sdf(geom_type: int, size: jax.Array, x: jax.Array) -> jax.Array:
     """Signed distance to one MuJoCo primitive; ``geom_type`` is static.
 
     Args:
-      geom_type: mujoco.mjtGeom value (sphere, capsule or box), a Python int.
+      geom_type: mujoco.mjtGeom value (sphere, capsule, cylinder or box), a Python int.
       size: (3,) MuJoCo geom_size.
       x: (3,) query point, geom frame.
 
     Returns:
       () signed distance.
     """
-    if geom_type == mujoco.mjtGeom.mjGEOM_SPHERE:
+    if geom_type == SPHERE:
         return sphere_sdf(x, size[0])
-    if geom_type == mujoco.mjtGeom.mjGEOM_CAPSULE:
+    if geom_type == CAPSULE:
         return capsule_sdf(x, size[0], size[1])
-    if geom_type == mujoco.mjtGeom.mjGEOM_BOX:
+    if geom_type == CYLINDER:
+        return cylinder_sdf(x, size[0], size[1])
+    if geom_type == BOX:
         return box_sdf(x, size)
-    raise ValueError(f"unsupported geom type {geom_type}; use sphere, capsule or box")
+    raise ValueError(f"unsupported geom type {geom_type}; use {_PRIMITIVES}")
 
 
 def primitive_area(geom_type: int, size: np.ndarray) -> float:
     """Surface area of one MuJoCo primitive, m^2.
 
     Args:
-      geom_type: mujoco.mjtGeom value (sphere, capsule or box).
+      geom_type: mujoco.mjtGeom value (sphere, capsule, cylinder or box).
       size: (3,) MuJoCo geom_size.
 
     Returns:
       Surface area.
     """
-    if geom_type == mujoco.mjtGeom.mjGEOM_SPHERE:
+    if geom_type == SPHERE:
         return float(4 * np.pi * size[0] ** 2)
-    if geom_type == mujoco.mjtGeom.mjGEOM_CAPSULE:
+    if geom_type == CAPSULE:
         r, h = size[0], size[1]
         return float(4 * np.pi * r**2 + 4 * np.pi * r * h)
-    if geom_type == mujoco.mjtGeom.mjGEOM_BOX:
+    if geom_type == CYLINDER:
+        r, h = size[0], size[1]
+        return float(2 * np.pi * r**2 + 4 * np.pi * r * h)
+    if geom_type == BOX:
         a, b, c = size[0], size[1], size[2]
         return float(8 * (a * b + b * c + c * a))
-    raise ValueError(f"unsupported geom type {geom_type}; use sphere, capsule or box")
+    raise ValueError(f"unsupported geom type {geom_type}; use {_PRIMITIVES}")
 
 
 def _unit_vectors(rng: np.random.Generator, n: int) -> np.ndarray:
@@ -132,7 +198,7 @@ def sample_primitive_surface(
     """Area-uniform random points on a primitive's surface, with outward normals (numpy).
 
     Args:
-      geom_type: mujoco.mjtGeom value (sphere, capsule or box).
+      geom_type: mujoco.mjtGeom value (sphere, capsule, cylinder or box).
       size: (3,) MuJoCo geom_size.
       n: number of points.
       rng: numpy random generator.
@@ -140,10 +206,24 @@ def sample_primitive_surface(
     Returns:
       points (n, 3) and unit outward normals (n, 3), geom frame, float64.
     """
-    if geom_type == mujoco.mjtGeom.mjGEOM_SPHERE:
+    if geom_type == SPHERE:
         nrm = _unit_vectors(rng, n)
         return size[0] * nrm, nrm
-    if geom_type == mujoco.mjtGeom.mjGEOM_CAPSULE:
+    if geom_type == CYLINDER:
+        r, h = float(size[0]), float(size[1])
+        on_side = rng.uniform(size=n) < (4 * np.pi * r * h) / primitive_area(geom_type, size)
+        theta = rng.uniform(0.0, 2 * np.pi, size=n)
+        radial = np.stack([np.cos(theta), np.sin(theta), np.zeros(n)], axis=1)
+        side_p = r * radial + np.outer(rng.uniform(-h, h, size=n), [0.0, 0.0, 1.0])
+        # caps: uniform on a disc of radius r (sqrt of a uniform radius fraction), at z = +-h
+        sign = rng.choice([-1.0, 1.0], size=n)
+        phi = rng.uniform(0.0, 2 * np.pi, size=n)
+        rho = r * np.sqrt(rng.uniform(size=n))
+        cap_p = np.stack([rho * np.cos(phi), rho * np.sin(phi), sign * h], axis=1)
+        cap_n = np.outer(sign, [0.0, 0.0, 1.0])
+        sel = on_side[:, None]
+        return np.where(sel, side_p, cap_p), np.where(sel, radial, cap_n)
+    if geom_type == CAPSULE:
         r, h = float(size[0]), float(size[1])
         on_side = rng.uniform(size=n) < (4 * np.pi * r * h) / primitive_area(geom_type, size)
         theta = rng.uniform(0.0, 2 * np.pi, size=n)
@@ -154,7 +234,7 @@ def sample_primitive_surface(
         cap_p = r * cap_n + np.outer(np.where(cap_n[:, 2] >= 0, h, -h), [0.0, 0.0, 1.0])
         sel = on_side[:, None]
         return np.where(sel, side_p, cap_p), np.where(sel, side_n, cap_n)
-    if geom_type == mujoco.mjtGeom.mjGEOM_BOX:
+    if geom_type == BOX:
         half = np.asarray(size[:3], float)
         face_area = np.array([half[1] * half[2], half[0] * half[2], half[0] * half[1]])
         axis = rng.choice(3, size=n, p=face_area / face_area.sum())
@@ -164,7 +244,61 @@ def sample_primitive_surface(
         nrm = np.zeros((n, 3))
         nrm[np.arange(n), axis] = sign
         return p, nrm
-    raise ValueError(f"unsupported geom type {geom_type}; use sphere, capsule or box")
+    raise ValueError(f"unsupported geom type {geom_type}; use {_PRIMITIVES}")
+
+
+# --------------------------------------------------------------------------------------------
+# Convex polytopes (mesh geoms collide through their convex hull)
+# --------------------------------------------------------------------------------------------
+
+
+def hull_planes(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Face planes of a closed convex triangle mesh (numpy).
+
+    Args:
+      vertices: (V, 3) hull vertices.
+      faces: (F, 3) int triangles (either winding; each is oriented outwards here).
+
+    Returns:
+      (F, 4) rows (n, d): unit outward normal n and offset d = n . (any vertex of the face).
+    """
+    tri = vertices[faces]
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    d = np.einsum("fi,fi->f", n, tri[:, 0])
+    flip = d < n @ vertices.mean(axis=0)  # the centroid must be on the inner side
+    n[flip], d[flip] = -n[flip], -d[flip]
+    return np.concatenate([n, d[:, None]], axis=1)
+
+
+def triangle_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(F,) areas of the triangles ``vertices[faces]``."""
+    tri = vertices[faces]
+    return 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+
+
+def sample_hull_surface(
+    vertices: np.ndarray, faces: np.ndarray, n: int, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    """Area-uniform random points on a convex triangle mesh, with outward face normals.
+
+    Args:
+      vertices: (V, 3) hull vertices.
+      faces: (F, 3) int triangles.
+      n: number of points.
+      rng: numpy random generator.
+
+    Returns:
+      points (n, 3) and unit outward normals (n, 3), float64.
+    """
+    areas = triangle_areas(vertices, faces)
+    f = rng.choice(faces.shape[0], size=n, p=areas / areas.sum())
+    u, v = rng.uniform(size=(2, n))
+    flip = u + v > 1.0  # reflect into the triangle: uniform barycentric coordinates
+    u, v = np.where(flip, 1.0 - u, u), np.where(flip, 1.0 - v, v)
+    tri = vertices[faces[f]]
+    p = tri[:, 0] + u[:, None] * (tri[:, 1] - tri[:, 0]) + v[:, None] * (tri[:, 2] - tri[:, 0])
+    return p, hull_planes(vertices, faces)[f, :3]
 
 
 def farthest_point_subset(points: np.ndarray, n: int) -> np.ndarray:

@@ -1,8 +1,16 @@
 """The hand: an MJCF with a free root joint and hinge finger joints, in MJX.
 
-``load_hand`` reads the MJCF with MuJoCo, puts it in MJX and samples fixed surface points on
-its collision primitives. The functions below are for one hand pose, unjitted; callers
-jit/vmap them. qpos layout: ``[wrist_pos (3), wrist_quat wxyz (4), joints (J)]``.
+``load_hand`` reads the MJCF with MuJoCo, puts it in MJX, reads the hand description
+``hand.toml`` beside it (palm frame, open pose, fingertips, grasp points, export order; generic
+fallbacks without one) and samples fixed surface points on its collision geoms: spheres,
+capsules, cylinders, boxes and meshes, a mesh being the convex hull MuJoCo collides with. The
+functions below are for one hand pose, unjitted; callers jit/vmap them. qpos layout:
+``[wrist_pos (3), wrist_quat wxyz (4), joints (J)]``.
+
+Degrees of freedom: the optimiser's finger variables are the D actuated DoF, not the J joints.
+An actuator driving a fixed tendon that couples two joints with coefficients (1, 1) (the
+Shadow Hand's J1 + J2 of FF/MF/RF/LF) makes one DoF theta with both joints = theta; every
+other joint is its own DoF. ``joints = coupling @ dof``.
 
 Links are the bodies that own collision geoms, in body order. ``finger_of_link`` numbers the
 kinematic chains that leave the rigid root assembly: 0 for the root assembly (wrist, palm),
@@ -12,6 +20,7 @@ gives 1 FF, 2 MF, 3 RF, 4 LF, 5 TH.
 
 import dataclasses
 import hashlib
+import tomllib
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -21,33 +30,18 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 from mujoco import mjx
+from scipy.spatial import ConvexHull
 
 from graspd_jax import geometry
 
 DEFAULT_HAND_PATH = (
     Path(__file__).resolve().parent / "models" / "shadow_hand" / "shadow_hand.xml"
 )
-
-# Palm reference in the root (rh_wrist) frame of the bundled Shadow Hand: the centre of the
-# palm's inner face (faces of the palm boxes rh_palm_front / rh_palm_ff_pad at palm-frame
-# y = -0.012; palm frame = root + (0, 0, 0.034); mid-height of rh_palm_front, z 0.038 in the
-# palm frame; x on the MF/RF midline) and the outward palm normal. See models/shadow_hand.
-PALM_CENTER_LOCAL = np.array([0.0, -0.012, 0.072])
-PALM_NORMAL_LOCAL = np.array([0.0, -1.0, 0.0])
+DESCRIPTION_NAME = "hand.toml"  # the hand description beside the MJCF
 
 MIN_POINTS_PER_GEOM = 4
 _OVERSAMPLE = 16  # candidates per kept point for farthest-point sampling
-
-# Relaxed, slightly open posture of the Shadow Hand, by joint name without the "rh_"/"lh_"
-# prefix (rad): fingers a little flexed, thumb abducted and partly opposed.
-_SHADOW_OPEN = {
-    "FFJ4": 0.0, "FFJ3": 0.25, "FFJ2": 0.25, "FFJ1": 0.15,
-    "MFJ4": 0.0, "MFJ3": 0.25, "MFJ2": 0.25, "MFJ1": 0.15,
-    "RFJ4": 0.0, "RFJ3": 0.25, "RFJ2": 0.25, "RFJ1": 0.15,
-    "LFJ5": 0.1, "LFJ4": 0.0, "LFJ3": 0.25, "LFJ2": 0.25, "LFJ1": 0.15,
-    "THJ5": 0.4, "THJ4": 0.9, "THJ3": 0.0, "THJ2": 0.0, "THJ1": 0.2,
-}  # fmt: skip
-_GENERIC_OPEN_FRACTION = 0.15  # other hands: this fraction of the way from straight to upper
+_GENERIC_OPEN_FRACTION = 0.15  # no open pose given: this fraction from straight to upper
 
 
 class _StaticArray:
@@ -71,50 +65,82 @@ class _StaticArray:
 
 @dataclass(frozen=True)
 class Hand:
-    """A hand model with its surface samples. P points, G collision geoms, L links, J joints.
+    """A hand model with its surface samples. P points, G collision geoms, L links, J joints,
+    D actuated degrees of freedom, H distinct convex hulls of mesh geoms with F planes each.
 
     Attributes:
-      model: MJX model of the hand (free root joint first).
+      model: MJX model of the hand (free root joint first), for kinematics: its collision
+        bits are cleared (MJX rejects e.g. cylinder-mesh pairs); collide with MuJoCo C.
       lower: (J,) finger joint lower limits, rad.
       upper: (J,) finger joint upper limits, rad.
+      dof_lower: (D,) DoF lower limits, rad (a coupled DoF: its joints' common range).
+      dof_upper: (D,) DoF upper limits, rad.
       points_local: (P, 3) surface samples, in their geom's frame.
       normals_local: (P, 3) outward unit normals, geom frame.
+      point_area: (P,) m^2 of surface each sample stands for.
+      geom_size: (G, 3) MuJoCo geom_size.
+      hull_planes: (H, F, 4) face planes (n, d) of each mesh geom's convex hull in its geom
+        frame, ``n . x <= d`` inside; padded to F by repeating a plane. (0, 1, 4) if no mesh.
+      palm_center_local: (3,) palm centre in the root frame, m (``hand.toml`` [palm]).
+      palm_normal_local: (3,) outward unit palm normal, root frame.
+      open_joints: (J,) relaxed open posture, rad, coupled joints equal.
       point_geom: static (P,) int32 index into our geoms (0..G-1); points are grouped by geom.
       point_link: static (P,) int32 index into links (0..L-1).
-      point_area: (P,) m^2 of surface each sample stands for.
       geom_ids: static (G,) int32 MuJoCo geom ids of the collision geoms.
-      geom_type: static (G,) int mujoco.mjtGeom values (capsule, box, sphere).
-      geom_size: (G, 3) MuJoCo geom_size.
+      geom_type: static (G,) int mujoco.mjtGeom values (sphere, capsule, cylinder, box, mesh).
+      geom_hull: static (G,) int32 row of hull_planes of a mesh geom, -1 for primitives.
       geom_link: static (G,) int32 link index of each geom.
       geom_point_start: static (G+1,) the points of geom g are
         ``geom_point_start[g]:geom_point_start[g+1]``.
       link_parent: static (L,) parent link index, -1 for the root link.
       joint_names: static (J,) finger joint names in qpos order.
+      coupling: static (J, D) float64, ``joints = coupling @ dof``.
+      dof_names: static (D,) tendon name of a coupled DoF, else the joint name.
       link_names: static (L,) body names.
       finger_of_link: static (L,) 0 palm/wrist, then one number per finger chain.
+      fingertip_links: static link indices of the fingertips (one per finger, file order).
+      thumb_link: static link index of the thumb's fingertip (one of fingertip_links).
+      grasp_points_path: static path of the labelled grasp points JSON, "" if none.
+      export_joint_names: static (J,) joint order of exported grasps (a permutation of
+        joint_names).
+      root_body: static name of the root body whose frame wrist poses are given in.
       path: static MJCF file path.
       sha256: static hash of the MJCF file.
       link_exclusion: static (L, L) bool, True where link j is ignored for the self-collision
-        of link i's points (itself, parent/children, pairs overlapping in the straight pose).
+        of link i's points: exactly the body pairs MuJoCo's collision filter skips.
     """
 
     model: mjx.Model
     lower: jax.Array
     upper: jax.Array
+    dof_lower: jax.Array
+    dof_upper: jax.Array
     points_local: jax.Array
     normals_local: jax.Array
+    point_area: jax.Array
+    geom_size: jax.Array
+    hull_planes: jax.Array
+    palm_center_local: jax.Array
+    palm_normal_local: jax.Array
+    open_joints: jax.Array
     point_geom: np.ndarray = field(metadata=dict(static=True))
     point_link: np.ndarray = field(metadata=dict(static=True))
-    point_area: jax.Array
     geom_ids: np.ndarray = field(metadata=dict(static=True))
     geom_type: np.ndarray = field(metadata=dict(static=True))
-    geom_size: jax.Array
+    geom_hull: np.ndarray = field(metadata=dict(static=True))
     geom_link: np.ndarray = field(metadata=dict(static=True))
     geom_point_start: tuple[int, ...] = field(metadata=dict(static=True))
     link_parent: tuple[int, ...] = field(metadata=dict(static=True))
     joint_names: tuple[str, ...] = field(metadata=dict(static=True))
+    coupling: np.ndarray = field(metadata=dict(static=True))
+    dof_names: tuple[str, ...] = field(metadata=dict(static=True))
     link_names: tuple[str, ...] = field(metadata=dict(static=True))
     finger_of_link: tuple[int, ...] = field(metadata=dict(static=True))
+    fingertip_links: tuple[int, ...] = field(metadata=dict(static=True))
+    thumb_link: int = field(metadata=dict(static=True))
+    grasp_points_path: str = field(metadata=dict(static=True))
+    export_joint_names: tuple[str, ...] = field(metadata=dict(static=True))
+    root_body: str = field(metadata=dict(static=True))
     path: str = field(metadata=dict(static=True))
     sha256: str = field(metadata=dict(static=True))
     link_exclusion: np.ndarray | None = field(default=None, metadata=dict(static=True))
@@ -123,6 +149,11 @@ class Hand:
     def num_joints(self) -> int:
         """J, the number of finger joints."""
         return len(self.joint_names)
+
+    @property
+    def num_dof(self) -> int:
+        """D, the number of actuated finger degrees of freedom (optimisation variables)."""
+        return len(self.dof_names)
 
     @property
     def num_links(self) -> int:
@@ -165,6 +196,32 @@ def _allocate_points(areas: np.ndarray, total: int, minimum: int) -> np.ndarray:
     return counts
 
 
+def _fail(path: Path, reason: str) -> ValueError:
+    return ValueError(f"{path}: {reason}")
+
+
+def _mesh_hull(m: mujoco.MjModel, mesh: int) -> tuple[np.ndarray, np.ndarray]:
+    """The convex hull MuJoCo collides mesh ``mesh`` with, in its (compiled) geom frame.
+
+    Vertices are ``m.mesh_vert`` (MuJoCo re-centres and re-orients a mesh at compile time and
+    folds the offset into ``geom_pos``/``geom_quat``, so they are in the geom frame). Faces
+    are MuJoCo's own hull (``mesh_graph``: numvert, numface, vert_edgeadr, vert_globalid,
+    edge_localid, face_globalid); qhull via scipy if MuJoCo kept no graph.
+
+    Returns:
+      vertices (V, 3) float64 and faces (F, 3) int64 indices into them.
+    """
+    adr, num = int(m.mesh_vertadr[mesh]), int(m.mesh_vertnum[mesh])
+    vert = np.asarray(m.mesh_vert[adr : adr + num], np.float64)
+    gadr = int(m.mesh_graphadr[mesh])
+    if gadr < 0:
+        return vert, ConvexHull(vert).simplices.astype(np.int64)
+    nv, nf = int(m.mesh_graph[gadr]), int(m.mesh_graph[gadr + 1])
+    start = gadr + 2 + 3 * nv + 3 * nf
+    faces = np.asarray(m.mesh_graph[start : start + 3 * nf], np.int64).reshape(nf, 3)
+    return vert, faces
+
+
 def _finger_roots(m: mujoco.MjModel, root: int) -> dict[int, int]:
     """Map body id -> finger number (0 for the jointless root assembly)."""
     finger = {root: 0}
@@ -179,13 +236,53 @@ def _finger_roots(m: mujoco.MjModel, root: int) -> dict[int, int]:
     return finger
 
 
+def _coupling(
+    m: mujoco.MjModel, joint_ids: list[int]
+) -> tuple[np.ndarray, tuple[str, ...], np.ndarray, np.ndarray]:
+    """Joint <- DoF map from the actuated (1, 1) fixed tendons.
+
+    Returns:
+      coupling (J, D), dof_names (D,), dof_lower (D,), dof_upper (D,). A coupled DoF sits at
+      the position of its first joint; its range is the intersection of its joints' ranges.
+    """
+    col_of_joint = {j: i for i, j in enumerate(joint_ids)}
+    group = {i: (i,) for i in range(len(joint_ids))}  # joint column -> its DoF's joints
+    name = {i: m.joint(joint_ids[i]).name for i in range(len(joint_ids))}
+    for a in range(m.nu):
+        if m.actuator_trntype[a] != mujoco.mjtTrn.mjTRN_TENDON:
+            continue
+        t = int(m.actuator_trnid[a, 0])
+        adr, num = int(m.tendon_adr[t]), int(m.tendon_num[t])
+        wraps = range(adr, adr + num)
+        if num != 2 or any(m.wrap_type[w] != mujoco.mjtWrap.mjWRAP_JOINT for w in wraps):
+            continue
+        if not np.allclose(m.wrap_prm[adr : adr + num], 1.0):
+            continue
+        cols = tuple(sorted(col_of_joint[int(m.wrap_objid[w])] for w in wraps))
+        for c in cols:
+            group[c] = cols
+        name[cols[0]] = m.tendon(t).name
+    heads = sorted({g[0] for g in group.values()})
+    coupling = np.zeros((len(joint_ids), len(heads)))
+    lo, hi = np.empty(len(heads)), np.empty(len(heads))
+    rng = m.jnt_range[joint_ids]
+    for d, h in enumerate(heads):
+        cols = list(group[h])
+        coupling[cols, d] = 1.0
+        lo[d], hi[d] = rng[cols, 0].max(), rng[cols, 1].min()
+    coupling.setflags(write=False)
+    return coupling, tuple(name[h] for h in heads), lo, hi
+
+
 def load_hand(path=None, *, num_points: int = 1024, seed: int = 0) -> Hand:
-    """Load an MJCF hand, put it in MJX and sample its collision surfaces.
+    """Load an MJCF hand, put it in MJX, read its description and sample its surfaces.
 
     Args:
       path: MJCF file; default DEFAULT_HAND_PATH (the bundled Shadow Hand). The first joint
         must be a free joint on the root body; every other joint a limited hinge. Collision
-        geoms (contype or conaffinity non-zero) must be spheres, capsules or boxes.
+        geoms (contype or conaffinity non-zero) must be spheres, capsules, cylinders, boxes or
+        meshes. ``hand.toml`` beside it (optional) describes the hand; see
+        ``models/shadow_hand/README.md``.
       num_points: P, total surface samples, split over geoms in proportion to area.
       seed: seed of the (deterministic) surface sampling.
 
@@ -193,48 +290,50 @@ def load_hand(path=None, *, num_points: int = 1024, seed: int = 0) -> Hand:
       Hand.
 
     Raises:
-      ValueError: "<path>: <reason>" when the file is missing or the model does not fit.
+      ValueError: "<path>: <reason>" when a file is missing or the model does not fit.
     """
     path = Path(DEFAULT_HAND_PATH if path is None else path).resolve()
     if not path.is_file():
-        raise ValueError(f"{path}: no such MJCF file")
+        raise _fail(path, "no such MJCF file")
     try:
         m = mujoco.MjModel.from_xml_path(str(path))
     except Exception as e:  # mujoco raises ValueError with a multi-line message
-        raise ValueError(f"{path}: MuJoCo could not load it: {str(e).splitlines()[0]}") from e
+        raise _fail(path, f"MuJoCo could not load it: {str(e).splitlines()[0]}") from e
 
     if m.njnt == 0 or m.jnt_type[0] != mujoco.mjtJoint.mjJNT_FREE:
-        raise ValueError(f"{path}: the first joint must be a free joint on the hand's root body")
+        raise _fail(path, "the first joint must be a free joint on the hand's root body")
     root = int(m.jnt_bodyid[0])
     if m.body_parentid[root] != 0:
-        raise ValueError(f"{path}: the free joint must be on a body that is a child of world")
+        raise _fail(path, "the free joint must be on a body that is a child of world")
     joint_ids = list(range(1, m.njnt))
     for j in joint_ids:
         name = m.joint(j).name
         if m.jnt_type[j] != mujoco.mjtJoint.mjJNT_HINGE:
-            raise ValueError(f"{path}: joint '{name}' is not a hinge (only finger hinges allowed)")
+            raise _fail(path, f"joint '{name}' is not a hinge (only finger hinges allowed)")
         if not m.jnt_limited[j]:
-            raise ValueError(f"{path}: hinge joint '{name}' has no range")
+            raise _fail(path, f"hinge joint '{name}' has no range")
     joint_ids.sort(key=lambda j: int(m.jnt_qposadr[j]))
     if m.nq != 7 + len(joint_ids):
-        raise ValueError(f"{path}: nq = {m.nq}, expected 7 + {len(joint_ids)} hinge joints")
+        raise _fail(path, f"nq = {m.nq}, expected 7 + {len(joint_ids)} hinge joints")
 
     collide = (m.geom_contype != 0) | (m.geom_conaffinity != 0)
     in_hand = m.body_rootid[m.geom_bodyid] == root
     geom_ids = np.flatnonzero(collide & in_hand)
     if geom_ids.size == 0:
-        raise ValueError(f"{path}: no collision geoms (contype/conaffinity all zero)")
+        raise _fail(path, "no collision geoms (contype/conaffinity all zero)")
     for g in geom_ids:
         if int(m.geom_type[g]) not in geometry.SUPPORTED_GEOM_TYPES:
             name = m.geom(g).name or f"#{g}"
-            raise ValueError(
-                f"{path}: collision geom '{name}' has type "
-                f"{mujoco.mjtGeom(m.geom_type[g]).name}; only sphere, capsule, box are supported"
+            raise _fail(
+                path,
+                f"collision geom '{name}' has type {mujoco.mjtGeom(m.geom_type[g]).name}; "
+                "only sphere, capsule, cylinder, box, mesh are supported",
             )
     if num_points < MIN_POINTS_PER_GEOM * geom_ids.size:
-        raise ValueError(
-            f"{path}: num_points={num_points} is fewer than {MIN_POINTS_PER_GEOM} per geom "
-            f"for {geom_ids.size} collision geoms"
+        raise _fail(
+            path,
+            f"num_points={num_points} is fewer than {MIN_POINTS_PER_GEOM} per geom "
+            f"for {geom_ids.size} collision geoms",
         )
 
     # Links: bodies owning collision geoms, in body order; parent = nearest link ancestor.
@@ -252,69 +351,240 @@ def load_hand(path=None, *, num_points: int = 1024, seed: int = 0) -> Hand:
     geom_size = m.geom_size[geom_ids].astype(np.float64)
     geom_link = np.array([link_of_body[int(m.geom_bodyid[g])] for g in geom_ids], np.int32)
 
+    # Convex hulls of the mesh geoms (one per distinct mesh), in the geom frame.
+    meshes = sorted({int(m.geom_dataid[g]) for g, t in zip(geom_ids, geom_type)
+                     if t == geometry.MESH})
+    hulls = [_mesh_hull(m, k) for k in meshes]
+    planes = [geometry.hull_planes(v, f) for v, f in hulls]
+    num_planes = max((p.shape[0] for p in planes), default=1)
+    hull_planes = np.stack(
+        [np.concatenate([p, np.repeat(p[:1], num_planes - p.shape[0], axis=0)]) for p in planes]
+    ) if planes else np.zeros((0, 1, 4))
+    geom_hull = np.array(
+        [meshes.index(int(m.geom_dataid[g])) if t == geometry.MESH else -1
+         for g, t in zip(geom_ids, geom_type)], np.int32)
+
     # Surface samples: area-proportional counts, farthest-point subsets of dense random draws.
-    areas = np.array([geometry.primitive_area(t, s) for t, s in zip(geom_type, geom_size)])
+    def area(t, s, h):
+        return geometry.triangle_areas(*hulls[h]).sum() if h >= 0 else \
+            geometry.primitive_area(int(t), s)
+
+    def sample(t, s, h, n, rng):
+        if h >= 0:
+            return geometry.sample_hull_surface(*hulls[h], n, rng)
+        return geometry.sample_primitive_surface(int(t), s, n, rng)
+
+    areas = np.array([area(t, s, h) for t, s, h in zip(geom_type, geom_size, geom_hull)])
     counts = _allocate_points(areas, num_points, MIN_POINTS_PER_GEOM)
     rng = np.random.default_rng(seed)
     pts, nrms = [], []
-    for t, s, n in zip(geom_type, geom_size, counts):
-        cand_p, cand_n = geometry.sample_primitive_surface(int(t), s, _OVERSAMPLE * n, rng)
+    for t, s, h, n in zip(geom_type, geom_size, geom_hull, counts):
+        cand_p, cand_n = sample(t, s, h, _OVERSAMPLE * n, rng)
         keep = geometry.farthest_point_subset(cand_p, int(n))
         pts.append(cand_p[keep])
         nrms.append(cand_n[keep])
     point_geom = np.repeat(np.arange(geom_ids.size), counts).astype(np.int32)
 
+    coupling, dof_names, dof_lo, dof_hi = _coupling(m, joint_ids)
+    kinematic = mujoco.MjModel.from_xml_path(str(path))  # MJX copy without collisions
+    kinematic.geom_contype[:] = 0
+    kinematic.geom_conaffinity[:] = 0
+    joint_names = tuple(m.joint(j).name for j in joint_ids)
     hand = Hand(
-        model=mjx.put_model(m),
+        model=mjx.put_model(kinematic),
         lower=jnp.asarray(m.jnt_range[joint_ids, 0], jnp.float32),
         upper=jnp.asarray(m.jnt_range[joint_ids, 1], jnp.float32),
+        dof_lower=jnp.asarray(dof_lo, jnp.float32),
+        dof_upper=jnp.asarray(dof_hi, jnp.float32),
         points_local=jnp.asarray(np.concatenate(pts), jnp.float32),
         normals_local=jnp.asarray(np.concatenate(nrms), jnp.float32),
+        point_area=jnp.asarray((areas / counts)[point_geom], jnp.float32),
+        geom_size=jnp.asarray(geom_size, jnp.float32),
+        hull_planes=jnp.asarray(hull_planes, jnp.float32),
+        palm_center_local=jnp.zeros(3, jnp.float32),  # set from the description below
+        palm_normal_local=jnp.zeros(3, jnp.float32),
+        open_joints=jnp.zeros(len(joint_ids), jnp.float32),
         point_geom=np.asarray(point_geom, np.int32),
         point_link=np.asarray(geom_link[point_geom], np.int32),
-        point_area=jnp.asarray((areas / counts)[point_geom], jnp.float32),
         geom_ids=np.asarray(geom_ids, np.int32),
         geom_type=geom_type,
-        geom_size=jnp.asarray(geom_size, jnp.float32),
+        geom_hull=geom_hull,
         geom_link=np.asarray(geom_link, np.int32),
         geom_point_start=tuple(int(c) for c in np.concatenate([[0], np.cumsum(counts)])),
         link_parent=tuple(parent_link(b) for b in link_bodies),
-        joint_names=tuple(m.joint(j).name for j in joint_ids),
+        joint_names=joint_names,
+        coupling=coupling,
+        dof_names=dof_names,
         link_names=tuple(m.body(b).name for b in link_bodies),
         finger_of_link=tuple(finger[b] for b in link_bodies),
+        fingertip_links=(),
+        thumb_link=-1,
+        grasp_points_path="",
+        export_joint_names=joint_names,
+        root_body=m.body(root).name,
         path=str(path),
         sha256=hashlib.sha256(path.read_bytes()).hexdigest(),
     )
-    return dataclasses.replace(hand, link_exclusion=_link_exclusion(hand, m))
+    hand = dataclasses.replace(hand, link_exclusion=_link_exclusion(hand, m))
+    return _describe(hand, m, path.parent / DESCRIPTION_NAME)
 
 
 def _link_exclusion(hand: Hand, m: mujoco.MjModel) -> np.ndarray:
-    """(L, L) bool: True where link j is ignored for the points of link i.
+    """(L, L) bool: True where MuJoCo's collision filter skips every geom pair of links i, j.
 
-    Ignored: the link itself, its parent and children, and every pair of links that already
-    overlap in the straight pose (root at the origin, joints at 0 clipped into their limits)
-    -- links that touch by construction, like MuJoCo's <exclude> pairs (for the Shadow Hand:
-    rh_thproximal / rh_thmiddle, joined through the small rh_thhub). MuJoCo C kinematics.
+    The rules of MuJoCo C (engine_collision_driver.c): geoms of one body, or of bodies welded
+    together (same ``body_weldid``), never collide; nor do bodies whose weld bodies are
+    parent and child (unless the filterparent flag is disabled; the world is never a parent
+    here); nor the pairs in ``<contact><exclude>``; nor two geoms whose contype/conaffinity
+    bits do not match (``ct1 & ca2 or ct2 & ca1``). A link pair is excluded when no geom pair
+    of it passes.
     """
     n = hand.num_links
-    mask = np.eye(n, dtype=bool)
-    for child, parent in enumerate(hand.link_parent):
-        if parent >= 0:
-            mask[child, parent] = mask[parent, child] = True
-    data = mujoco.MjData(m)
-    lower, upper = np.asarray(hand.lower), np.asarray(hand.upper)
-    data.qpos[:] = np.concatenate([np.zeros(3), [1.0, 0.0, 0.0, 0.0], np.clip(0.0, lower, upper)])
-    mujoco.mj_kinematics(m, data)
-    gids = hand.geom_ids
-    xpos, xmat = data.geom_xpos[gids], data.geom_xmat[gids].reshape(-1, 3, 3)
-    pg = hand.point_geom
-    points = np.einsum("pab,pb->pa", xmat[pg], np.asarray(hand.points_local)) + xpos[pg]
-    dist = np.asarray(link_sdf(hand, xpos, xmat, points))  # (P, L)
-    inside = np.zeros((n, n), dtype=bool)
-    np.logical_or.at(inside, hand.point_link, dist < 0.0)
-    mask |= inside | inside.T
+    link_body = [m.body(name).id for name in hand.link_names]
+    weld = m.body_weldid
+    filter_parent = not (m.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_FILTERPARENT)
+    exclude = {(int(sig) >> 16, int(sig) & 0xFFFF) for sig in m.exclude_signature}  # body ids
+    geoms = [hand.geom_ids[np.asarray(hand.geom_link) == i] for i in range(n)]
+
+    def skipped(b1: int, b2: int) -> bool:
+        w1, w2 = int(weld[b1]), int(weld[b2])
+        if w1 == w2:
+            return True
+        p1, p2 = int(weld[m.body_parentid[w1]]), int(weld[m.body_parentid[w2]])
+        if filter_parent and w1 != 0 and w2 != 0 and (w1 == p2 or w2 == p1):
+            return True
+        return (b1, b2) in exclude or (b2, b1) in exclude
+
+    def bits_pass(g1: int, g2: int) -> bool:
+        ct, ca = m.geom_contype, m.geom_conaffinity
+        return bool((ct[g1] & ca[g2]) or (ct[g2] & ca[g1]))
+
+    mask = np.ones((n, n), dtype=bool)
+    for i in range(n):
+        for j in range(n):
+            if i != j and not skipped(link_body[i], link_body[j]):
+                mask[i, j] = not any(bits_pass(a, b) for a in geoms[i] for b in geoms[j])
     mask.setflags(write=False)
     return mask
+
+
+# ---------------------------------------------------------------- the hand description
+
+
+def _describe(hand: Hand, m: mujoco.MjModel, toml_path: Path) -> Hand:
+    """Fill the description fields from ``hand.toml`` (or generic fallbacks without it)."""
+    doc = {}
+    if toml_path.is_file():
+        try:
+            doc = tomllib.loads(toml_path.read_text())
+        except tomllib.TOMLDecodeError as e:
+            raise _fail(toml_path, f"not valid TOML ({e})") from None
+    names = hand.link_names
+
+    def link_index(body: str) -> int:
+        if body not in names:
+            raise _fail(toml_path, f"body '{body}' is not a link (a body with collision geoms)")
+        return names.index(body)
+
+    # Open pose (by joint name), projected onto the DoF so coupled joints are equal.
+    lower, upper = np.asarray(hand.lower, np.float64), np.asarray(hand.upper, np.float64)
+    straight = np.clip(0.0, lower, upper)
+    q = straight + _GENERIC_OPEN_FRACTION * (upper - straight)
+    for name, value in doc.get("open_pose", {}).items():
+        if name not in hand.joint_names:
+            raise _fail(toml_path, f"[open_pose] joint '{name}' is not in {hand.path}")
+        q[hand.joint_names.index(name)] = float(value)
+    q = hand.coupling @ (np.linalg.pinv(hand.coupling) @ q)
+    open_joints = np.clip(q, lower, upper)
+
+    fingers = doc.get("fingers", {})
+    if "tips" in fingers:
+        tips = tuple(link_index(b) for b in fingers["tips"])
+    else:  # the last link of each finger chain
+        tips = tuple(
+            max(i for i, f in enumerate(hand.finger_of_link) if f == k)
+            for k in sorted(set(hand.finger_of_link) - {0})
+        )
+    if "thumb" in fingers:
+        thumb = link_index(fingers["thumb"])
+        if thumb not in tips:
+            raise _fail(toml_path, f"[fingers] thumb '{fingers['thumb']}' is not in tips")
+    else:
+        thumb = tips[-1] if tips else -1
+
+    palm = doc.get("palm", {})
+    if "center" in palm and "normal" in palm:
+        center = np.asarray(palm["center"], np.float64).reshape(3)
+        normal = np.asarray(palm["normal"], np.float64).reshape(3)
+        if not np.linalg.norm(normal) > 0:
+            raise _fail(toml_path, "[palm] normal must be a non-zero vector")
+    else:
+        center, normal = _generic_palm(hand, m, tips, open_joints)
+    normal = normal / np.linalg.norm(normal)
+
+    gp = doc.get("grasp_points", {}).get("file", "")
+    gp_path = str((toml_path.parent / gp).resolve()) if gp else ""
+    if gp_path and not Path(gp_path).is_file():
+        raise _fail(toml_path, f"[grasp_points] file '{gp}' does not exist")
+
+    export = doc.get("export", {})
+    order = tuple(export.get("joint_order", hand.joint_names))
+    if sorted(order) != sorted(hand.joint_names):
+        raise _fail(toml_path, "[export] joint_order must be a permutation of the hand's joints")
+    root_body = export.get("root_body", hand.root_body)
+    if root_body != hand.root_body:
+        raise _fail(toml_path, f"[export] root_body '{root_body}' is not the free-joint body")
+
+    return dataclasses.replace(
+        hand,
+        palm_center_local=jnp.asarray(center, jnp.float32),
+        palm_normal_local=jnp.asarray(normal, jnp.float32),
+        open_joints=jnp.asarray(open_joints, jnp.float32),
+        fingertip_links=tips,
+        thumb_link=thumb,
+        grasp_points_path=gp_path,
+        export_joint_names=order,
+    )
+
+
+def _generic_palm(hand: Hand, m: mujoco.MjModel, tips: tuple[int, ...], open_joints):
+    """Palm centre and normal (root frame) for a hand without a description.
+
+    Normal: the mean direction in which the fingertips move from the straight to the open
+    pose, made perpendicular to the mean finger direction (root origin -> fingertips).
+    Centre: the centroid of the root link's geoms, moved along the normal onto its surface.
+    """
+    data = mujoco.MjData(m)
+
+    def tip_positions(joints):
+        data.qpos[:] = np.concatenate([np.zeros(3), [1.0, 0.0, 0.0, 0.0], joints])
+        mujoco.mj_kinematics(m, data)
+        return np.array([data.xpos[m.body(hand.link_names[t]).id] for t in tips]).reshape(-1, 3)
+
+    straight = np.clip(0.0, np.asarray(hand.lower), np.asarray(hand.upper))
+    a, b = tip_positions(straight), tip_positions(np.asarray(open_joints))
+    along = a.mean(axis=0) if len(tips) else np.array([0.0, 0.0, 1.0])
+    along = along / max(np.linalg.norm(along), 1e-12)
+    move = (b - a).mean(axis=0) if len(tips) else np.zeros(3)
+    normal = move - (move @ along) * along
+    if np.linalg.norm(normal) < 1e-9:
+        normal = np.cross(along, [1.0, 0.0, 0.0] if abs(along[0]) < 0.9 else [0.0, 1.0, 0.0])
+    normal = normal / np.linalg.norm(normal)
+    tip_positions(straight)  # leaves data at the straight pose: geom poses of the root link
+    own = np.flatnonzero(np.asarray(hand.geom_link) == 0)
+    gids = hand.geom_ids
+    xpos = data.geom_xpos[gids]
+    xmat = data.geom_xmat[gids].reshape(-1, 3, 3)
+    centroid = xpos[own].mean(axis=0)
+    far = centroid + normal * float(np.max(np.linalg.norm(xpos[own] - centroid, axis=1)) + 0.1)
+    t = 0.0
+    for _ in range(64):  # sphere-trace the root link's SDF from outside towards the centroid
+        x = far - t * normal
+        d = float(link_sdf(hand, xpos, xmat, jnp.asarray(x[None], jnp.float32))[0, 0])
+        if d < 1e-6:
+            break
+        t += d
+    return far - t * normal, normal
 
 
 def qpos_from(wrist_pos: jax.Array, wrist_quat: jax.Array, joints: jax.Array) -> jax.Array:
@@ -388,8 +658,11 @@ def surface_points_from_poses(
 def geom_sdf(hand: Hand, xpos: jax.Array, xmat: jax.Array, x: jax.Array) -> jax.Array:
     """Signed distance of each query point to each collision geom.
 
+    Primitives are exact; a mesh geom is its convex hull (exact inside, a lower bound of the
+    distance outside: see `geometry.convex_sdf`).
+
     Args:
-      hand: the hand (its geom_type is static).
+      hand: the hand (its geom_type and geom_hull are static).
       xpos: (G, 3) geom positions (from geom_poses).
       xmat: (G, 3, 3) geom orientations.
       x: (M, 3) world query points.
@@ -404,7 +677,12 @@ def geom_sdf(hand: Hand, xpos: jax.Array, xmat: jax.Array, x: jax.Array) -> jax.
         blocks, order = [], []
         for t in np.unique(hand.geom_type):
             idx = np.flatnonzero(hand.geom_type == t)
-            blocks.append(per_geom(int(t), hand.geom_size[idx], local[:, idx]))
+            if t == geometry.MESH:
+                planes = hand.hull_planes[hand.geom_hull[idx]]  # (k, F, 4)
+                heights = jnp.einsum("mki,kfi->mkf", local[:, idx], planes[..., :3])
+                blocks.append(geometry.max_plane(heights - planes[None, :, :, 3]))
+            else:
+                blocks.append(per_geom(int(t), hand.geom_size[idx], local[:, idx]))
             order.append(idx)
         dist = jnp.concatenate(blocks, axis=1)
         return dist[:, np.argsort(np.concatenate(order))]
@@ -446,25 +724,12 @@ def link_sdf(hand: Hand, xpos: jax.Array, xmat: jax.Array, x: jax.Array) -> jax.
 
 
 def default_open_joints(hand: Hand) -> jax.Array:
-    """A relaxed, slightly open hand posture inside the joint limits.
-
-    For Shadow Hand joint names (rh_/lh_ prefix) a fixed table: fingers a little flexed, thumb
-    abducted and partly opposed. Any other joint goes a fraction of the way from its straight
-    position (0 clipped into range) towards its upper limit.
+    """The hand's relaxed, slightly open posture (``hand.open_joints``, from ``hand.toml``).
 
     Args:
       hand: the hand.
 
     Returns:
-      (J,) joint angles, rad.
+      (J,) joint angles, rad, inside the limits, coupled joints equal.
     """
-    lower, upper = np.asarray(hand.lower), np.asarray(hand.upper)
-    out = np.empty(hand.num_joints)
-    for i, name in enumerate(hand.joint_names):
-        key = name.split("_", 1)[-1]
-        if key in _SHADOW_OPEN:
-            out[i] = _SHADOW_OPEN[key]
-        else:
-            straight = np.clip(0.0, lower[i], upper[i])
-            out[i] = straight + _GENERIC_OPEN_FRACTION * (upper[i] - straight)
-    return jnp.asarray(np.clip(out, lower, upper), jnp.float32)
+    return hand.open_joints

@@ -64,7 +64,8 @@ def sample_initial(
       key: PRNG key of this grasp.
       config: run configuration (its `init` section).
       num_tasks: W, number of task wrenches (desired-force sets).
-      open_joints: (J,) relaxed open posture (`hand.default_open_joints`), jittered here.
+      open_joints: (J,) relaxed open posture (`hand.open_joints`), jittered here (then
+        projected onto the DoF by `params.joint_logits_from`).
 
     Returns:
       GraspParams with force_normal (W, P) and force_tangent (W, P, 2).
@@ -83,11 +84,11 @@ def sample_initial(
     ref = jnp.array([jnp.cos(roll), jnp.sin(roll), 0.3])
     ref = jnp.where(jnp.abs(approach[2]) > 0.9, jnp.array([jnp.cos(roll), 0.3, jnp.sin(roll)]), ref)
     world = _frame_with_axis(-approach, ref)  # columns: world images of the local frame below
-    palm_n = jnp.asarray(hand_lib.PALM_NORMAL_LOCAL, jnp.float32)
+    palm_n = jnp.asarray(hand.palm_normal_local, jnp.float32)
     finger_dir = jnp.array([0.0, 0.0, 1.0])
     local = _frame_with_axis(palm_n, finger_dir)
     rot = world @ local.T
-    wrist_pos = palm_target - rot @ jnp.asarray(hand_lib.PALM_CENTER_LOCAL, jnp.float32)
+    wrist_pos = palm_target - rot @ jnp.asarray(hand.palm_center_local, jnp.float32)
 
     q0 = open_joints + ic.joint_jitter * jax.random.normal(k_joint, open_joints.shape)
     p = hand.points_local.shape[0]

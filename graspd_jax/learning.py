@@ -208,7 +208,7 @@ def init_grasp_net(key: jax.Array, num_joints: int, config: NetConfig = NetConfi
 
     Args:
       key: PRNG key.
-      num_joints: J of the hand.
+      num_joints: D, the hand's actuated DoF (`hand.num_dof`; its joint logits).
       config: architecture.
 
     Returns:
@@ -240,7 +240,7 @@ def encode(params: dict, points: jax.Array, config: NetConfig = NetConfig()) -> 
 
 
 def heads(params: dict, feature: jax.Array, num_joints: int, config: NetConfig = NetConfig()):
-    """(H, 9 + J) raw outputs of the grasp heads from the object feature (F,)."""
+    """(H, 9 + D) raw outputs of the grasp heads from the object feature (F,)."""
     with jax.named_scope("heads"):
         return mlp(params["head"], feature).reshape(config.num_heads, config.raw_size(num_joints))
 
@@ -309,10 +309,10 @@ def decode_grasp(
     Args:
       hand: the hand.
       obj: object SDF (object frame).
-      raw: (9 + J,) the head's outputs.
+      raw: (9 + D,) the head's outputs (D = `hand.num_dof`).
       base_dir: (3,) unit base direction of the head.
       base_ref: (3,) unit roll reference of the head, perpendicular to base_dir.
-      open_logits: (J,) logits of the relaxed open hand.
+      open_logits: (D,) logits of the relaxed open hand.
       config: output map.
 
     Returns:
@@ -331,11 +331,11 @@ def decode_grasp(
         c = -normal
         fwd = contact_lib.safe_normalize(ref - jnp.dot(ref, c) * c)
         world = jnp.stack([fwd, jnp.cross(c, fwd), c], axis=1)
-        palm_n = jnp.asarray(hand_lib.PALM_NORMAL_LOCAL, raw.dtype)
+        palm_n = jnp.asarray(hand.palm_normal_local, raw.dtype)
         finger = jnp.array([0.0, 0.0, 1.0], raw.dtype)
         local = jnp.stack([finger, jnp.cross(palm_n, finger), palm_n], axis=1)
         rot = world @ local.T
-        wrist_pos = palm - rot @ jnp.asarray(hand_lib.PALM_CENTER_LOCAL, raw.dtype)
+        wrist_pos = palm - rot @ jnp.asarray(hand.palm_center_local, raw.dtype)
         p = hand.points_local.shape[0]
         return params_lib.GraspParams(
             wrist_pos=wrist_pos,
@@ -358,10 +358,10 @@ def predict(
       config: architecture and output map.
     """
     with jax.named_scope("predict"):
-        j = hand.lower.shape[0]
+        j = hand.num_dof
         raw = heads(net, encode(net, obj.surface, config), j, config)
         dirs, refs = head_frames(config.num_heads)
-        open_logits = params_lib.joint_logits_from(hand, hand_lib.default_open_joints(hand))
+        open_logits = params_lib.joint_logits_from(hand, hand.open_joints)
         return jax.vmap(
             lambda r, d, e: decode_grasp(hand, obj, r, d, e, open_logits, config)
         )(raw, jnp.asarray(dirs, raw.dtype), jnp.asarray(refs, raw.dtype))

@@ -38,7 +38,7 @@ def sdfs(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def net(hand):
-    return learning.init_grasp_net(jax.random.key(0), hand.num_joints, NET)
+    return learning.init_grasp_net(jax.random.key(0), hand.num_dof, NET)
 
 
 @pytest.fixture(scope="module")
@@ -76,14 +76,14 @@ def test_decode_zero_output_places_palm_at_standoff(hand, sdfs):
     dirs, refs = learning.head_frames(2)
     open_q = hand_lib.default_open_joints(hand)
     open_logits = params_lib.joint_logits_from(hand, open_q)
-    raw = jnp.zeros(NET.raw_size(hand.num_joints))
+    raw = jnp.zeros(NET.raw_size(hand.num_dof))
     p = jax.jit(lambda r, d, e: learning.decode_grasp(hand, sdf, r, d, e, open_logits, NET))(
         raw, jnp.asarray(dirs[0], jnp.float32), jnp.asarray(refs[0], jnp.float32))
     rot = np.asarray(rotations.rot6d_to_mat(p.wrist_rot6d))
-    palm = rot @ hand_lib.PALM_CENTER_LOCAL + np.asarray(p.wrist_pos)
+    palm = rot @ np.asarray(hand.palm_center_local) + np.asarray(p.wrist_pos)
     d = float(sdf_lib.sdf_value(sdf, jnp.asarray(palm, jnp.float32)))
     np.testing.assert_allclose(d, NET.standoff, atol=2e-3)  # 16^3 grid: trilinear error
-    normal = rot @ hand_lib.PALM_NORMAL_LOCAL
+    normal = rot @ np.asarray(hand.palm_normal_local)
     np.testing.assert_allclose(normal, -dirs[0], atol=1e-5)
     np.testing.assert_allclose(np.asarray(params_lib.joints(hand, p)), np.asarray(open_q),
                                atol=1e-4)
@@ -91,7 +91,7 @@ def test_decode_zero_output_places_palm_at_standoff(hand, sdfs):
 
 def test_liu_loss_matches_its_terms(hand, sdfs):
     sdf = jax.tree.map(lambda x: x[0], sdfs)
-    net = learning.init_grasp_net(jax.random.key(3), hand.num_joints, NET)
+    net = learning.init_grasp_net(jax.random.key(3), hand.num_dof, NET)
 
     @jax.jit
     def run(net, sdf):
