@@ -556,10 +556,14 @@ def _generic_palm(hand: Hand, m: mujoco.MjModel, tips: tuple[int, ...], open_joi
     """
     data = mujoco.MjData(m)
 
-    def tip_positions(joints):
+    geom_link = np.asarray(hand.geom_link)
+
+    def tip_positions(joints):  # mean geom centre of each fingertip link
         data.qpos[:] = np.concatenate([np.zeros(3), [1.0, 0.0, 0.0, 0.0], joints])
         mujoco.mj_kinematics(m, data)
-        return np.array([data.xpos[m.body(hand.link_names[t]).id] for t in tips]).reshape(-1, 3)
+        return np.array(
+            [data.geom_xpos[hand.geom_ids[geom_link == t]].mean(axis=0) for t in tips]
+        ).reshape(-1, 3)
 
     straight = np.clip(0.0, np.asarray(hand.lower), np.asarray(hand.upper))
     a, b = tip_positions(straight), tip_positions(np.asarray(open_joints))

@@ -7,10 +7,12 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
+from scipy.spatial import ConvexHull
 from scipy.spatial.transform import Rotation
 
 from graspd_jax import geometry
 from graspd_jax import hand as H
+from graspd_jax import params as P
 
 FK_TOL = 1e-5  # m and rotation entries, float32 MJX vs float64 MuJoCo C
 NUM_POINTS = 512
@@ -36,6 +38,8 @@ MENAGERIE_ORDER = (
     + [f"rh_THJ{i}" for i in (5, 4, 3, 2, 1)]
 )
 FINGER_PREFIX = {"ff": 1, "mf": 2, "rf": 3, "lf": 4, "th": 5}
+MENAGERIE_PATH = H.DEFAULT_HAND_PATH.parent / "menagerie" / "right_hand.xml"
+REMOVED_JOINTS = ("rh_WRJ2", "rh_WRJ1")
 
 
 @pytest.fixture(scope="module")
@@ -127,30 +131,217 @@ def test_mjcf_joints_are_menageries(mj_model, hand):
         np.testing.assert_allclose(
             [hand.lower[j], hand.upper[j]], MENAGERIE_RANGES[name], atol=1e-6, err_msg=name
         )
-    assert mj_model.nq == 7 + 22 and mj_model.ntendon == 0
+    assert mj_model.nq == 7 + 22 and mj_model.ntendon == 4
 
 
-def test_mjcf_actuators_one_per_joint_in_order(mj_model, hand):
-    assert mj_model.nu == hand.num_joints
-    for a, name in enumerate(hand.joint_names):
-        assert mj_model.actuator(a).name == name.replace("rh_", "rh_A_")
-        jnt = int(mj_model.actuator_trnid[a, 0])
-        assert mj_model.joint(jnt).name == name
-        np.testing.assert_allclose(mj_model.actuator_ctrlrange[a], mj_model.jnt_range[jnt])
-        assert mj_model.actuator_gainprm[a, 0] > 0
+def _rel_pose(m, data, body, ref):
+    """Pose (pos (3,), rot (3,3)) of body frame `body` in frame `ref` (MuJoCo C data)."""
+    r = data.xmat[ref].reshape(3, 3)
+    return r.T @ (data.xpos[body] - data.xpos[ref]), r.T @ data.xmat[body].reshape(3, 3)
 
 
-def test_mjcf_collision_scheme_and_primitives(mj_model):
-    for g in range(mj_model.ngeom):
-        assert int(mj_model.geom_type[g]) in geometry.SUPPORTED_GEOM_TYPES
-        assert mj_model.geom_margin[g] == 0 and mj_model.geom_gap[g] == 0
-        ct, ca = int(mj_model.geom_contype[g]), int(mj_model.geom_conaffinity[g])
-        assert not (ct & ca), "hand geoms must not collide with each other"
-        assert ca & 1, "hand geoms must collide with default (contype=1) objects"
+def _collision_geoms(m, data, body, ref):
+    """[(type, size, pos, rot, vertices-or-None)] of a body's collision geoms in frame ref."""
+    out = []
+    r = data.xmat[ref].reshape(3, 3)
+    for g in np.flatnonzero(m.geom_bodyid == body):
+        if not (m.geom_contype[g] or m.geom_conaffinity[g]):
+            continue
+        pos = r.T @ (data.geom_xpos[g] - data.xpos[ref])
+        rot = r.T @ data.geom_xmat[g].reshape(3, 3)
+        verts = None
+        if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH:
+            k = m.geom_dataid[g]
+            v = m.mesh_vert[m.mesh_vertadr[k] : m.mesh_vertadr[k] + m.mesh_vertnum[k]]
+            verts = v @ rot.T + pos
+        out.append((int(m.geom_type[g]), m.geom_size[g].copy(), pos, rot, verts,
+                    m.geom_solref[g].copy(), m.geom_solimp[g].copy(), int(m.geom_contype[g]),
+                    int(m.geom_conaffinity[g]), m.geom_friction[g].copy()))
+    return out
 
 
-def test_mjcf_puts_in_mjx(mj_model):
-    mujoco.mjx.put_model(mj_model)
+def test_matches_menagerie_reference(mj_model):
+    """Every body of ours: the same frame (relative to rh_wrist), inertial and collision geoms
+    as the shipped Menagerie right_hand.xml; joints, tendons, excludes equal; actuators =
+    Menagerie's finger actuators (same transmission and ctrlrange) with kp 5, force +-3."""
+    ref = mujoco.MjModel.from_xml_path(str(MENAGERIE_PATH))
+    ours = mj_model
+    d_ref, d_ours = mujoco.MjData(ref), mujoco.MjData(ours)
+    d_ours.qpos[3] = 1.0
+    mujoco.mj_kinematics(ref, d_ref)  # wrist joints at 0
+    mujoco.mj_kinematics(ours, d_ours)
+    w_ref, w_ours = ref.body("rh_wrist").id, ours.body("rh_wrist").id
+    assert ours.nbody == ref.nbody - 1  # forearm removed
+    for b in range(1, ours.nbody):
+        name = ours.body(b).name
+        rb = ref.body(name).id
+        for x, y in zip(_rel_pose(ours, d_ours, b, w_ours), _rel_pose(ref, d_ref, rb, w_ref)):
+            np.testing.assert_allclose(x, y, atol=1e-12, err_msg=name)
+        for f in ("body_mass", "body_inertia", "body_ipos", "body_iquat"):
+            np.testing.assert_allclose(getattr(ours, f)[b], getattr(ref, f)[rb], err_msg=name)
+        g_ours = _collision_geoms(ours, d_ours, b, w_ours)
+        g_ref = _collision_geoms(ref, d_ref, rb, w_ref)
+        assert len(g_ours) == len(g_ref) > 0, name
+        for x, y in zip(g_ours, g_ref):
+            assert x[0] == y[0], name
+            for u, v in zip(x[1:], y[1:]):
+                if u is None:
+                    assert v is None
+                else:
+                    np.testing.assert_allclose(u, v, atol=1e-12, err_msg=name)
+    # joints: names, axes, ranges, damping, armature, frictionloss (the wrist joints removed)
+    ref_joints = [j for j in range(ref.njnt) if ref.joint(j).name not in REMOVED_JOINTS]
+    assert [ours.joint(j).name for j in range(1, ours.njnt)] == [
+        ref.joint(j).name for j in ref_joints]
+    for j, rj in zip(range(1, ours.njnt), ref_joints):
+        for f in ("jnt_axis", "jnt_range"):
+            np.testing.assert_allclose(getattr(ours, f)[j], getattr(ref, f)[rj])
+        for f in ("dof_damping", "dof_armature", "dof_frictionloss"):
+            np.testing.assert_allclose(getattr(ours, f)[ours.jnt_dofadr[j]],
+                                       getattr(ref, f)[ref.jnt_dofadr[rj]])
+    # tendons
+    assert ours.ntendon == ref.ntendon == 4
+    for t in range(ref.ntendon):
+        assert ours.tendon(t).name == ref.tendon(t).name
+        sl = slice(ref.tendon_adr[t], ref.tendon_adr[t] + ref.tendon_num[t])
+        assert [ours.joint(j).name for j in ours.wrap_objid[sl]] == [
+            ref.joint(j).name for j in ref.wrap_objid[sl]]
+        np.testing.assert_array_equal(ours.wrap_prm[sl], ref.wrap_prm[sl])
+    # excludes: Menagerie's without the forearm's
+    names = lambda m, s: {m.body(int(x) >> 16).name + "/" + m.body(int(x) & 0xFFFF).name  # noqa: E731
+                          for x in s}
+    assert names(ours, ours.exclude_signature) == names(ref, ref.exclude_signature) - {
+        "rh_forearm/rh_wrist"}
+    # actuators
+    fingers = [a for a in range(ref.nu) if not ref.actuator(a).name.startswith("rh_A_WR")]
+    assert ours.nu == len(fingers) == 18
+    for a, ra in zip(range(ours.nu), fingers):
+        assert ours.actuator(a).name == ref.actuator(ra).name
+        assert ours.actuator_trntype[a] == ref.actuator_trntype[ra]
+        obj = (mujoco.mjtObj.mjOBJ_TENDON if ref.actuator_trntype[ra] == mujoco.mjtTrn.mjTRN_TENDON
+               else mujoco.mjtObj.mjOBJ_JOINT)
+        assert (mujoco.mj_id2name(ours, obj, ours.actuator_trnid[a, 0])
+                == mujoco.mj_id2name(ref, obj, ref.actuator_trnid[ra, 0]))
+        np.testing.assert_allclose(ours.actuator_ctrlrange[a], ref.actuator_ctrlrange[ra])
+        assert ours.actuator_gainprm[a, 0] == 5.0 and ours.actuator_biasprm[a, 1] == -5.0
+        np.testing.assert_allclose(ours.actuator_forcerange[a], [-3.0, 3.0])
+        assert ours.actuator_forcelimited[a]
+
+
+def test_mjcf_collisions_on_and_none_in_straight_or_open_pose(mj_model, hand):
+    """Hand-hand collisions are on (Menagerie's default bits); MuJoCo C finds no contact in
+    the straight and the open pose."""
+    data = mujoco.MjData(mj_model)
+    for joints in (np.zeros(hand.num_joints), np.asarray(hand.open_joints)):
+        data.qpos[:] = np.concatenate([np.zeros(3), [1.0, 0, 0, 0], joints])
+        mujoco.mj_forward(mj_model, data)
+        assert data.ncon == 0
+    ids = np.asarray(hand.geom_ids)
+    assert np.all(mj_model.geom_contype[ids] == 1) and np.all(mj_model.geom_conaffinity[ids] == 1)
+    assert np.all(mj_model.geom_margin[ids] == 0) and np.all(mj_model.geom_gap[ids] == 0)
+
+
+def test_mjx_model_is_kinematic_copy(hand, mj_model):
+    """MJX rejects cylinder-mesh pairs, so Hand.model is the MJCF with collisions cleared."""
+    with pytest.raises(NotImplementedError):
+        mujoco.mjx.put_model(mj_model)
+    assert hand.model.ngeom == mj_model.ngeom
+    assert np.all(np.asarray(hand.model.geom_contype) == 0)
+
+
+def test_link_exclusion_is_mujocos_collision_filter(hand, mj_model):
+    """The link pairs our self-collision ignores == the body pairs MuJoCo C never reports a
+    contact for, with every geom's margin so large that every allowed pair is in contact
+    (set before compiling, so the mid-phase bounding volumes include it)."""
+    spec = mujoco.MjSpec.from_file(hand.path)
+    for g in spec.geoms:
+        g.margin = 1.0
+    m = spec.compile()
+    data = mujoco.MjData(m)
+    data.qpos[:] = np.concatenate([np.zeros(3), [1.0, 0, 0, 0], np.asarray(hand.open_joints)])
+    mujoco.mj_forward(m, data)
+    link_of_body = {m.body(n).id: i for i, n in enumerate(hand.link_names)}
+    touching = np.zeros((hand.num_links, hand.num_links), dtype=bool)
+    for c in data.contact[: data.ncon]:
+        i, j = (link_of_body[int(m.geom_bodyid[g])] for g in (c.geom1, c.geom2))
+        touching[i, j] = touching[j, i] = True
+    assert touching.sum() > 100
+    expected = ~touching
+    np.fill_diagonal(expected, True)
+    np.testing.assert_array_equal(hand.link_exclusion, expected)
+    names = hand.link_names
+    assert hand.link_exclusion[names.index("rh_thproximal"), names.index("rh_thmiddle")]
+    assert hand.link_exclusion[names.index("rh_ffknuckle"), names.index("rh_wrist")]  # weld
+    assert not hand.link_exclusion[names.index("rh_ffproximal"), names.index("rh_palm")]
+
+
+def test_no_link_penetrates_a_non_excluded_link_straight_or_open(hand):
+    def worst(joints):
+        q = H.qpos_from(jnp.zeros(3), jnp.array([1.0, 0, 0, 0]), joints)
+        xpos, xmat = H.geom_poses(hand, q)
+        pts, _ = H.surface_points(hand, q)
+        d = H.link_sdf(hand, xpos, xmat, pts[::2])
+        ex = jnp.asarray(hand.link_exclusion)[hand.point_link[::2]]
+        return jnp.min(jnp.where(ex, 1.0, d))
+
+    f = jax.jit(worst)
+    for joints in (jnp.zeros(hand.num_joints), hand.open_joints):
+        assert float(f(joints)) > 0.0
+
+
+# ---------------------------------------------------------------- DoF coupling
+
+
+def test_coupling_from_tendons(hand):
+    assert hand.num_dof == 18 and hand.coupling.shape == (22, 18)
+    for f in ("FF", "MF", "RF", "LF"):
+        d = hand.dof_names.index(f"rh_{f}J0")
+        cols = np.flatnonzero(hand.coupling[:, d])
+        assert [hand.joint_names[c] for c in cols] == [f"rh_{f}J2", f"rh_{f}J1"]
+        np.testing.assert_allclose([hand.dof_lower[d], hand.dof_upper[d]], [0.0, 1.5708],
+                                   atol=1e-6)
+    for name in hand.dof_names:
+        if not name.endswith("J0"):
+            j, d = hand.joint_names.index(name), hand.dof_names.index(name)
+            assert hand.coupling[j].sum() == 1 and hand.coupling[j, d] == 1
+
+
+def _params(logits):
+    z3 = jnp.zeros(3)
+    return P.GraspParams(z3, jnp.array([1.0, 0, 0, 0, 1.0, 0]), logits, jnp.zeros((0, 1)),
+                         jnp.zeros((0, 1, 2)))
+
+
+def test_coupled_joints_equal_and_logits_round_trip(hand):
+    rng = np.random.default_rng(4)
+    z = jnp.asarray(rng.normal(scale=2.0, size=(5, hand.num_dof)), jnp.float32)
+    q = jax.vmap(lambda z: P.joints(hand, _params(z)))(z)
+    assert q.shape == (5, 22)
+    for f in ("FF", "MF", "RF", "LF"):
+        a, b = (hand.joint_names.index(f"rh_{f}J{i}") for i in (1, 2))
+        np.testing.assert_array_equal(q[:, a], q[:, b])
+    assert np.all(q >= hand.lower) and np.all(q <= hand.upper)
+    back = jax.vmap(lambda q: P.joint_logits_from(hand, q, margin=1e-6))(q)
+    np.testing.assert_allclose(back, z, atol=2e-3)
+    q2 = jax.vmap(lambda z: P.joints(hand, _params(z)))(back)
+    np.testing.assert_allclose(q2, q, atol=1e-5)
+
+
+def test_fk_of_coupled_pose_matches_mujoco_and_tendon_length(hand, mj_model):
+    z = jnp.asarray(np.random.default_rng(8).normal(size=hand.num_dof), jnp.float32)
+    q = P.joints(hand, _params(z))
+    qpos = H.qpos_from(jnp.array([0.1, -0.2, 0.05]), jnp.array([0.9, 0.1, -0.3, 0.2]), q)
+    xpos, xmat = jax.jit(lambda x: H.geom_poses(hand, x))(qpos)
+    data = mujoco.MjData(mj_model)
+    data.qpos[:] = np.asarray(qpos, np.float64)
+    mujoco.mj_forward(mj_model, data)
+    ids = np.asarray(hand.geom_ids)
+    np.testing.assert_allclose(xpos, data.geom_xpos[ids], atol=FK_TOL)
+    np.testing.assert_allclose(xmat, data.geom_xmat[ids].reshape(-1, 3, 3), atol=FK_TOL)
+    dof = hand.dof_lower + (hand.dof_upper - hand.dof_lower) * jax.nn.sigmoid(z)
+    for t in range(mj_model.ntendon):  # tendon length J1 + J2 = 2 theta
+        d = hand.dof_names.index(mj_model.tendon(t).name)
+        np.testing.assert_allclose(data.ten_length[t], 2 * float(dof[d]), atol=1e-6)
 
 
 def test_default_path_inside_repo():
@@ -201,12 +392,24 @@ def test_hand_is_a_pytree_and_jits_without_retracing(hand):
     assert len(traces) == 1
 
 
-def test_surface_points_allocated_by_area(hand):
+def _mesh_vertices(m, geom):
+    k = m.geom_dataid[geom]
+    return np.asarray(m.mesh_vert[m.mesh_vertadr[k] : m.mesh_vertadr[k] + m.mesh_vertnum[k]],
+                      np.float64)
+
+
+def _geom_area(hand, m, g):
+    """Area of our geom g: analytic primitive, or qhull's hull of MuJoCo's mesh vertices."""
+    if hand.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH:
+        return ConvexHull(_mesh_vertices(m, hand.geom_ids[g])).area
+    return geometry.primitive_area(int(hand.geom_type[g]), np.asarray(hand.geom_size[g], float))
+
+
+def test_surface_points_allocated_by_area(hand, mj_model):
     """Points per geom follow area (at least MIN_POINTS_PER_GEOM); areas add up exactly."""
     big = H.load_hand(num_points=2048, seed=3)
     for h in (hand, big):
-        sizes = np.asarray(h.geom_size, np.float64)
-        areas = np.array([geometry.primitive_area(int(t), s) for t, s in zip(h.geom_type, sizes)])
+        areas = np.array([_geom_area(h, mj_model, g) for g in range(len(h.geom_type))])
         counts = np.bincount(np.asarray(h.point_geom), minlength=len(areas))
         assert counts.sum() == h.points_local.shape[0] and counts.min() >= H.MIN_POINTS_PER_GEOM
         quota = counts.sum() * areas / areas.sum()
@@ -240,7 +443,11 @@ def test_samples_on_their_geom_and_normals_are_sdf_gradients(hand):
     d, grad = jax.jit(lambda x: (own(x), jax.grad(lambda x: own(x).sum())(x)))(hand.points_local)
     np.testing.assert_allclose(np.linalg.norm(hand.normals_local, axis=1), 1.0, atol=1e-6)
     assert np.abs(np.asarray(d)).max() < 1e-6
-    np.testing.assert_allclose(grad, hand.normals_local, atol=1e-5)
+    mesh = hand.geom_type[hand.point_geom] == mujoco.mjtGeom.mjGEOM_MESH
+    np.testing.assert_allclose(grad[~mesh], hand.normals_local[~mesh], atol=1e-5)
+    # on a hull face; in float32 a nearly coplanar neighbour face may win the tie
+    cos = np.sum(np.asarray(grad)[mesh] * np.asarray(hand.normals_local)[mesh], axis=1)
+    assert mesh.sum() > 20 and np.all(cos > 1 - 1e-6)
 
 
 # ---------------------------------------------------------------- kinematics vs MuJoCo C
@@ -271,13 +478,21 @@ def test_unnormalised_wrist_quaternion_is_normalised(mjx_outputs, mj_poses):
 # ---------------------------------------------------------------- SDFs
 
 
-def _brute_geom_sdf(hand, xpos, xmat, x):
-    """(M, G) by projection onto each primitive, numpy float64 (independent of geometry.py)."""
+def _brute_geom_sdf(hand, xpos, xmat, x, m):
+    """(M, G) by projection onto each primitive, numpy float64 (independent of geometry.py);
+    a mesh: the largest plane distance of qhull's hull of MuJoCo's mesh vertices."""
     out = np.empty((x.shape[0], len(hand.geom_type)))
     for g, t in enumerate(hand.geom_type):
         size = np.asarray(hand.geom_size[g], np.float64)
         loc = (x - xpos[g]) @ xmat[g]
-        if t == mujoco.mjtGeom.mjGEOM_SPHERE:
+        if t == mujoco.mjtGeom.mjGEOM_MESH:
+            eq = ConvexHull(_mesh_vertices(m, hand.geom_ids[g])).equations
+            out[:, g] = np.max(loc @ eq[:, :3].T + eq[:, 3], axis=1)
+        elif t == mujoco.mjtGeom.mjGEOM_CYLINDER:
+            rho, z = np.linalg.norm(loc[:, :2], axis=1) - size[0], np.abs(loc[:, 2]) - size[1]
+            both = (rho > 0) & (z > 0)
+            out[:, g] = np.where(both, np.hypot(rho, z), np.maximum(rho, z))
+        elif t == mujoco.mjtGeom.mjGEOM_SPHERE:
             out[:, g] = np.linalg.norm(loc, axis=1) - size[0]
         elif t == mujoco.mjtGeom.mjGEOM_CAPSULE:
             axis_pt = np.zeros_like(loc)
@@ -290,11 +505,11 @@ def _brute_geom_sdf(hand, xpos, xmat, x):
     return out
 
 
-def test_hand_and_link_sdf_match_brute_force(hand, mjx_outputs, mj_poses):
+def test_hand_and_link_sdf_match_brute_force(hand, mjx_outputs, mj_poses, mj_model):
     xpos, xmat = mj_poses
     geom_link = np.asarray(hand.geom_link)
     for i in range(xpos.shape[0]):
-        d = _brute_geom_sdf(hand, xpos[i], xmat[i], mjx_outputs["probe"][i])
+        d = _brute_geom_sdf(hand, xpos[i], xmat[i], mjx_outputs["probe"][i], mj_model)
         assert np.any(d.min(axis=1) < 0)  # some probes are inside the hand
         np.testing.assert_allclose(mjx_outputs["hand_sdf"][i], d.min(axis=1), atol=2e-6)
         want_link = np.stack(
@@ -329,10 +544,11 @@ def test_sdf_gradients_finite_at_geom_centres(hand, mjx_outputs):
         assert np.all(np.isfinite(np.asarray(g)))
 
 
-def test_palm_constants_lie_on_palm_surface(mjx_outputs, sdf_value_and_grad):
-    """PALM_CENTER_LOCAL is on the palm's inner face, PALM_NORMAL_LOCAL its outward normal."""
-    normal = np.asarray(H.PALM_NORMAL_LOCAL)
-    x = np.stack([H.PALM_CENTER_LOCAL, H.PALM_CENTER_LOCAL + 0.01 * normal])
+def test_palm_frame_lies_on_palm_surface(hand, mjx_outputs, sdf_value_and_grad):
+    """hand.toml's palm centre is on the palm's inner face, its normal the outward normal."""
+    normal, center = np.asarray(hand.palm_normal_local), np.asarray(hand.palm_center_local)
+    np.testing.assert_allclose(center, [0.0, -0.012, 0.072])
+    x = np.stack([center, center + 0.01 * normal])
     pose = mjx_outputs["open_xpos"], mjx_outputs["open_xmat"]
     d, grad = sdf_value_and_grad(*pose, jnp.asarray(x, jnp.float32))
     np.testing.assert_allclose(d, [0.0, 0.01], atol=1e-6)
@@ -345,6 +561,34 @@ def test_default_open_joints_inside_limits(hand):
     assert np.all(j >= np.asarray(hand.lower)) and np.all(j <= np.asarray(hand.upper))
     flex = [j[hand.joint_names.index(f"rh_{f}J3")] for f in ("FF", "MF", "RF", "LF")]
     assert np.all(np.array(flex) > 0)
+    for f in ("FF", "MF", "RF", "LF"):  # tendon-coupled
+        assert j[hand.joint_names.index(f"rh_{f}J1")] == j[hand.joint_names.index(f"rh_{f}J2")]
+
+
+def test_description_fields(hand):
+    names = hand.link_names
+    assert [names[i] for i in hand.fingertip_links] == [
+        f"rh_{f}distal" for f in ("ff", "mf", "rf", "lf", "th")]
+    assert names[hand.thumb_link] == "rh_thdistal" and hand.root_body == "rh_wrist"
+    assert Path(hand.grasp_points_path) == H.DEFAULT_HAND_PATH.parent / "grasp_points.json"
+    assert list(hand.export_joint_names) == MENAGERIE_ORDER
+
+
+def test_description_errors(tmp_path):
+    xml = tmp_path / "h.xml"
+    xml.write_text(_TWO_FINGER)
+    toml = tmp_path / "hand.toml"
+    for text, reason in (
+        ("[fingers]\ntips = ['nope']", "body 'nope' is not a link"),
+        ("[open_pose]\nj9 = 0.1", "joint 'j9' is not in"),
+        ("[grasp_points]\nfile = 'missing.json'", "does not exist"),
+        ("[export]\njoint_order = ['j1']", "permutation"),
+        ("not = [toml", "not valid TOML"),
+    ):
+        toml.write_text(text)
+        with pytest.raises(ValueError, match=reason) as err:
+            H.load_hand(xml, num_points=64)
+        assert str(toml) in str(err.value)
 
 
 # ---------------------------------------------------------------- load errors
@@ -358,8 +602,8 @@ _BAD_MJCF = {
     "has no range": """<mujoco><compiler autolimits="false"/><worldbody><body name="b">
         <freejoint/><geom size="0.01"/><body name="c"><joint type="hinge"/>
         <geom size="0.01"/></body></body></worldbody></mujoco>""",
-    "only sphere, capsule, box": """<mujoco><worldbody><body name="b"><freejoint/>
-        <geom type="cylinder" size="0.01 0.02"/></body></worldbody></mujoco>""",
+    "only sphere, capsule, cylinder, box, mesh": """<mujoco><worldbody><body name="b">
+        <freejoint/><geom type="ellipsoid" size="0.01 0.02 0.03"/></body></worldbody></mujoco>""",
 }
 
 
@@ -377,21 +621,29 @@ def test_load_missing_file(tmp_path):
         H.load_hand(tmp_path / "missing.xml")
 
 
+_TWO_FINGER = """<mujoco><compiler angle="radian"/><worldbody><body name="base"><freejoint/>
+    <geom type="box" size="0.02 0.01 0.03"/>
+    <body name="f1" pos="0.01 0 0.03"><joint name="j1" axis="1 0 0" range="0 1.5"/>
+      <geom type="capsule" size="0.005 0.01" pos="0 0 0.01"/></body>
+    <body name="f2" pos="-0.01 0 0.03"><joint name="j2" axis="1 0 0" range="-0.5 1"/>
+      <geom type="capsule" size="0.005 0.01" pos="0 0 0.01"/>
+      <geom type="sphere" size="0.003" contype="0" conaffinity="0"/></body>
+    </body></worldbody></mujoco>"""
+
+
 def test_load_minimal_other_hand(tmp_path):
     """Any MJCF with a free root and hinge fingers loads; jointless chains are finger 0."""
     path = tmp_path / "two_finger.xml"
-    path.write_text(
-        """<mujoco><compiler angle="radian"/><worldbody><body name="base"><freejoint/>
-        <geom type="box" size="0.02 0.01 0.03"/>
-        <body name="f1" pos="0.01 0 0.03"><joint type="hinge" range="0 1.5"/>
-          <geom type="capsule" size="0.005 0.01" pos="0 0 0.01"/></body>
-        <body name="f2" pos="-0.01 0 0.03"><joint type="hinge" range="-0.5 1"/>
-          <geom type="capsule" size="0.005 0.01" pos="0 0 0.01"/>
-          <geom type="sphere" size="0.003" contype="0" conaffinity="0"/></body>
-        </body></worldbody></mujoco>"""
-    )
+    path.write_text(_TWO_FINGER)
     h = H.load_hand(path, num_points=64)
     assert h.link_names == ("base", "f1", "f2") and h.finger_of_link == (0, 1, 2)
     assert h.link_parent == (-1, 0, 0) and len(h.geom_type) == 3  # visual sphere skipped
     j = np.asarray(H.default_open_joints(h))
     np.testing.assert_allclose(j, [0.15 * 1.5, 0.15], atol=1e-6)
+    # no hand.toml: identity coupling, fingertips = last link of each chain, a palm frame on
+    # the base box's face towards which the fingers flex (both hinges about x, flexing to -y)
+    np.testing.assert_array_equal(h.coupling, np.eye(2))
+    assert h.dof_names == h.joint_names and h.num_dof == 2
+    assert h.fingertip_links == (1, 2) and h.thumb_link == 2 and h.grasp_points_path == ""
+    np.testing.assert_allclose(h.palm_normal_local, [0.0, -1.0, 0.0], atol=1e-6)
+    np.testing.assert_allclose(h.palm_center_local, [0.0, -0.01, 0.0], atol=1e-5)
