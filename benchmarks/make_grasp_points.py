@@ -42,7 +42,7 @@ def main() -> None:
         pos, rot = _geom_frame(m, int(hand.geom_ids[g]))
         pl = planes[hand.geom_hull[g]]
 
-        def sdf(y):  # body-frame point -> hull SDF (geom frame)
+        def sdf(y, pl=pl, rot=rot, pos=pos):  # body-frame point -> hull SDF (geom frame)
             return np.max(pl[:, :3] @ (rot.T @ (y - pos)) - pl[:, 3])
 
         p, n = np.asarray(e["pos"]), np.asarray(e["normal"])

@@ -7,12 +7,12 @@
   1 without it; the text asks for a monotonic penetration penalty, which is the square of the
   penetration depth (zero without penetration, C^1 at d = 0). Weighting is left to c_coll.
 * `l_self` (§D): gripper sample points of one link inside another link,
-  sum_p sum_l max(0, -sdf_l(p)), over links l that are not the point's own link, its parent or
-  its children, nor a link it already overlaps in the straight pose (adjacent links touch at
-  their joints by construction). The paper's
+  sum_p sum_l max(0, -sdf_l(p)), over the links l that MuJoCo's collision filter lets collide
+  with the point's link (`Hand.link_exclusion`: not the link itself, nor bodies of one weld,
+  parent/child weld bodies, `<exclude>` pairs, or non-matching contype/conaffinity). The paper's
   "-sum max(d, 0)" has its sign garbled; this is the penetration depth, linear as printed. Our
-  links are unions of convex primitives, so `hand.link_sdf` replaces the convex-hull
-  H-representation distance.
+  links are unions of convex primitives and convex hulls, so `hand.link_sdf` replaces the
+  convex-hull H-representation distance.
 * `l_guide` (§E): sum_i d_i^2 over the labelled grasp points, pulling every grasp point onto
   the object's surface so force closure (Q1 > 0) can appear.
 
@@ -59,9 +59,9 @@ def l_coll(hand_points_obj_dist: jax.Array) -> jax.Array:
 
 
 def link_exclusion_mask(hand: hand_lib.Hand) -> np.ndarray:
-    """(L, L) bool: True where link j is ignored for the points of link i (itself, parent and
-    children, and links that already overlap in the straight pose); see `Hand.link_exclusion`,
-    computed once by `load_hand`."""
+    """(L, L) bool: True where link j is ignored for the points of link i (the body pairs
+    MuJoCo's collision filter skips); see `Hand.link_exclusion`, computed once by
+    `load_hand`."""
     if hand.link_exclusion is None:
         raise ValueError(f"{hand.path}: hand has no link_exclusion mask (use load_hand)")
     return hand.link_exclusion
@@ -85,7 +85,7 @@ def l_self(
 
     Returns:
       () sum over points p and links l not excluded for p's link (`link_exclusion_mask`:
-      the link itself, parent, children, pairs touching in the straight pose) of
+      the pairs MuJoCo's collision filter skips) of
       max(0, -sdf_l(p)), m.
     """
     with jax.named_scope("l_self"):
@@ -150,7 +150,8 @@ def load_grasp_points(
 
     Args:
       hand: the hand (its MJCF `hand.path` resolves the body names).
-      path: JSON file; default DEFAULT_GRASP_POINTS_PATH (the Shadow Hand's 47 points).
+      path: JSON file; default the hand's `grasp_points_path` (hand.toml), else
+        DEFAULT_GRASP_POINTS_PATH (the Shadow Hand's 47 points).
 
     Returns:
       body_index (N,) int32 MuJoCo body ids (index `mjx.Data.xpos` / `xmat`), local_pos (N, 3)
@@ -159,7 +160,7 @@ def load_grasp_points(
     Raises:
       ValueError: "<path>: <reason>" for a malformed file or a body the hand does not have.
     """
-    path = Path(DEFAULT_GRASP_POINTS_PATH if path is None else path)
+    path = Path(_default_points(hand) if path is None else path)
     labels, bodies, pos, nrm = _read_grasp_points(path)
     m = _mj_model(hand.path)
     ids = []
@@ -169,6 +170,11 @@ def load_grasp_points(
             raise ValueError(f"{path}: body '{b}' is not in {hand.path}")
         ids.append(bid)
     return np.asarray(ids, np.int32), pos, nrm, tuple(labels)
+
+
+def _default_points(hand: hand_lib.Hand) -> Path:
+    """The hand's grasp points (``hand.toml`` [grasp_points]); else the Shadow Hand's."""
+    return Path(hand.grasp_points_path or DEFAULT_GRASP_POINTS_PATH)
 
 
 @functools.lru_cache(maxsize=8)
@@ -219,7 +225,7 @@ def grasp_point_frames(
     Returns:
       points (N, 3) and normals (N, 3), world frame, in the file's order.
     """
-    path = str(Path(DEFAULT_GRASP_POINTS_PATH if path is None else path).resolve())
+    path = str(Path(_default_points(hand) if path is None else path).resolve())
     geom_ids = tuple(int(g) for g in np.asarray(hand.geom_ids))
     gidx, local_p, local_n = _geom_frame_points(hand.path, geom_ids, path)
     with jax.named_scope("grasp_point_frames"):

@@ -84,7 +84,7 @@ def test_exclusion_mask_adjacent_and_touching(hand):
         if parent >= 0:
             assert mask[child, parent]
     i, j = names.index("rh_thproximal"), names.index("rh_thmiddle")
-    assert mask[i, j]  # joined through the small hub link, overlap in the straight pose
+    assert mask[i, j]  # Menagerie <exclude> (joined through the small hub link)
     i, j = names.index("rh_ffdistal"), names.index("rh_thdistal")
     assert not mask[i, j]
 
@@ -219,3 +219,28 @@ def test_terms_jit_vmap_grad(hand, kin):
     assert float(jnp.abs(grads[1]).sum()) > 0  # self-collision pushes the points
     single = total(xpos[0], xmat[0], pts[0], d_hand[0], d_gp[0])
     np.testing.assert_allclose(float(values[0]), float(single), rtol=1e-5)
+
+
+def test_grasp_points_on_collision_geometry_float64(hand, mj):
+    """Every grasp point is on its body's collision geometry (float64, body frame): the
+    smallest signed distance to the body's geoms is 0 within 1e-7 m (hull planes float32)."""
+    from graspd_jax import geometry
+
+    body, pos, nrm, labels = liu.load_grasp_points(hand)
+    planes = np.asarray(hand.hull_planes, np.float64)
+    for b, p, label in zip(body, pos, labels):
+        d = []
+        for g in np.flatnonzero(mj.geom_bodyid[np.asarray(hand.geom_ids)] == b):
+            gid = int(hand.geom_ids[g])
+            rot = np.zeros(9)
+            mujoco.mju_quat2Mat(rot, mj.geom_quat[gid])
+            local = rot.reshape(3, 3).T @ (p - mj.geom_pos[gid])
+            if hand.geom_hull[g] >= 0:
+                pl = planes[hand.geom_hull[g]]
+                d.append(np.max(pl[:, :3] @ local - pl[:, 3]))
+            else:
+                with jax.enable_x64(True):
+                    d.append(float(geometry.primitive_sdf(
+                        int(hand.geom_type[g]), jnp.asarray(mj.geom_size[gid]),
+                        jnp.asarray(local))))
+        assert abs(min(d)) < 1e-7, (label, min(d))
