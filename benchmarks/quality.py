@@ -161,12 +161,15 @@ def main() -> None:
     ap.add_argument("--objects", default="", help="comma-separated bundled object names")
     ap.add_argument("--preset", default="graspd")
     ap.add_argument("--ablations", default="none", help="comma-separated, or 'all'")
+    ap.add_argument("--set", default="{}", help='settings over the preset, JSON of Config '
+                    'sections, e.g. \'{"execution": {"squeeze_force": 30}}\'')
     ap.add_argument("--json", default=None)
     a = ap.parse_args()
     sizes = [float(s) for s in a.sizes.split(",") if s]
     names = [s for s in a.objects.split(",") if s]
     ablations = ABLATIONS if a.ablations == "all" else tuple(a.ablations.split(","))
     base = Config.preset_named(a.preset).replace(optim={"steps": a.steps})
+    base = base.replace(**json.loads(a.set))
     print(f"jax {jax.__version__} {jax.devices()[0].device_kind}; {platform.node()}; preset "
           f"{a.preset}; {a.grasps} grasps x {a.steps} steps; sizes {sizes}", flush=True)
     result = {"settings": vars(a), "devices": str(jax.devices()), "runs": {}}
@@ -181,10 +184,12 @@ def main() -> None:
               f"{o['simpen_p95']:.2f}  self p95 {o['selfpen_p95']:.2f}  tips>=3 "
               f"{o['tips3']:.2f}  start-fail {o['start_fail']}", flush=True)
         print(f"Grasp'D table [{ab}]: CA {o['CA']:.2f} cm2  IV {o['IV']:.3f} cm3  CA/IV "
-              f"{o['CA/IV']:.1f}  eps {o['eps']:.4f}  Vol {o['vol']:.4f}  SD mean {o['SD_mean']:.2f}"
-              f" / median {o['SD_median']:.2f} cm (failed capped at {SD_CAP_CM} cm)", flush=True)
+              f"{o['CA/IV']:.1f}  eps {o['eps']:.4f}  Vol {o['vol']:.4f}  SD mean "
+              f"{o['SD_mean']:.2f} / median {o['SD_median']:.2f} cm (failed capped at "
+              f"{SD_CAP_CM} cm)", flush=True)
     if len(ablations) > 1:
-        print("\nablation        success  top5  pen_mean  simpen_p95  self_p95  tips>=3  start_fail")
+        print("\nablation        success  top5  pen_mean  simpen_p95  self_p95  tips>=3  "
+              "start_fail")
         for ab, r in result["runs"].items():
             o = r["overall"]
             print(f"{ab:<15} {o['success']:7.3f} {o['top5']:5.2f} {o['pen_mean']:9.2f} "

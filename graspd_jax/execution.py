@@ -178,21 +178,47 @@ def _sample_dist(obj: sdf_lib.ObjectSDF, points: jax.Array) -> jax.Array:
     return jax.vmap(lambda x: sdf_lib.sdf_value(obj, x))(points)
 
 
-def opening_direction(hand: hand_lib.Hand, obj: sdf_lib.ObjectSDF, wrist_pos: jax.Array,
-                      rot: jax.Array, q: jax.Array) -> jax.Array:
-    """(D,) unit-max dof direction that takes the near-contact samples off the surface
-    (gradient of their summed signed distance); zero when nothing is near."""
+class GraspPose(NamedTuple):
+    """One forward pass and one reverse-mode product at a grasp, shared by the pregrasp,
+    the squeeze and the score features.
 
-    def near_dist(dofs):
-        hs = losses_lib.hand_state_at(hand, wrist_pos, rot, _joints(hand, dofs))
-        d = _sample_dist(obj, hs.points)
-        near = jax.lax.stop_gradient(d < 2.0 * CONTACT_BAND_M)
-        return jnp.sum(jnp.where(near, d, 0.0))
+    Attributes:
+      rot: (3, 3) wrist rotation. q: (J,) joints. dofs: (D,) their dofs.
+      points: (P, 3) hand samples. dist: (P,) their object signed distance.
+      grad: (P, 3) object SDF gradient at them.
+      away: (D,) unit-max dof direction taking the near-contact samples off the surface (the
+        gradient of their summed signed distance), zero when nothing is near.
+      jt: callable (P, 3) forces -> (D,) generalized forces J^T f at the samples.
+    """
 
-    g = jax.grad(near_dist)(_dofs(hand, q))
+    rot: jax.Array
+    q: jax.Array
+    dofs: jax.Array
+    points: jax.Array
+    dist: jax.Array
+    grad: jax.Array
+    away: jax.Array
+    jt: object
+
+
+def grasp_pose(hand: hand_lib.Hand, obj: sdf_lib.ObjectSDF,
+               params: params_lib.GraspParams) -> GraspPose:
+    """FK of one grasp and its dof Jacobian-transpose products (see `GraspPose`)."""
+    rot = params_lib.wrist_matrix(params)
+    q = params_lib.joints(hand, params)
+    dofs = _dofs(hand, q)
+
+    def pts(x):
+        return losses_lib.hand_state_at(hand, params.wrist_pos, rot, _joints(hand, x)).points
+
+    points, vjp = jax.vjp(pts, dofs)
+    dist, grad = jax.vmap(lambda x: sdf_lib.sdf_value_and_grad(obj, x))(points)
+    near = dist < 2.0 * CONTACT_BAND_M
+    g = vjp(jnp.where(near[:, None], grad, 0.0))[0]
     g = jnp.where(jnp.isfinite(g), g, 0.0)
     gmax = jnp.max(jnp.abs(g))
-    return jnp.where(gmax > 1e-9, g / jnp.maximum(gmax, 1e-9), 0.0)
+    away = jnp.where(gmax > 1e-9, g / jnp.maximum(gmax, 1e-9), 0.0)
+    return GraspPose(rot, q, dofs, points, dist, grad, away, lambda f: vjp(f)[0])
 
 
 class Pregrasp(NamedTuple):
@@ -231,32 +257,31 @@ def path_clearance(hand: hand_lib.Hand, obj: sdf_lib.ObjectSDF, rot: jax.Array,
 
 
 def pregrasp(hand: hand_lib.Hand, obj: sdf_lib.ObjectSDF, params: params_lib.GraspParams,
-             config: Config, open_q: jax.Array) -> Pregrasp:
+             config: Config, open_q: jax.Array, pose: GraspPose | None = None) -> Pregrasp:
     """The pregrasp of one grasp (see the module docstring), internal frame.
 
     Args:
       hand, obj, params, config: the grasp and the run's settings (`execution` section).
       open_q: (J,) the hand's open pose (`open_joints(hand)`, computed outside jit).
+      pose: `grasp_pose(hand, obj, params)` when the caller has it.
     """
     e = config.execution
-    rot = params_lib.wrist_matrix(params)
-    q = params_lib.joints(hand, params)
-    dofs = _dofs(hand, q)
+    pose = grasp_pose(hand, obj, params) if pose is None else pose
+    rot, q, dofs = pose.rot, pose.q, pose.dofs
     lower, upper = _dofs(hand, hand.lower), _dofs(hand, hand.upper)
     approach = rot @ palm_normal_local(hand)  # palm outward normal, towards the object
-    away = opening_direction(hand, obj, params.wrist_pos, rot, q)
     target = _dofs(hand, open_q)
     backoff = jnp.asarray(e.backoff, q.dtype)
     opening = jnp.asarray(e.open, q.dtype)
     bb, oo = (x.ravel() for x in jnp.meshgrid(backoff, opening, indexing="ij"))
-    # order: smallest motion first (backoff-major is not minimal: sort by a motion measure)
+    # smallest motion first: backoff and opening, each relative to its largest value
     motion = bb / jnp.maximum(jnp.max(backoff), 1e-9) + oo / jnp.maximum(jnp.max(opening), 1e-9)
     order = jnp.argsort(motion)
     bb, oo = bb[order], oo[order]
 
     def candidate(b, o):
         pos = params.wrist_pos - b * approach
-        d = jnp.clip(dofs + o * (target - dofs) + 0.3 * o * away, lower, upper)
+        d = jnp.clip(dofs + o * (target - dofs) + 0.3 * o * pose.away, lower, upper)
         qc = _joints(hand, d)
         return pos, qc, path_clearance(hand, obj, rot, pos, qc, params.wrist_pos, q, config)
 
@@ -267,18 +292,16 @@ def pregrasp(hand: hand_lib.Hand, obj: sdf_lib.ObjectSDF, params: params_lib.Gra
                     backoff=bb[pick], opening=oo[pick])
 
 
-def planned_forces(hand: hand_lib.Hand, obj: sdf_lib.ObjectSDF,
-                   params: params_lib.GraspParams, config: Config,
-                   hs: losses_lib.HandState) -> jax.Array:
+def planned_forces(params: params_lib.GraspParams, config: Config,
+                   pose: GraspPose) -> jax.Array:
     """(P, 3) planned forces on the object at the hand samples: the relaxation's desired
     forces averaged over the task wrenches (their shared internal grip), zero away from the
     surface, scaled so the total normal force is `execution.squeeze_force` N."""
-    d, g = jax.vmap(lambda x: sdf_lib.sdf_value_and_grad(obj, x))(hs.points)
-    n = contact_lib.safe_normalize(g)
+    n = contact_lib.safe_normalize(pose.grad)
     fhat, _ = contact_lib.desired_forces(n, params.force_normal, params.force_tangent,
                                          mu=config.contact.friction)
     f = jnp.mean(fhat, axis=0)  # (P, 3)
-    near = d < CONTACT_BAND_M
+    near = pose.dist < CONTACT_BAND_M
     f = jnp.where(near[:, None], f, 0.0)
     normal = jnp.sum(jnp.maximum(0.0, -jnp.sum(f * n, axis=-1)))
     scale = jnp.where(normal > 1e-9, config.execution.squeeze_force / jnp.maximum(normal, 1e-9),
@@ -287,7 +310,7 @@ def planned_forces(hand: hand_lib.Hand, obj: sdf_lib.ObjectSDF,
 
 
 def squeeze(hand: hand_lib.Hand, obj: sdf_lib.ObjectSDF, params: params_lib.GraspParams,
-            config: Config) -> jax.Array:
+            config: Config, pose: GraspPose | None = None) -> jax.Array:
     """(J,) squeeze joints: position targets at which the servos exert the planned forces.
 
     dof target = dof + clip(tau / m, +-force_limit) / (kp * m), tau = J^T f the generalized
@@ -296,24 +319,16 @@ def squeeze(hand: hand_lib.Hand, obj: sdf_lib.ObjectSDF, params: params_lib.Gras
     closes each dof slightly (0.05 rad) against its opening direction instead.
     """
     act = actuator_model(hand)
-    rot = params_lib.wrist_matrix(params)
-    q = params_lib.joints(hand, params)
-    dofs = _dofs(hand, q)
-    hs = losses_lib.hand_state_at(hand, params.wrist_pos, rot, q)
-    f = jax.lax.stop_gradient(planned_forces(hand, obj, params, config, hs))
-
-    def work(x):
-        return jnp.sum(losses_lib.hand_state_at(hand, params.wrist_pos, rot,
-                                                _joints(hand, x)).points * f)
-
-    tau = jax.grad(work)(dofs)  # J^T f
-    kp = jnp.asarray(act.kp, q.dtype)
-    m = jnp.asarray(act.moment, q.dtype)
-    limit = jnp.asarray(act.force_limit, q.dtype)
+    pose = grasp_pose(hand, obj, params) if pose is None else pose
+    f = jax.lax.stop_gradient(planned_forces(params, config, pose))
+    tau = pose.jt(f)  # J^T f
+    dtype = pose.q.dtype
+    kp = jnp.asarray(act.kp, dtype)
+    m = jnp.asarray(act.moment, dtype)
+    limit = jnp.asarray(act.force_limit, dtype)
     force = jnp.clip(tau / m, -limit, limit)
     delta = jnp.where(kp > 0, force / jnp.maximum(kp, 1e-9) / m, 0.0)
     has_force = jnp.sum(jnp.abs(f)) > 0
-    close = -0.05 * opening_direction(hand, obj, params.wrist_pos, rot, q)
-    delta = jnp.where(has_force, delta, close)
-    target = _joints(hand, dofs + delta)
+    delta = jnp.where(has_force, delta, -0.05 * pose.away)
+    target = _joints(hand, pose.dofs + delta)
     return jnp.clip(target, hand.lower, hand.upper)

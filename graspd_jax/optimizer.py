@@ -189,29 +189,30 @@ def _finalize(params, hand, obj, open_q, *, config: Config):
         terms = losses_lib.grasp_terms(p, hand, obj, sched, config)
         loss = losses_lib.total_loss(terms, config)
         q = params_lib.joints(hand, p)
-        pre = execution.pregrasp(hand, obj, p, config, open_q)
+        pose = execution.grasp_pose(hand, obj, p)
+        pre = execution.pregrasp(hand, obj, p, config, open_q, pose)
         if config.execution.squeeze_mode == "mirror":
             squeeze = jnp.clip(2.0 * q - pre.joints, hand.lower, hand.upper)
         else:
-            squeeze = execution.squeeze(hand, obj, p, config)
-        feats = grasp_features(hand, obj, p, pre, terms)
+            squeeze = execution.squeeze(hand, obj, p, config, pose)
+        feats = grasp_features(hand, p, pose, pre, terms)
         return loss, terms, params_lib.wrist_quat(p), q, pre.wrist_pos, pre.joints, squeeze, feats
 
     return jax.vmap(one)(params)
 
 
-def grasp_features(hand, obj, params, pre, terms) -> dict[str, jax.Array]:
+def grasp_features(hand, params, pose, pre, terms) -> dict[str, jax.Array]:
     """What predicts whether ONE grasp holds, each (): fingertips within 3 mm of the surface,
     whether the thumb's is, deepest hand sample in the object (mm), deepest self-penetration
     of a hand sample in another link (mm), the pregrasp path's clearance (mm), the task
-    residual of the relaxation."""
+    residual of the relaxation. `pose` is `execution.grasp_pose` of the grasp."""
     from graspd_jax import liu_losses
 
-    hs = losses_lib.hand_state(hand, params)
-    d = jax.vmap(lambda x: sdf_lib.sdf_value(obj, x))(hs.points)
+    d = pose.dist
     tips = execution.fingertip_distances(hand, d)
     _, thumb = execution.fingertip_links(hand)
-    link_d = hand_lib.link_sdf(hand, hs.geom_pos, hs.geom_mat, hs.points)
+    xpos, xmat = hand_lib.geom_poses(hand, params_lib.qpos(hand, params))
+    link_d = hand_lib.link_sdf(hand, xpos, xmat, pose.points)
     excluded = jnp.asarray(liu_losses.link_exclusion_mask(hand))[hand.point_link]
     self_pen = jnp.max(jnp.where(excluded, 0.0, jnp.maximum(0.0, -link_d)))
     return {

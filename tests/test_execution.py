@@ -83,7 +83,8 @@ def test_squeeze_exerts_planned_forces_in_mujoco(setup):
     for i in range(len(grasps)):
         p = _one(params, i)
         hs = losses_lib.hand_state(hand, p)
-        f = np.asarray(execution.planned_forces(hand, obj.sdf, p, cfg, hs), np.float64)
+        pose = execution.grasp_pose(hand, obj.sdf, p)
+        f = np.asarray(execution.planned_forces(p, cfg, pose), np.float64)
         if not np.any(f):
             continue
         # MuJoCo qpos in the internal (object) frame
