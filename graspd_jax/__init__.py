@@ -9,11 +9,15 @@
 Everything else lives in submodules (`graspd_jax.losses`, `graspd_jax.q1`, ...).
 """
 
-from graspd_jax.config import Config
-from graspd_jax.evaluate import EvalConfig, Metrics, evaluate
-from graspd_jax.hand import Hand, load_hand
-from graspd_jax.objects import GraspObject, MeshError, load_object
-from graspd_jax.optimizer import Grasps, optimize
+from graspd_jax import _quiet
+
+_quiet.import_mjx()  # before anything imports mujoco.mjx: no "Failed to import warp" lines
+
+from graspd_jax.config import Config  # noqa: E402
+from graspd_jax.evaluate import EvalConfig, Metrics, evaluate  # noqa: E402
+from graspd_jax.hand import Hand, load_hand  # noqa: E402
+from graspd_jax.objects import GraspObject, MeshError, load_object  # noqa: E402
+from graspd_jax.optimizer import Grasps, optimize  # noqa: E402
 
 __version__ = "0.1.0"
 
