@@ -9,10 +9,13 @@ argument: two objects optimised with equal configs share one compilation. Preset
 from __future__ import annotations
 
 import dataclasses
+import math
+import re
 import tomllib
+import types
 from dataclasses import dataclass, field, fields, is_dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Union, get_args, get_origin, get_type_hints
 
 
 @dataclass(frozen=True)
@@ -86,6 +89,8 @@ class OptimConfig:
 
     Learning rates are per parameter group (translation m, 6D rotation, joint logits, desired
     force variables); all decay linearly to `lr_final_frac` of their value over the run.
+    `max_batch` (0 = automatic) caps the grasps optimised at once by
+    `graspd_jax.batching.optimize_in_batches`; it changes memory use, not results.
     """
 
     steps: int = 400
@@ -98,6 +103,7 @@ class OptimConfig:
     beta1: float = 0.9
     beta2: float = 0.9
     eps: float = 1e-8
+    max_batch: int = 0  # grasps per optimiser batch; 0 = as many as fit the device memory
 
 
 @dataclass(frozen=True)
@@ -188,13 +194,32 @@ class Config:
 
     @staticmethod
     def from_file(path: str | Path, base: Config | None = None) -> Config:
-        """Reads TOML (.toml) or YAML (.yaml/.yml) with the section names of `Config`."""
+        """Reads TOML (.toml) or YAML (.yaml/.yml) with the section names of `Config`, and
+        validates it (:meth:`validate`). Errors are one line: ``"<path>[:line]: reason"``."""
         path = Path(path)
         data = read_settings_file(path)
         try:
-            return Config.from_dict(data, base)
+            return Config.from_dict(data, base).validate()
         except (TypeError, ValueError) as e:
             raise ValueError(f"{path}: {e}") from None
+
+    def validate(self) -> Config:
+        """Checks every field's type (by annotation) and range (:data:`RULES`).
+
+        Returns:
+          self, so ``Config.from_dict(d).validate()`` chains.
+
+        Raises:
+          ValueError: one line naming the section and field, e.g.
+            ``"[optim] lr_joints must be a finite number > 0, got nan"``.
+        """
+        if self.preset not in ("graspd", "liu2020"):
+            raise ValueError(f"preset must be 'graspd' or 'liu2020', got {self.preset!r}")
+        for f in fields(self):
+            section = getattr(self, f.name)
+            if is_dataclass(section):
+                check_dataclass(section, f.name, RULES.get(f.name, {}))
+        return self
 
 
 def read_settings_file(path: str | Path) -> dict[str, Any]:
@@ -204,41 +229,219 @@ def read_settings_file(path: str | Path) -> dict[str, Any]:
       ValueError: "<path>: reason" for another suffix or a file that is not a table.
     """
     path = Path(path)
-    text = path.read_text()
+    if path.suffix not in (".toml", ".yaml", ".yml"):
+        raise ValueError(f"{path}: settings file must be .toml, .yaml or .yml")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as e:
+        raise ValueError(f"{path}: cannot read settings file: {getattr(e, 'strerror', e)}") \
+            from None
     if path.suffix == ".toml":
-        data = tomllib.loads(text)
-    elif path.suffix in (".yaml", ".yml"):
+        try:
+            data = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as e:
+            msg = str(e)
+            m = re.search(r"\(at line (\d+), column (\d+)\)", msg)
+            line = f":{m.group(1)}" if m else ""
+            msg = msg[: m.start()].strip() if m else msg
+            raise ValueError(f"{path}{line}: TOML syntax error: {msg}") from None
+    else:
         import yaml
 
-        data = yaml.safe_load(text) or {}
-    else:
-        raise ValueError(f"{path}: settings file must be .toml, .yaml or .yml")
+        try:
+            data = yaml.safe_load(text) or {}
+        except yaml.YAMLError as e:
+            mark = getattr(e, "problem_mark", None)
+            line = f":{mark.line + 1}" if mark is not None else ""
+            problem = getattr(e, "problem", None) or str(e)
+            raise ValueError(f"{path}{line}: YAML syntax error: {' '.join(problem.split())}") \
+                from None
     if not isinstance(data, dict):
         raise ValueError(f"{path}: settings file must be a table of sections")
     return data
 
 
-def _merge(obj: Any, updates: dict[str, Any]) -> Any:
+Rule = tuple[float | None, float | None, bool]
+"""(lower, upper, lower_inclusive): a number must satisfy lower <(=) x <= upper."""
+
+RESOLUTION_RANGE = (8, 256)
+"""SDF grid nodes per axis accepted by `Config.validate` (256^3 float32 = 64 MiB a grid)."""
+
+_POS: Rule = (0.0, None, False)  # > 0
+_NONNEG: Rule = (0.0, None, True)  # >= 0
+_AT_LEAST_1: Rule = (1, None, True)
+_FRACTION: Rule = (0.0, 1.0, True)  # [0, 1]
+_BETA: Rule = (0.0, 1.0 - 1e-12, True)  # [0, 1)
+
+RULES: dict[str, dict[str, Rule]] = {
+    "optim": {"steps": _AT_LEAST_1, "chunk": _AT_LEAST_1, "lr_translation": _POS,
+              "lr_rotation": _POS, "lr_joints": _POS, "lr_forces": _POS,
+              "lr_final_frac": _FRACTION, "beta1": _BETA, "beta2": _BETA, "eps": _POS,
+              "max_batch": _NONNEG},
+    "object": {"resolution": (RESOLUTION_RANGE[0], RESOLUTION_RANGE[1], True),
+               "num_surface": _AT_LEAST_1},
+    "hand": {"num_points": _AT_LEAST_1, "self_collision_stride": _AT_LEAST_1},
+    "contact": {"stiffness": _POS, "friction": _NONNEG, "dilation_start": _NONNEG,
+                "dilation_end_frac": _FRACTION, "leak_start": _FRACTION, "leak_end": _FRACTION,
+                "object_mass": _POS, "gravity": _NONNEG, "task_torque": _NONNEG},
+    "weights": {},  # every weight >= 0 (below)
+    "liu": {"alpha": _POS, "beta": _POS, "mu": _NONNEG, "metric_m": _POS,
+            "num_directions": _AT_LEAST_1, "torque_scale": _POS, "length_unit": _POS},
+    "init": {"distance": _NONNEG, "jitter_pos": _NONNEG, "jitter_angle": _NONNEG,
+             "joint_jitter": _NONNEG},
+}
+"""Per section, per field: the accepted range (fields not named: any finite value of their
+type; loss weights: >= 0)."""
+_DEFAULT_RULES = {"weights": _NONNEG}
+
+EVAL_RULES: dict[str, Rule] = {
+    "contact_threshold_m": _POS, "interior_spacing_m": _POS, "max_interior_points": _AT_LEAST_1,
+    "friction_mu": _NONNEG, "num_cone_edges": (3, None, True), "torque_length_m": _POS,
+    "max_contacts": _AT_LEAST_1, "batch_size": _AT_LEAST_1, "object_mass_kg": _POS,
+    "friction": _NONNEG, "timestep_s": _POS, "grasp_time_s": _NONNEG, "squeeze_time_s": _NONNEG,
+    "force_time_s": _NONNEG, "force_n": _NONNEG, "success_translation_cm": _POS,
+    "success_rotation_deg": _POS, "max_initial_penetration_mm": _NONNEG,
+    "num_workers": _AT_LEAST_1, "convex_tolerance": _FRACTION, "coacd_threshold": _POS,
+}
+"""Ranges of `graspd_jax.EvalConfig` fields (others: any finite value of their type)."""
+EVAL_CHOICES: dict[str, tuple[str, ...]] = {"backend": ("rollout", "process")}
+
+
+def validate_eval_config(eval_config: Any) -> Any:
+    """Checks an `EvalConfig` like :meth:`Config.validate` (types by annotation, so new fields
+    are covered; ranges from :data:`EVAL_RULES`). Returns it.
+
+    Raises:
+      ValueError: ``"[evaluate] <field> must be ..., got ..."``.
+    """
+    check_dataclass(eval_config, "evaluate", EVAL_RULES, EVAL_CHOICES)
+    return eval_config
+
+
+def _describe(rule: Rule) -> str:
+    lo, hi, inclusive = rule
+    parts = []
+    if lo is not None and hi is not None:
+        return f"in [{lo:g}, {hi:g}]" if inclusive else f"in ({lo:g}, {hi:g}]"
+    if lo is not None:
+        parts.append(f"{'>=' if inclusive else '>'} {lo:g}")
+    if hi is not None:
+        parts.append(f"<= {hi:g}")
+    return " and ".join(parts)
+
+
+def _type_name(tp: Any) -> str:
+    args = get_args(tp)
+    if get_origin(tp) in (Union, types.UnionType):
+        names = [_type_name(a) for a in args if a is not type(None)]
+        return " or ".join(names) + (" or null" if type(None) in args else "")
+    if get_origin(tp) is tuple:
+        return f"a list of {_type_name(args[0])}"
+    return {float: "a finite number", int: "an integer", bool: "true/false",
+            str: "a string"}.get(tp, getattr(tp, "__name__", str(tp)))
+
+
+def coerce_value(value: Any, tp: Any) -> Any:
+    """``value`` checked against the annotation ``tp`` (int, float, bool, str, ``X | None``,
+    ``tuple[X, ...]``); ints are accepted for floats, lists for tuples.
+
+    Raises:
+      TypeError: the value does not have that type (``"must be an integer, got str 'x'"``).
+    """
+    origin, args = get_origin(tp), get_args(tp)
+    if origin in (Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        for a in args:
+            if a is type(None):
+                continue
+            try:
+                return coerce_value(value, a)
+            except TypeError:
+                pass
+    elif origin is tuple and isinstance(value, (list, tuple)):
+        return tuple(coerce_value(v, args[0]) for v in value)
+    elif tp is bool:
+        if isinstance(value, bool):
+            return value
+    elif tp is int:
+        if isinstance(value, int) and not isinstance(value, bool):
+            return value
+    elif tp is float:
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            if not math.isfinite(value):
+                raise TypeError(f"must be {_type_name(tp)}, got {value!r}")
+            return float(value)
+    elif tp is str:
+        if isinstance(value, str):
+            return value
+    else:  # an annotation this checker does not know: accepted as is
+        return value
+    raise TypeError(f"must be {_type_name(tp)}, got {type(value).__name__} {value!r}")
+
+
+def check_dataclass(obj: Any, section: str, rules: dict[str, Rule] | None = None,
+                    choices: dict[str, tuple[str, ...]] | None = None) -> None:
+    """Checks every field of a (settings) dataclass against its annotation, ``rules``
+    (numeric ranges) and ``choices`` (allowed strings).
+
+    Generic: a field added to a settings class later is type-checked without touching this.
+
+    Raises:
+      ValueError: ``"[<section>] <field> must be ..., got ..."``.
+    """
+    rules = rules or {}
+    hints = get_type_hints(type(obj))
+    default = _DEFAULT_RULES.get(section)
+    for f in fields(obj):
+        value = getattr(obj, f.name)
+        if is_dataclass(value):
+            continue
+        try:
+            coerce_value(value, hints.get(f.name, Any))
+        except TypeError as e:
+            raise ValueError(f"[{section}] {f.name} {e}") from None
+        allowed = (choices or {}).get(f.name)
+        if allowed is not None and value not in allowed:
+            raise ValueError(f"[{section}] {f.name} must be one of {list(allowed)}, got {value!r}")
+        rule = rules.get(f.name, default)
+        if rule is None or isinstance(value, bool) or not isinstance(value, (int, float)):
+            continue
+        lo, hi, inclusive = rule
+        ok = (lo is None or (value >= lo if inclusive else value > lo)) and (
+            hi is None or value <= hi)
+        if not ok:
+            raise ValueError(f"[{section}] {f.name} must be {_describe(rule)}, got {value!r}")
+
+
+def merge_dataclass(obj: Any, updates: dict[str, Any], section: str = "") -> Any:
+    """A copy of a settings dataclass with ``updates`` (nested dicts for nested sections),
+    each value checked against its field's annotation.
+
+    Raises:
+      ValueError: an unknown field, or a value of the wrong type (naming section and field).
+    """
+    return _merge(obj, updates, section)
+
+
+def _merge(obj: Any, updates: dict[str, Any], section: str = "") -> Any:
     names = {f.name: f for f in fields(obj)}
+    hints = get_type_hints(type(obj))
+    where = f"[{section}] " if section else ""
     changes = {}
     for key, value in updates.items():
         if key not in names:
-            raise ValueError(f"unknown setting {key!r} in {type(obj).__name__}")
+            raise ValueError(f"{where}unknown setting {key!r} in {type(obj).__name__}")
         current = getattr(obj, key)
         if is_dataclass(current) and isinstance(value, dict):
-            changes[key] = _merge(current, value)
+            changes[key] = _merge(current, value, key if not section else f"{section}.{key}")
         elif is_dataclass(current) and not is_dataclass(value):
-            raise ValueError(f"{key!r} must be a section (table)")
-        else:
-            if isinstance(current, bool) and not isinstance(value, bool):
-                raise ValueError(f"{key!r} must be true/false")
-            if isinstance(current, float) and isinstance(value, int) and not isinstance(
-                value, bool
-            ):
-                value = float(value)
-            if type(current) is not type(value) and not is_dataclass(current):
-                raise ValueError(
-                    f"{key!r} must be {type(current).__name__}, got {type(value).__name__}"
-                )
+            raise ValueError(f"{where}{key!r} must be a section (table)")
+        elif is_dataclass(current):
             changes[key] = value
+        else:
+            try:
+                changes[key] = coerce_value(value, hints.get(key, Any))
+            except TypeError as e:
+                raise ValueError(f"{where}{key} {e}") from None
     return dataclasses.replace(obj, **changes)

@@ -234,7 +234,8 @@ def optimize(
     Args:
       hand: from `load_hand`.
       obj: from `load_object`.
-      key: a PRNG key or an int seed. Same seed, same device -> same grasps.
+      key: a PRNG key or an int seed (grasp i uses `jax.random.split(key, num_grasps)[i]`),
+        or the (num_grasps,) per-grasp keys themselves. Same seed, same device -> same grasps.
       num_grasps: n, the batch size.
       config: the run's Config (default `Config.graspd()`).
       on_chunk: optional callback `(steps_done, params, losses (n,))` after every chunk.
@@ -246,7 +247,7 @@ def optimize(
     seed = int(key) if isinstance(key, int) else 0
     if isinstance(key, int):
         key = jax.random.key(key)
-    keys = jax.random.split(key, num_grasps)
+    keys = grasp_keys(key, num_grasps)
     sdf = obj.sdf
     open_joints = jnp.asarray(hand_lib.default_open_joints(hand))
     params, state = _initial(keys, hand, sdf, open_joints, config=config)
@@ -297,3 +298,13 @@ def grasps_from_params(
         joint_names=tuple(hand.joint_names),
         seed=seed,
     )
+
+
+def grasp_keys(key: jax.Array, num_grasps: int) -> jax.Array:
+    """The (num_grasps,) per-grasp PRNG keys: ``split(key)``, or ``key`` itself when it already
+    is a batch of num_grasps keys (`graspd_jax.batching` passes each batch its slice)."""
+    if jnp.ndim(key) == 1 and key.shape[0] == num_grasps and jax.dtypes.issubdtype(
+        key.dtype, jax.dtypes.prng_key
+    ):
+        return key
+    return jax.random.split(key, num_grasps)

@@ -9,19 +9,30 @@ Layout of a results folder ``DIR``::
     summary.json, summary.csv the 001-style table (graspd_jax.evaluate.summary), regenerated
     run.json                  settings, versions, devices and command line of the last run
 
+    claims/<object_id>.lock   which process is working on an object (graspd_jax.claims)
+
 Every file is written atomically (temporary file in the same folder, then ``os.replace``), so a
 reader never sees half a file and a killed run leaves only complete files (and at worst a
-stale ``*.tmp`` that :func:`remove_stale_temporaries` deletes). An object is *done* iff its npz
-opens, has every required field and was made with the same settings (``fingerprint``).
+stale ``.*.<host>.<pid>.*.tmp`` that :func:`remove_stale_temporaries` deletes once its writer
+is gone). Written files get the mode ``open`` would give them (0666 minus the umask).
+
+An object is *done* iff its npz opens, has every required field, holds the object its name
+says (``object_id`` equals the file name: a copy under another name is ignored), and was made
+from the same mesh content (``mesh_sha256``), at the same requested size, with the same
+settings (``fingerprint``) and the same package versions (``versions_json``); see
+:func:`record_matches`.
 
 Per-object npz fields (n grasps, J joints; the same names are used in JSONL/CSV rows):
-  object_id, object_path, object_sha256 (file bytes + scale), object_scale, object_offset (3,)
+  object_id, object_path, object_sha256 (file bytes + scale), mesh_sha256 (file bytes only),
+  object_size (the requested bounding-box diagonal of --size, m; NaN without --size),
+  object_scale, object_offset (3,)
   (input frame = internal + offset), object_watertight, seed (the PRNG seed of this object),
   sweep_seed, grasp (n,) index, wrist_pos (n,3) m in the input mesh frame, wrist_quat (n,4)
   wxyz, joints / pregrasp_joints / squeeze_joints (n,J) rad, joint_names (J,), loss (n,),
   loss_<term> (n,) per loss term, loss_terms (names), valid (n,), every metric of
   ``graspd_jax.evaluate.METRIC_FIELDS`` (n,), hand_path, hand_sha256, config_json (optimiser
-  and evaluation settings), thresholds_json (the evaluation's thresholds), fingerprint,
+  and evaluation settings), thresholds_json (the evaluation's thresholds), fingerprint (hash of
+  the settings that determine results), versions_json (versions of the packages that made it),
   optimize_s, evaluate_s, schema_version.
 """
 
@@ -32,7 +43,9 @@ import io
 import json
 import math
 import os
+import socket
 import tempfile
+import time
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -41,7 +54,7 @@ import numpy as np
 
 from graspd_jax.evaluate.config import METRIC_FIELDS
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 OBJECTS_DIR = "objects"
 ERRORS_DIR = "errors"
 TMP_SUFFIX = ".tmp"
@@ -53,9 +66,19 @@ _FILE_MODE = 0o666 & ~_UMASK
 PER_GRASP_ARRAYS = ("wrist_pos", "wrist_quat", "joints", "pregrasp_joints", "squeeze_joints",
                     "loss", "valid") + METRIC_FIELDS
 """Fields with one entry per grasp (leading axis n), besides ``grasp`` and ``loss_<term>``."""
-SCALARS = ("object_id", "object_path", "object_sha256", "object_scale", "object_watertight",
-           "seed", "sweep_seed", "hand_path", "hand_sha256", "config_json", "thresholds_json",
-           "fingerprint", "optimize_s", "evaluate_s", "schema_version")
+SCALARS = ("object_id", "object_path", "object_sha256", "mesh_sha256", "object_size",
+           "object_scale", "object_watertight", "seed", "sweep_seed", "hand_path", "hand_sha256",
+           "config_json", "thresholds_json", "fingerprint", "versions_json", "optimize_s",
+           "evaluate_s", "schema_version")
+_STRING_SCALARS = ("object_id", "object_path", "object_sha256", "mesh_sha256", "hand_path",
+                   "hand_sha256", "config_json", "thresholds_json", "fingerprint",
+                   "versions_json")
+RECORD_FIELDS = ("object_id", "object_path", "mesh_sha256", "object_size", "fingerprint",
+                 "versions_json", "config_json", "schema_version")
+"""The few scalars :func:`read_record` reads to decide whether an object is done."""
+STALE_TMP_AGE_S = 3600.0
+"""A temporary whose writer cannot be checked (another host) is deleted after this long."""
+HOST = socket.gethostname()
 REQUIRED = SCALARS + PER_GRASP_ARRAYS + ("grasp", "joint_names", "loss_terms", "object_offset")
 _STRING_COLUMNS = ("object_id", "object_path", "hand_path", "hand_sha256", "object", "path")
 
@@ -67,7 +90,8 @@ def _atomic(path: Path, write) -> None:
     """Calls ``write(binary file)`` on a temporary file next to ``path``, then renames it."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=TMP_SUFFIX)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.{HOST}.{os.getpid()}.",
+                               suffix=TMP_SUFFIX)
     try:
         with os.fdopen(fd, "wb") as f:
             write(f)
@@ -101,14 +125,49 @@ def write_npz(path: str | os.PathLike, arrays: Mapping[str, np.ndarray]) -> None
     _atomic(Path(path), lambda f: np.savez(f, **arrays))
 
 
+def pid_alive(pid: int) -> bool:
+    """Whether process ``pid`` of this host is running (a zombie counts as dead)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except (OSError, IndexError):
+        return True
+
+
+def _writer_gone(name: str, age_s: float) -> bool:
+    """Whether the writer of temporary ``.<target>.<host>.<pid>.<random>.tmp`` is gone: a dead
+    pid of this host; otherwise (another host, or a name without host and pid) when it is
+    older than ``STALE_TMP_AGE_S``."""
+    mine = f".{HOST}."
+    if mine in name:
+        pid = name.split(mine, 1)[1].split(".", 1)[0]
+        if pid.isdigit():
+            return not pid_alive(int(pid))
+    return age_s > STALE_TMP_AGE_S
+
+
 def remove_stale_temporaries(folder: str | os.PathLike) -> int:
-    """Deletes temporaries a killed writer left in ``folder`` (not recursive). Returns count."""
+    """Deletes temporaries a killed writer left in ``folder`` (not recursive); those of live
+    writers (another sweep process sharing the folder) are kept. Returns the count."""
     folder = Path(folder)
     if not folder.is_dir():
         return 0
     count = 0
+    now = time.time()
     for p in folder.iterdir():
-        if p.name.startswith(".") and p.name.endswith(TMP_SUFFIX) and p.is_file():
+        if not (p.name.startswith(".") and p.name.endswith(TMP_SUFFIX)):
+            continue
+        try:
+            st = p.stat()
+        except OSError:
+            continue
+        if p.is_file() and _writer_gone(p.name, now - st.st_mtime):
             p.unlink(missing_ok=True)
             count += 1
     return count
@@ -197,6 +256,9 @@ def pack_object(
     hand_sha256: str,
     config: dict,
     fingerprint: str,
+    versions: dict,
+    mesh_sha256: str,
+    size: float | None,
     optimize_s: float,
     evaluate_s: float,
 ) -> dict[str, np.ndarray]:
@@ -211,6 +273,9 @@ def pack_object(
       hand_path, hand_sha256: the hand MJCF and its hash.
       config: JSON-ready settings (optimiser and evaluation).
       fingerprint: hash of the settings that determine the results.
+      versions: package name -> version of the packages the results depend on.
+      mesh_sha256: sha256 of the mesh file's bytes.
+      size: the requested bounding-box diagonal (m), None when the mesh was only scaled.
       optimize_s, evaluate_s: wall times, s.
 
     Returns:
@@ -223,6 +288,8 @@ def pack_object(
         "object_id": np.asarray(object_id),
         "object_path": np.asarray(str(mesh.path)),
         "object_sha256": np.asarray(mesh.sha256),
+        "mesh_sha256": np.asarray(mesh_sha256),
+        "object_size": np.asarray(np.nan if size is None else float(size)),
         "object_scale": np.asarray(float(mesh.scale)),
         "object_offset": np.asarray(mesh.offset, np.float64),
         "object_watertight": np.asarray(bool(mesh.watertight)),
@@ -243,6 +310,7 @@ def pack_object(
         "config_json": np.asarray(json.dumps(json_safe(config), sort_keys=True)),
         "thresholds_json": np.asarray(json.dumps(json_safe(metrics.thresholds), sort_keys=True)),
         "fingerprint": np.asarray(fingerprint),
+        "versions_json": np.asarray(json.dumps(json_safe(versions), sort_keys=True)),
         "optimize_s": np.asarray(float(optimize_s)),
         "evaluate_s": np.asarray(float(evaluate_s)),
     }
@@ -269,13 +337,14 @@ def load_object_result(path: str | os.PathLike) -> ObjectResult:
     missing = [k for k in REQUIRED if k not in arrays]
     if missing:
         raise ValueError(f"{path}: missing fields {missing}")
-    for k in ("object_id", "object_path", "object_sha256", "hand_path", "hand_sha256",
-              "config_json", "thresholds_json", "fingerprint"):
+    for k in _STRING_SCALARS:
         arrays[k] = str(arrays[k])
-    for k in ("object_scale", "optimize_s", "evaluate_s"):
+    for k in ("object_scale", "object_size", "optimize_s", "evaluate_s"):
         arrays[k] = float(arrays[k])
     for k in ("seed", "sweep_seed", "schema_version"):
         arrays[k] = int(arrays[k])
+    if not math.isfinite(arrays["object_size"]):
+        arrays["object_size"] = None
     arrays["object_watertight"] = bool(arrays["object_watertight"])
     n = arrays["loss"].shape[0]
     terms = [f"loss_{t}" for t in arrays["loss_terms"]]
@@ -296,31 +365,110 @@ def error_path(out: str | os.PathLike, object_id: str) -> Path:
     return Path(out) / ERRORS_DIR / f"{object_id}.json"
 
 
-def is_done(out: str | os.PathLike, object_id: str, fingerprint: str | None = None) -> bool:
-    """Whether the object's npz exists, loads, and (if given) has this ``fingerprint``."""
+def read_record(path: str | os.PathLike) -> dict | None:
+    """The :data:`RECORD_FIELDS` of one npz (read lazily: not the per-grasp arrays), as Python
+    values, or None when the file does not open or lacks one of them."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            if any(k not in z.files for k in RECORD_FIELDS):
+                return None
+            rec = {k: z[k].item() for k in RECORD_FIELDS}
+    except Exception:  # zipfile / numpy raise many types on damaged files
+        return None
+    rec["object_size"] = None if not math.isfinite(rec["object_size"]) else rec["object_size"]
+    return rec
+
+
+@dataclass(frozen=True)
+class Expected:
+    """What an object's result must have been made from to count as done.
+
+    Attributes:
+      mesh_sha256: sha256 of the mesh file's bytes (None: not checked).
+      size: requested bounding-box diagonal, m (None: no --size).
+      fingerprint: hash of the settings that determine results.
+      versions: package versions, as stored in ``versions_json``.
+    """
+
+    mesh_sha256: str | None
+    size: float | None
+    fingerprint: str
+    versions: dict
+
+
+def record_matches(record: dict | None, object_id: str, expected: Expected) -> bool:
+    """Whether a :func:`read_record` result is a finished result of ``object_id`` made from
+    ``expected``'s mesh, size, settings and versions."""
+    if record is None or record["object_id"] != object_id:
+        return False
+    return (
+        record["fingerprint"] == expected.fingerprint
+        and json.loads(record["versions_json"]) == json_safe(expected.versions)
+        and (expected.mesh_sha256 is None or record["mesh_sha256"] == expected.mesh_sha256)
+        and record["object_size"] == expected.size
+    )
+
+
+def same_run(record: dict | None, fingerprint: str, versions: dict) -> bool:
+    """Whether a record was made with these settings and package versions."""
+    return (record is not None and record["fingerprint"] == fingerprint
+            and json.loads(record["versions_json"]) == json_safe(versions))
+
+
+def is_done(out: str | os.PathLike, object_id: str, expected: Expected | None = None) -> bool:
+    """Whether ``objects/<object_id>.npz`` is a complete result of that object (and, when
+    ``expected`` is given, made from that mesh, size, settings and versions)."""
     p = object_path(out, object_id)
     if not p.is_file():
         return False
-    try:
-        r = load_object_result(p)
-    except ValueError:
-        return False
-    return fingerprint is None or r["fingerprint"] == fingerprint
+    if expected is None:
+        try:
+            return load_object_result(p).object_id == object_id
+        except ValueError:
+            return False
+    return record_matches(read_record(p), object_id, expected)
 
 
-def iter_results(out: str | os.PathLike) -> Iterable[ObjectResult]:
+def iter_records(out: str | os.PathLike) -> Iterable[tuple[Path, dict | None]]:
+    """(path, :func:`read_record`) of every ``objects/*.npz``, sorted by file name."""
+    folder = Path(out) / OBJECTS_DIR
+    if folder.is_dir():
+        for p in sorted(folder.glob("*.npz")):
+            yield p, read_record(p)
+
+
+def iter_results(out: str | os.PathLike, fingerprint: str | None = None,
+                 versions: dict | None = None,
+                 skipped: list[str] | None = None) -> Iterable[ObjectResult]:
     """Every readable ``objects/*.npz`` of a results folder, sorted by file name.
 
-    Unreadable files are skipped (a sweep rerun redoes them).
+    Args:
+      out: the results folder.
+      fingerprint, versions: when given, only results made with these settings and versions.
+      skipped: when given, one line is appended per file left out, with the reason.
+
+    Unreadable files, and files whose ``object_id`` is not their name (a copy), are left out.
     """
     folder = Path(out) / OBJECTS_DIR
     if not folder.is_dir():
         return
     for p in sorted(folder.glob("*.npz")):
         try:
-            yield load_object_result(p)
-        except ValueError:
+            r = load_object_result(p)
+        except ValueError as e:
+            if skipped is not None:
+                skipped.append(str(e))
             continue
+        if r.object_id != p.stem:
+            if skipped is not None:
+                skipped.append(f"{p}: holds object {r.object_id!r}, not {p.stem!r} (a copy?)")
+            continue
+        if fingerprint is not None and not same_run(
+                {k: r[k] for k in ("fingerprint", "versions_json")}, fingerprint, versions or {}):
+            if skipped is not None:
+                skipped.append(f"{p}: made with other settings or package versions")
+            continue
+        yield r
 
 
 # --------------------------------------------------------------------------------- errors

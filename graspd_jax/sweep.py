@@ -1,15 +1,22 @@
 """``python -m graspd_jax.sweep``: grasps for every mesh of a dataset, resumable and sharded.
 
-For every object: load and validate the mesh and build its SDF (cached), optimise
-``--grasps`` grasps (one compiled step for the whole sweep: every SDF has the same shape),
-evaluate them (analytic metrics and MuJoCo rollouts) and write ``objects/<id>.npz``
-atomically. The evaluation of object k runs in a worker thread while object k+1 is optimised.
-At the end the per-grasp rows, the summary table and the error list are regenerated from the
-per-object files (see :mod:`graspd_jax.results` for the folder layout).
+Every setting is checked before any work (:func:`settings_from_args`, :func:`check_hand`): a
+bad one stops the sweep with one line naming the file (and line, for syntax errors) and the
+field. For every object: claim it (:mod:`graspd_jax.claims`: any number of processes may share
+one ``--out``), load and validate the mesh and build its SDF (cached), optimise ``--grasps``
+grasps in batches that fit the memory (:mod:`graspd_jax.batching`; one compiled step for the
+whole sweep: every SDF has the same shape), evaluate them (analytic metrics and MuJoCo
+rollouts) and write ``objects/<id>.npz`` atomically. The evaluation of object k runs in a
+worker thread while object k+1 is optimised. At the end the per-grasp rows, the summary table
+and the error list are regenerated from the per-object files made with this run's settings
+and package versions (see :mod:`graspd_jax.results` for the folder layout), by one process at
+a time; the last process to finish writes the complete summary.
 
 Object ids: the path relative to the folder given on the command line (a file given directly:
 its name), without extension, ``/`` replaced by ``__``; ids that would clash (also ignoring
-case) get ``-<8 hex of sha256(absolute path)>`` appended.
+case) get ``-<8 hex of sha256(absolute path)>`` appended, and so does an id whose result in
+``--out`` is of another file with other content. With ``--size D1,D2`` every mesh is swept
+once per size and its id gets ``@<D>`` (e.g. ``mug@0.16``).
 
 Seeds: object ``id`` is optimised with the integer seed :func:`object_seed` ``(--seed, id)``,
 so its grasps do not depend on which other objects are in the sweep or shard.
@@ -54,8 +61,15 @@ examples:
   python -m graspd_jax.sweep data/meshes --scale 0.001 --out results/meshes \\
       --no-simulate --rerun results/meshes.rrd
 
-  # job array: task I of N writes into the same DIR; rerun any task to resume it
-  python -m graspd_jax.sweep data/meshes --out results/meshes --shard $SLURM_ARRAY_TASK_ID/8
+  # job array: every task runs the same command into the same DIR (objects are claimed
+  # one at a time); see examples/slurm/sweep.sbatch. Rerun any task to resume.
+  python -m graspd_jax.sweep data/meshes --out results/meshes
+
+  # every mesh at three sizes (bounding-box diagonal, metres): ids mug@0.1, mug@0.16, ...
+  python -m graspd_jax.sweep data/meshes --size 0.1,0.16,0.25 --out results/sizes
+
+  # rebuild grasps.*, summary.* and errors.jsonl from the per-object files
+  python -m graspd_jax.sweep --summarize-only results/meshes
 
 outputs (in --out DIR):
   objects/<id>.npz      every grasp of one object: poses in the mesh file's frame (after
@@ -63,13 +77,21 @@ outputs (in --out DIR):
   grasps.jsonl/.csv     one row per grasp, same names as in the npz
   summary.json/.csv     the Grasp'D table (top-2 / top-5 grasps per object by loss)
   errors.jsonl          one line per object that could not be done, with the reason
-  run.json              settings, versions, devices and command line
+  run.json              settings, versions, devices, command line, cache location and size
+  claims/<id>.lock      objects being worked on (deleted when done)
 
-Rerunning the same command skips finished objects and retries failed ones. Folder inputs
+Rerunning the same command skips finished objects (same mesh content, settings and package
+versions) and retries failed ones; an object whose mesh file changed is redone. Rerunning with
+other settings into a folder with results stops at once; add --overwrite to redo those
+objects (results of other settings are never mixed into the summary). Exit status: 0 when
+every object is done or failed only because its mesh file is unusable (errors.jsonl), 1 when
+no object could be done, 2 for bad arguments or settings, 3 when an object failed in the
+optimiser or the evaluation (e.g. every grasp non-finite), 130 when interrupted. Folder inputs
 contribute files ending in .obj .stl .ply .off .glb (any case); a file named explicitly is
 always attempted. Settings file (--config): TOML or YAML with the sections of
 graspd_jax.Config (optim, contact, weights, init, object, hand, liu), plus [evaluate]
-(graspd_jax.EvalConfig fields) and [sweep] (grasps, seed, scale); flags override it.
+(graspd_jax.EvalConfig fields) and [sweep] (grasps, seed, scale, hand, size); flags override
+it.
 
 environment: GRASPD_JAX_CACHE=DIR keeps SDF grids (default ~/.cache/graspd_jax);
 JAX_COMPILATION_CACHE_DIR=DIR keeps compiled steps between runs (JAX's persistent cache).
@@ -81,10 +103,17 @@ JAX_COMPILATION_CACHE_DIR=DIR keeps compiled steps between runs (JAX's persisten
 
 @dataclass(frozen=True)
 class ObjectEntry:
-    """One mesh of the sweep: its id and its file."""
+    """One (mesh, size) of the sweep: its id, its file, and the requested size.
+
+    Attributes:
+      object_id: unique id (``<base>`` or ``<base>@<size>``).
+      path: the mesh file.
+      size: bounding-box diagonal to rescale the mesh to, m (None: ``--scale`` applies).
+    """
 
     object_id: str
     path: Path
+    size: float | None = None
 
 
 def _supported(name: str) -> bool:
@@ -126,13 +155,20 @@ def _short_hash(path: Path) -> str:
     return hashlib.sha256(os.path.abspath(path).encode()).hexdigest()[:8]
 
 
-def discover(inputs: Sequence[str | os.PathLike], *, bundled: bool = False
-             ) -> tuple[list[ObjectEntry], Counter]:
+def size_suffix(size: float | None) -> str:
+    """``"@0.16"`` for a size of 0.16 m, ``""`` for None."""
+    return "" if size is None else f"@{size:g}"
+
+
+def discover(inputs: Sequence[str | os.PathLike], *, bundled: bool = False,
+             sizes: Sequence[float] = ()) -> tuple[list[ObjectEntry], Counter]:
     """The sweep's objects, sorted by id.
 
     Args:
       inputs: mesh files and folders (searched recursively for supported extensions).
       bundled: also add :func:`graspd_jax.assets.bundled_paths`.
+      sizes: bounding-box diagonals (m); each mesh becomes one entry per size, with id
+        ``<base>@<size>``. Empty: one entry per mesh, at ``--scale``.
 
     Returns:
       (entries, skipped): the objects, and per extension the number of folder files that are
@@ -164,9 +200,50 @@ def discover(inputs: Sequence[str | os.PathLike], *, bundled: bool = False
     items = list(unique.values())
     bases = [_base_id(rel) for _, rel in items]
     counts = Counter(b.lower() for b in bases)
-    entries = [ObjectEntry(b if counts[b.lower()] == 1 else f"{b}-{_short_hash(p)}", p)
-               for b, (p, _) in zip(bases, items)]
+    entries = []
+    for b, (p, _) in zip(bases, items):
+        base = b if counts[b.lower()] == 1 else f"{b}-{_short_hash(p)}"
+        for size in (sizes or (None,)):
+            entries.append(ObjectEntry(base + size_suffix(size), p, size))
     return sorted(entries, key=lambda e: e.object_id), skipped
+
+
+def file_sha256(path: str | os.PathLike) -> str | None:
+    """sha256 of a file's bytes (None when it cannot be read: loading reports why)."""
+    h = hashlib.sha256()
+    try:
+        with open(path, "rb") as f:
+            for block in iter(lambda: f.read(1 << 20), b""):
+                h.update(block)
+    except OSError:
+        return None
+    return h.hexdigest()
+
+
+def distinct_from_folder(entries: Sequence[ObjectEntry], out: str | os.PathLike,
+                         shas: dict[str, str | None]) -> list[ObjectEntry]:
+    """Entries whose id is taken in ``out`` by a result of *another file with other content*
+    (e.g. ``mug.obj`` of another dataset folder) get ``-<8 hex of the path hash>`` before the
+    size suffix, so both results stay. The same file with new content keeps its id (it is
+    redone); other content at the same path is the same object.
+
+    Args:
+      entries: from :func:`discover`.
+      out: the results folder.
+      shas: object id -> :func:`file_sha256` of the entry's file.
+    """
+    fixed = []
+    for e in entries:
+        rec = results_lib.read_record(results_lib.object_path(out, e.object_id))
+        if (rec is not None and shas.get(e.object_id) is not None
+                and rec["mesh_sha256"] != shas[e.object_id]
+                and os.path.realpath(rec["object_path"]) != os.path.realpath(e.path)):
+            base = e.object_id[: len(e.object_id) - len(size_suffix(e.size))]
+            new_id = f"{base}-{_short_hash(e.path)}{size_suffix(e.size)}"
+            shas[new_id] = shas[e.object_id]
+            e = dataclasses.replace(e, object_id=new_id)
+        fixed.append(e)
+    return sorted(fixed, key=lambda e: e.object_id)
 
 
 def select_shard(entries: Sequence[ObjectEntry], index: int, count: int) -> list[ObjectEntry]:
@@ -183,6 +260,25 @@ def object_seed(sweep_seed: int, object_id: str) -> int:
 
 
 @dataclass(frozen=True)
+class SweepOptions:
+    """The ``[sweep]`` section of a settings file (types checked field by field).
+
+    Attributes:
+      grasps: grasps per object. seed: sweep seed. scale: mesh file units -> metres.
+      hand: hand MJCF (None: the bundled Shadow Hand). size: bounding-box diagonals, m.
+    """
+
+    grasps: int = DEFAULT_GRASPS
+    seed: int = 0
+    scale: float = 1.0
+    hand: str | None = None
+    size: tuple[float, ...] = ()
+
+
+SWEEP_RULES = {"grasps": (1, None, True), "scale": (0.0, None, False)}
+
+
+@dataclass(frozen=True)
 class Settings:
     """Everything that determines a sweep's results.
 
@@ -191,6 +287,7 @@ class Settings:
       eval_config: the ``graspd_jax.EvalConfig``.
       grasps: grasps per object. seed: the sweep seed. scale: mesh units → metres.
       hand_path: the hand MJCF (None: the bundled Shadow Hand).
+      sizes: bounding-box diagonals each mesh is swept at, m (empty: at ``scale`` only).
     """
 
     config: object
@@ -199,6 +296,7 @@ class Settings:
     seed: int
     scale: float
     hand_path: str | None
+    sizes: tuple[float, ...] = ()
 
 
 def _shard(text: str) -> tuple[int, int]:
@@ -231,6 +329,17 @@ def _positive_float(text: str) -> float:
     return v
 
 
+def _sizes(text: str) -> tuple[float, ...]:
+    try:
+        values = tuple(_positive_float(t) for t in text.split(",") if t.strip())
+    except argparse.ArgumentTypeError:
+        raise argparse.ArgumentTypeError(
+            f"expected positive diagonals in metres, e.g. 0.1,0.16, got {text!r}") from None
+    if not values:
+        raise argparse.ArgumentTypeError(f"expected at least one size, got {text!r}")
+    return values
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The command-line interface."""
     p = argparse.ArgumentParser(
@@ -240,7 +349,7 @@ def build_parser() -> argparse.ArgumentParser:
         epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("objects", nargs="*", metavar="OBJECTS",
                    help="mesh files (.obj .stl .ply .off .glb) or folders to search recursively")
-    p.add_argument("--out", required=True, metavar="DIR", help="results folder (created)")
+    p.add_argument("--out", metavar="DIR", help="results folder (created; required)")
     p.add_argument("--bundled", action="store_true",
                    help="add the bundled household test objects (sphere, mug, bowl, ...)")
     p.add_argument("--hand", metavar="MJCF", help="hand model (default: bundled Shadow Hand)")
@@ -251,14 +360,31 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, metavar="K", help="random seed (default 0)")
     p.add_argument("--scale", type=_positive_float, metavar="X",
                    help="factor from mesh file units to metres, e.g. 0.001 for mm (default 1)")
+    p.add_argument("--size", type=_sizes, metavar="D1,D2,...",
+                   help="sweep every mesh once per size: rescaled to this bounding-box "
+                        "diagonal (metres; --scale is then ignored), id <name>@<D>")
     p.add_argument("--resolution", type=_positive_int, metavar="R",
-                   help="SDF grid nodes per axis, the same for every object (default 64)")
+                   help="SDF grid nodes per axis, the same for every object (default 64; "
+                        "8..256)")
+    p.add_argument("--max-batch", type=_positive_int, metavar="B",
+                   help="at most B grasps optimised at once (default: as many as fit the "
+                        "memory; results do not depend on it)")
     p.add_argument("--preset", choices=("graspd", "liu2020"),
                    help="objective: graspd (Turpin et al. 2022, default) or liu2020 "
                         "(Liu et al. 2020)")
     p.add_argument("--config", metavar="FILE", help="TOML/YAML settings (see below)")
     p.add_argument("--shard", type=_shard, metavar="I/N", default=(0, 1),
                    help="do only the I-th of every N objects (sorted by id), for job arrays")
+    p.add_argument("--overwrite", action="store_true",
+                   help="redo objects whose results in --out were made with other settings "
+                        "or package versions (without it the sweep stops)")
+    p.add_argument("--claim-timeout", type=_positive_float, metavar="S",
+                   default=claims_default_timeout(),
+                   help="an object claimed by a process that has not shown life for S "
+                        "seconds is taken over (default %(default)g; a dead pid on this host "
+                        "at once)")
+    p.add_argument("--summarize-only", metavar="DIR",
+                   help="only rebuild DIR's grasps.*, summary.* and errors.jsonl")
     p.add_argument("--no-simulate", action="store_true",
                    help="skip the MuJoCo rollouts (sim_* fields are NaN / False)")
     p.add_argument("--rerun", metavar="FILE.rrd",
@@ -267,60 +393,95 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _read_settings_file(path: Path) -> dict:
-    from graspd_jax.config import read_settings_file
+def claims_default_timeout() -> float:
+    from graspd_jax.claims import DEFAULT_TIMEOUT_S
 
-    try:
-        return read_settings_file(path)
-    except ValueError as e:  # the caller prefixes the path
-        raise ValueError(str(e).removeprefix(f"{path}: ")) from None
+    return DEFAULT_TIMEOUT_S
+
+
+class SettingsError(ValueError):
+    """A setting that cannot be used; the message is one line naming where and which."""
 
 
 def settings_from_args(args: argparse.Namespace) -> Settings:
-    """Merges preset, settings file and flags (flags win).
+    """Merges preset, settings file and flags (flags win), and validates the result.
 
     Raises:
-      ValueError: an unreadable settings file or an unknown / mistyped setting.
+      SettingsError: one line: ``"<file>[:line]: [section] field must be ..., got ..."`` for
+        the settings file, ``"command line: ..."`` for a flag.
     """
-    from graspd_jax.config import Config
+    from graspd_jax.config import (
+        Config,
+        check_dataclass,
+        merge_dataclass,
+        read_settings_file,
+        validate_eval_config,
+    )
     from graspd_jax.evaluate import EvalConfig
 
     data: dict = {}
-    if args.config:
-        path = Path(args.config)
-        try:
-            data = _read_settings_file(path)
-        except (OSError, ValueError) as e:
-            raise ValueError(f"{path}: {e}") from None
-    data = dict(data)
-    eval_section = data.pop("evaluate", {}) or {}
-    sweep_section = data.pop("sweep", {}) or {}
     where = f"{args.config}: " if args.config else ""
+    if args.config:
+        try:
+            data = read_settings_file(Path(args.config))  # "<path>[:line]: reason"
+        except ValueError as e:
+            raise SettingsError(str(e)) from None
+    data = dict(data)
+    eval_section = data.pop("evaluate", None) or {}
+    sweep_section = data.pop("sweep", None) or {}
     base = Config.preset_named(args.preset) if args.preset else None
     try:
-        config = Config.from_dict(data, base)
-        eval_config = dataclasses.replace(EvalConfig(), **eval_section)
+        for name, section in (("evaluate", eval_section), ("sweep", sweep_section)):
+            if not isinstance(section, dict):
+                raise ValueError(f"[{name}] must be a section (table)")
+        config = Config.from_dict(data, base).validate()
+        eval_config = validate_eval_config(merge_dataclass(EvalConfig(), eval_section,
+                                                           "evaluate"))
+        options = merge_dataclass(SweepOptions(), sweep_section, "sweep")
+        check_dataclass(options, "sweep", SWEEP_RULES)
+        if any(not v > 0 for v in options.size):
+            raise ValueError(f"[sweep] size must be positive diagonals, got {list(options.size)}")
     except (TypeError, ValueError) as e:
-        raise ValueError(f"{where}{e}") from None
-    unknown = set(sweep_section) - {"grasps", "seed", "scale", "hand"}
-    if unknown:
-        raise ValueError(f"{where}unknown [sweep] settings {sorted(unknown)}")
+        raise SettingsError(f"{where}{e}") from None
     optim, obj = {}, {}
     if args.steps is not None:
         optim["steps"] = args.steps
+    if args.max_batch is not None:
+        optim["max_batch"] = args.max_batch
     if args.resolution is not None:
         obj["resolution"] = args.resolution
-    config = config.replace(optim=optim, object=obj)
+    try:
+        config = config.replace(optim=optim, object=obj).validate()
+    except ValueError as e:
+        raise SettingsError(f"command line: {e}") from None
     if args.no_simulate:
         eval_config = dataclasses.replace(eval_config, simulate=False)
-    grasps = args.grasps or int(sweep_section.get("grasps", DEFAULT_GRASPS))
-    seed = args.seed if args.seed is not None else int(sweep_section.get("seed", 0))
-    scale = args.scale or float(sweep_section.get("scale", 1.0))
-    hand = args.hand or sweep_section.get("hand")
-    if grasps < 1 or not (np.isfinite(scale) and scale > 0):
-        raise ValueError(f"{where}grasps must be >= 1 and scale > 0")
-    return Settings(config=config, eval_config=eval_config, grasps=grasps, seed=seed,
-                    scale=scale, hand_path=hand)
+    return Settings(config=config, eval_config=eval_config,
+                    grasps=args.grasps or options.grasps,
+                    seed=args.seed if args.seed is not None else options.seed,
+                    scale=args.scale or options.scale, hand_path=args.hand or options.hand,
+                    sizes=tuple(args.size or options.size))
+
+
+def check_hand(hand, config) -> None:
+    """Checks that the hand fits the objective: finger joints, and the bodies its grasp points
+    name when a term uses them (``weights.guide`` or ``weights.q1`` > 0).
+
+    Raises:
+      SettingsError: one line naming the MJCF.
+    """
+    if hand.num_joints < 1:
+        raise SettingsError(f"{hand.path}: the hand has no finger joints (hinges after the "
+                            "free joint)")
+    w = config.weights
+    if w.guide > 0 or w.q1 > 0:
+        from graspd_jax import liu_losses
+
+        try:
+            liu_losses.load_grasp_points(hand)
+        except ValueError as e:
+            raise SettingsError(f"{e} (grasp points are used by [weights] guide = {w.guide:g}"
+                                f" and q1 = {w.q1:g}; set both to 0 for this hand)") from None
 
 
 def settings_dict(settings: Settings, hand) -> dict:
@@ -329,34 +490,116 @@ def settings_dict(settings: Settings, hand) -> dict:
         "optimizer": settings.config.to_dict(),
         "evaluate": settings.eval_config.as_dict(),
         "sweep": {"grasps": settings.grasps, "seed": settings.seed, "scale": settings.scale,
+                  "sizes": list(settings.sizes),
                   "hand_path": str(hand.path), "hand_sha256": hand.sha256},
     }
 
 
 def fingerprint(settings: Settings, hand) -> str:
-    """Hash of the settings that determine the results (not of speed-only settings)."""
+    """Hash of the settings that determine the results (not of speed-only settings such as
+    ``optim.max_batch`` or the rollout workers, nor of the ``--size`` list: each object's size
+    is part of its own record)."""
     d = settings_dict(settings, hand)
     d["evaluate"] = {k: v for k, v in d["evaluate"].items()
                      if k not in _EXCLUDED_FROM_FINGERPRINT}
+    d["optimizer"]["optim"].pop("max_batch", None)
     d["sweep"].pop("hand_path")
+    d["sweep"].pop("sizes")
+    if settings.sizes:
+        d["sweep"].pop("scale")
     d["schema_version"] = results_lib.SCHEMA_VERSION
     text = json.dumps(results_lib.json_safe(d), sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
-def versions() -> dict:
-    """Versions of the packages a result depends on."""
-    out = {"python": platform.python_version()}
-    for name in ("graspd_jax", "jax", "jaxlib", "mujoco", "mujoco-mjx", "numpy", "trimesh",
-                 "libigl", "coacd", "rerun-sdk"):
+RESULT_PACKAGES = ("graspd_jax", "jax", "jaxlib", "mujoco", "mujoco-mjx", "numpy", "scipy",
+                   "trimesh", "libigl", "coacd", "clarabel")
+"""Packages whose versions are part of a result's identity (a result made with other versions
+is not resumed)."""
+
+
+def versions(packages: Sequence[str] | None = None) -> dict:
+    """Versions of the packages a result depends on (default: those and python, rerun-sdk)."""
+    names = packages or (*RESULT_PACKAGES, "rerun-sdk")
+    out = {} if packages else {"python": platform.python_version()}
+    for name in names:
         try:
             out[name] = importlib.metadata.version(name)
         except importlib.metadata.PackageNotFoundError:
             out[name] = None
-    import graspd_jax
+    if "graspd_jax" in names:
+        import graspd_jax
 
-    out["graspd_jax"] = graspd_jax.__version__
+        out["graspd_jax"] = graspd_jax.__version__
     return out
+
+
+def _flat(d, prefix=""):
+    if isinstance(d, dict):
+        out = {}
+        for k, v in d.items():
+            out.update(_flat(v, f"{prefix}{k}."))
+        return out
+    return {prefix[:-1]: d}
+
+
+def _differences(old: dict, new: dict, limit: int = 3) -> str:
+    """``"optim.steps 4 -> 5, ..."``: the first keys whose values differ."""
+    a, b = _flat(results_lib.json_safe(old)), _flat(results_lib.json_safe(new))
+    keys = [k for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)]
+    text = ", ".join(f"{k} {a.get(k)!r} -> {b.get(k)!r}" for k in keys[:limit])
+    return text + (f" (+{len(keys) - limit} more)" if len(keys) > limit else "")
+
+
+def check_folder(out: Path, fp: str, result_versions: dict, current: dict) -> tuple[int, str]:
+    """Results in ``out`` made with other settings or package versions.
+
+    Returns:
+      (count, description of the first one's differences; "" when count is 0).
+    """
+    count, first = 0, ""
+    for path, rec in results_lib.iter_records(out):
+        if rec is None:
+            try:
+                with np.load(path, allow_pickle=False) as z:
+                    schema = int(z["schema_version"]) if "schema_version" in z.files else None
+            except Exception:  # unreadable: it is simply redone
+                continue
+            if schema == results_lib.SCHEMA_VERSION:
+                continue
+            count += 1
+            first = first or (f"{path}: results schema {schema}, this graspd_jax writes "
+                              f"{results_lib.SCHEMA_VERSION}")
+            continue
+        if results_lib.same_run(rec, fp, result_versions):
+            continue
+        count += 1
+        if not first:
+            old_versions = json.loads(rec["versions_json"])
+            diff = (_differences(json.loads(rec["config_json"]), current)
+                    if rec["fingerprint"] != fp else _differences(old_versions,
+                                                                  result_versions))
+            first = f"{path}: {diff or 'other settings'}"
+    return count, first
+
+
+def cache_info() -> dict:
+    """Where the caches are and how big (``graspd_jax.objects.cache_info`` when available)."""
+    from graspd_jax import objects
+
+    if hasattr(objects, "cache_info"):
+        return results_lib.json_safe(objects.cache_info())
+    from graspd_jax import sdf
+    from graspd_jax.evaluate import decompose
+
+    info = {}
+    for name, folder in (("sdf", sdf.default_cache_dir()),
+                         ("coacd", decompose.default_cache_dir())):
+        folder = Path(folder).expanduser()
+        files = [p for p in folder.rglob("*") if p.is_file()] if folder.is_dir() else []
+        info[name] = {"path": str(folder), "files": len(files),
+                      "bytes": sum(p.stat().st_size for p in files)}
+    return info
 
 
 # ------------------------------------------------------------------------------- running
@@ -370,11 +613,14 @@ class SweepStats:
     already_done: int = 0
     succeeded: int = 0
     failed: int = 0
+    failed_run: int = 0  # of which in the optimiser or the evaluation (exit status 3)
+    by_others: int = 0  # done or failed by another process sharing the folder
     grasps: int = 0  # grasps optimised and evaluated by this run
     optimize_s: float = 0.0
     evaluate_s: float = 0.0
     first_object_s: float | None = None  # optimisation wall time of the first object (compile)
     wall_s: float = 0.0
+    batch_plan: str | None = None
 
 
 def _error_record(entry: ObjectEntry, stage: str, exc: BaseException) -> dict:
@@ -420,8 +666,8 @@ class _Console:
         rate = self.grasps / max(time.perf_counter() - self.start, 1e-9)
         self.bar.set_postfix_str(f"{rate:.2f} grasps/s {self.current}".rstrip())
 
-    def step(self, object_id: str, steps_done: int, steps: int) -> None:
-        self.current = f"| {object_id} step {steps_done}/{steps}"
+    def step(self, text: str) -> None:
+        self.current = f"| {text}"
         self._postfix()
 
     def object_done(self, grasps: int) -> None:
@@ -435,26 +681,71 @@ class _Console:
         self.bar.close()
 
 
-def _optimize_one(hand, obj, entry, settings, console, recorder):
+def _optimize_one(hand, obj, entry, settings, console, recorder, stats):
     """Optimises one object (main thread). Returns (grasps, wall time, history or None)."""
-    from graspd_jax.optimizer import optimize
+    from graspd_jax import batching
 
     steps = settings.config.optim.steps
     history = recorder.history() if recorder is not None else None
+    plan = batching.plan_batches(hand, obj, settings.grasps, settings.config)
+    if stats.batch_plan is None:
+        stats.batch_plan = plan.describe()
+        console.message(f"optimiser: {stats.batch_plan}")
 
-    def on_chunk(steps_done, params, losses):
-        console.step(entry.object_id, steps_done, steps)
-        if history is not None:
+    def on_chunk(batch, steps_done, params, losses):
+        where = f" batch {batch + 1}/{plan.batches}" if plan.batches > 1 else ""
+        console.step(f"{entry.object_id}{where} step {steps_done}/{steps}")
+        if history is not None and batch == 0:  # the tracked grasps are the first ones
             history.on_chunk(steps_done, params, losses)
 
     t0 = time.perf_counter()
-    grasps = optimize(hand, obj, key=object_seed(settings.seed, entry.object_id),
-                      num_grasps=settings.grasps, config=settings.config, on_chunk=on_chunk)
+    grasps = batching.optimize_in_batches(
+        hand, obj, key=object_seed(settings.seed, entry.object_id), num_grasps=settings.grasps,
+        config=settings.config, plan=plan, on_chunk=on_chunk)
     return grasps, time.perf_counter() - t0, history
 
 
-def _evaluate_and_write(hand, obj, entry, grasps, opt_s, settings, out, fp, config_json):
-    """Evaluates one object's grasps and writes its npz (worker thread). Returns eval time."""
+class AllInvalidError(RuntimeError):
+    """Every grasp of an object is non-finite: the object failed."""
+
+
+def _raw_diagonal(path: Path) -> float | None:
+    """Bounding-box diagonal of a mesh file's referenced vertices in file units (None when it
+    does not parse: loading then reports why)."""
+    import trimesh
+
+    try:
+        m = trimesh.load(str(path), force="mesh", process=False)
+        v = np.asarray(m.vertices, np.float64)[np.unique(np.asarray(m.faces))]
+        d = float(np.linalg.norm(v.max(axis=0) - v.min(axis=0)))
+    except Exception:  # trimesh raises many types on junk input
+        return None
+    return d if np.isfinite(d) and d > 0 else None
+
+
+def load_entry(entry: ObjectEntry, settings: Settings):
+    """The entry's GraspObject: at ``settings.scale``, or rescaled so that its bounding-box
+    diagonal is ``entry.size`` (scale = size / diagonal in file units).
+
+    When ``graspd_jax.objects.load_object`` gains ``size=``, replace the rescale below by
+    ``load_object(entry.path, size=entry.size, ...)``: nothing else depends on how it is done.
+    """
+    from graspd_jax.objects import load_object
+
+    cfg = settings.config
+    scale = settings.scale
+    if entry.size is not None:
+        diagonal = _raw_diagonal(entry.path)
+        if diagonal is not None:
+            scale = entry.size / diagonal
+    return load_object(entry.path, scale, resolution=cfg.object.resolution,
+                       num_surface=cfg.object.num_surface)
+
+
+def _evaluate_and_write(hand, obj, entry, grasps, opt_s, settings, out, fp, config_json,
+                        result_versions, mesh_sha, claimer):
+    """Evaluates one object's grasps and writes its npz (worker thread). Returns eval time, or
+    None when the claim was taken over meanwhile (the new owner writes the result)."""
     from graspd_jax.evaluate import evaluate
 
     t0 = time.perf_counter()
@@ -464,42 +755,126 @@ def _evaluate_and_write(hand, obj, entry, grasps, opt_s, settings, out, fp, conf
         object_id=entry.object_id, mesh=obj.mesh, grasps=grasps, metrics=metrics,
         seed=object_seed(settings.seed, entry.object_id), sweep_seed=settings.seed,
         hand_path=hand.path, hand_sha256=hand.sha256, config=config_json, fingerprint=fp,
+        versions=result_versions, mesh_sha256=mesh_sha, size=entry.size,
         optimize_s=opt_s, evaluate_s=eval_s)
+    if not claimer.owns(entry.object_id):
+        return None
     results_lib.write_npz(results_lib.object_path(out, entry.object_id), arrays)
     results_lib.clear_error(out, entry.object_id)
     return eval_s
 
 
-def run_objects(entries: Sequence[ObjectEntry], settings: Settings, hand, out: Path, *,
-                console: _Console, recorder=None, stats: SweepStats) -> None:
-    """Loads, optimises, evaluates and writes every entry (the evaluation of object k
-    overlaps the loading and optimisation of object k+1)."""
-    from graspd_jax.objects import load_object
+@dataclass
+class Context:
+    """What every object of a run shares."""
 
-    fp = fingerprint(settings, hand)
+    settings: Settings
+    hand: object
+    out: Path
+    fingerprint: str
+    result_versions: dict
+    shas: dict  # object id -> mesh file sha256
+    claimer: object
+    started: float  # time.time() at the start: error records newer than this are this run's
+
+    def expected(self, entry: ObjectEntry) -> results_lib.Expected:
+        return results_lib.Expected(mesh_sha256=self.shas.get(entry.object_id),
+                                    size=entry.size, fingerprint=self.fingerprint,
+                                    versions=self.result_versions)
+
+    def done(self, entry: ObjectEntry) -> bool:
+        return results_lib.is_done(self.out, entry.object_id, self.expected(entry))
+
+    def failed_in_this_run(self, entry: ObjectEntry) -> bool:
+        try:
+            return results_lib.error_path(self.out, entry.object_id).stat().st_mtime >= \
+                self.started - 1.0
+        except FileNotFoundError:
+            return False
+
+
+class _Queue:
+    """The entries still to do; hands out the next one this process could claim."""
+
+    def __init__(self, entries: Sequence[ObjectEntry], ctx: Context, stats: SweepStats,
+                 poll_s: float):
+        self.left = list(entries)
+        self.ctx = ctx
+        self.stats = stats
+        self.poll_s = poll_s
+        self.mine: set[str] = set()
+
+    def take(self, block: bool, console: _Console | None = None) -> ObjectEntry | None:
+        """The next entry claimed by this process; None when none is claimable now
+        (``block``: waits while other processes hold the rest; None when nothing is left)."""
+        waited = False
+        while True:
+            still = []
+            got = None
+            for k, e in enumerate(self.left):
+                if self.ctx.done(e) or self.ctx.failed_in_this_run(e):
+                    self.stats.by_others += 1
+                    if console is not None:
+                        console.object_done(0)
+                    continue
+                if self.ctx.claimer.try_claim(e.object_id):
+                    if self.ctx.done(e):  # finished between the check and the claim
+                        self.ctx.claimer.release(e.object_id)
+                        self.stats.by_others += 1
+                        continue
+                    got = e
+                    still.extend(self.left[k + 1:])
+                    break
+                still.append(e)
+            self.left = still
+            if got is not None or not self.left or not block:
+                return got
+            if console is not None and not waited:
+                console.message(f"waiting for {len(self.left)} object(s) other processes are "
+                                "doing (taken over if they stop)")
+                waited = True
+            time.sleep(self.poll_s)
+
+
+def run_objects(entries: Sequence[ObjectEntry], ctx: Context, *, console: _Console,
+                recorder=None, stats: SweepStats, poll_s: float = 1.0) -> None:
+    """Claims, loads, optimises, evaluates and writes every entry not done (the evaluation of
+    object k overlaps the loading and optimisation of object k+1); then waits for the objects
+    other processes hold, taking over those whose claims go stale."""
+    settings, hand, out = ctx.settings, ctx.hand, ctx.out
     config_json = settings_dict(settings, hand)
     cfg = settings.config
+    queue = _Queue(entries, ctx, stats, poll_s)
 
     def load(entry):
         try:
-            return load_object(entry.path, settings.scale, resolution=cfg.object.resolution,
-                               num_surface=cfg.object.num_surface), None
+            return load_entry(entry, settings), None
         except Exception as e:  # every failure of one object is recorded, the sweep goes on
             return None, _error_record(entry, "load", e)
 
-    def fail(record):
+    def fail(entry, record):
         results_lib.write_error(out, record)
+        ctx.claimer.release(entry.object_id)
         console.message(f"error: {record['reason']}", error=True)
         stats.failed += 1
+        stats.failed_run += record["stage"] != "load"
         console.object_done(0)
 
     def collect(pending):
         entry, n, future = pending
         try:
-            stats.evaluate_s += future.result()
+            eval_s = future.result()
         except Exception as e:
-            fail(_error_record(entry, "evaluate", e))
+            fail(entry, _error_record(entry, "evaluate", e))
             return
+        ctx.claimer.release(entry.object_id)
+        if eval_s is None:
+            console.message(f"warning: {entry.object_id}: claim taken over by another process "
+                            "(this one was unresponsive); its result is theirs", error=True)
+            stats.by_others += 1
+            console.object_done(0)
+            return
+        stats.evaluate_s += eval_s
         stats.succeeded += 1
         stats.grasps += n
         console.object_done(n)
@@ -507,35 +882,52 @@ def run_objects(entries: Sequence[ObjectEntry], settings: Settings, hand, out: P
     with cf.ThreadPoolExecutor(1, thread_name_prefix="load") as loader, \
             cf.ThreadPoolExecutor(1, thread_name_prefix="evaluate") as evaluator:
         pending = None
-        next_load = loader.submit(load, entries[0]) if entries else None
+        entry = queue.take(block=True, console=console)
+        next_load = loader.submit(load, entry) if entry is not None else None
         try:
-            for k, entry in enumerate(entries):
+            while entry is not None:
                 obj, err = next_load.result()
-                next_load = loader.submit(load, entries[k + 1]) if k + 1 < len(entries) else None
+                following = queue.take(block=False, console=console)
+                next_load = loader.submit(load, following) if following is not None else None
                 if err is not None:
-                    fail(err)
-                    continue
-                try:
-                    grasps, opt_s, history = _optimize_one(hand, obj, entry, settings, console,
-                                                           recorder)
-                except Exception as e:
-                    fail(_error_record(entry, "optimize", e))
-                    continue
-                if recorder is not None:
+                    fail(entry, err)
+                else:
                     try:
-                        recorder.log_object(entry.object_id, hand, obj, grasps, history,
-                                            config=cfg, eval_config=settings.eval_config)
-                    except Exception as e:  # a recording problem never costs the results
-                        console.message(f"warning: {entry.object_id}: not recorded: "
-                                        f"{type(e).__name__}: {e}", error=True)
-                stats.optimize_s += opt_s
-                if stats.first_object_s is None:
-                    stats.first_object_s = opt_s
-                if pending is not None:
-                    collect(pending)
-                pending = (entry, len(grasps), evaluator.submit(
-                    _evaluate_and_write, hand, obj, entry, grasps, opt_s, settings, out, fp,
-                    config_json))
+                        grasps, opt_s, history = _optimize_one(hand, obj, entry, settings,
+                                                               console, recorder, stats)
+                        if not np.any(grasps.valid):
+                            raise AllInvalidError(
+                                f"all {len(grasps)} grasps are invalid (non-finite loss or "
+                                "gradient): check the learning rates and loss weights")
+                    except Exception as e:
+                        fail(entry, _error_record(entry, "optimize", e))
+                        grasps = None
+                    if grasps is not None:
+                        if recorder is not None:
+                            try:
+                                recorder.log_object(entry.object_id, hand, obj, grasps, history,
+                                                    config=cfg,
+                                                    eval_config=settings.eval_config)
+                            except Exception as e:  # a recording problem never costs results
+                                console.message(f"warning: {entry.object_id}: not recorded: "
+                                                f"{type(e).__name__}: {e}", error=True)
+                        stats.optimize_s += opt_s
+                        if stats.first_object_s is None:
+                            stats.first_object_s = opt_s
+                        if pending is not None:
+                            collect(pending)
+                        pending = (entry, len(grasps), evaluator.submit(
+                            _evaluate_and_write, hand, obj, entry, grasps, opt_s, settings,
+                            out, ctx.fingerprint, config_json, ctx.result_versions,
+                            ctx.shas.get(entry.object_id), ctx.claimer))
+                if following is None:
+                    if pending is not None:  # finish (and release) ours before waiting
+                        collect(pending)
+                        pending = None
+                    following = queue.take(block=True, console=console)
+                    if following is not None:
+                        next_load = loader.submit(load, following)
+                entry = following
             if pending is not None:
                 collect(pending)
                 pending = None
@@ -555,18 +947,47 @@ def metrics_from_result(result):
                    thresholds=result.thresholds)
 
 
-def finalize(out: str | os.PathLike, thresholds: dict | None = None) -> list[dict]:
+def finalize(out: str | os.PathLike, thresholds: dict | None = None, *,
+             fingerprint: str | None = None, result_versions: dict | None = None,
+             left_out: list[str] | None = None) -> list[dict]:
     """Regenerates grasps.jsonl/csv, summary.json/csv and errors.jsonl from ``out``'s
-    per-object files (all of them, whichever run or shard made them).
+    per-object files (whichever run or shard made them).
+
+    Args:
+      out: the results folder.
+      thresholds: the evaluation thresholds for the table (default: the first result's).
+      fingerprint, result_versions: only results made with these settings and versions go
+        in (default: those recorded in ``run.json``; without one, every result, if they all
+        agree).
+      left_out: when given, one line is appended per file left out, with the reason.
 
     Returns:
       the summary rows (``graspd_jax.evaluate.summary.summary_rows``).
+
+    Raises:
+      ValueError: no settings given or recorded, and the results disagree.
     """
     from graspd_jax.evaluate import summary
 
     out = Path(out)
+    if fingerprint is None:
+        try:
+            run = json.loads((out / "run.json").read_text())
+            fingerprint, result_versions = run["fingerprint"], run["result_versions"]
+        except (OSError, ValueError, KeyError):
+            keys = {(r["fingerprint"], r["versions_json"])
+                    for _, r in results_lib.iter_records(out) if r is not None}
+            if len(keys) > 1:
+                raise ValueError(f"{out}: results of {len(keys)} different settings and no "
+                                 "run.json to choose; move the others out") from None
+            if keys:
+                fingerprint, vj = keys.pop()
+                result_versions = json.loads(vj)
     rows, per_object = [], {}
-    for r in results_lib.iter_results(out):
+    skipped: list[str] = [] if left_out is None else left_out
+    kept = (results_lib.iter_results(out, fingerprint, result_versions, skipped)
+            if fingerprint is not None else ())
+    for r in kept:
         rows.extend(r.rows())
         per_object[r.object_id] = (metrics_from_result(r), np.asarray(r["loss"]))
         if thresholds is None:
@@ -575,8 +996,11 @@ def finalize(out: str | os.PathLike, thresholds: dict | None = None) -> list[dic
     results_lib.write_text(out / "grasps.csv", results_lib.to_csv(rows))
     table = summary.summary_rows(per_object)
     summary.save_summary(table, out / "summary", thresholds=thresholds)
+    for name in ("summary.json", "summary.csv"):  # written private by mkstemp
+        if (out / name).exists():
+            os.chmod(out / name, results_lib._FILE_MODE)
     errors = [{k: v for k, v in e.items() if k != "traceback"}
-              for e in results_lib.read_errors(out)]
+              for e in results_lib.read_errors(out) if e.get("object") not in per_object]
     results_lib.write_text(out / "errors.jsonl", results_lib.to_jsonl(errors))
     return table
 
@@ -587,24 +1011,61 @@ def _devices() -> list[str]:
     return [f"{d.platform}:{d.id} {d.device_kind}" for d in jax.devices()]
 
 
+def _settings_error(text: str) -> SystemExit:
+    print(f"error: {' '.join(text.split())}", file=sys.stderr, flush=True)
+    return SystemExit(2)
+
+
+def summarize_only(folder: str, quiet: bool) -> int:
+    """``--summarize-only DIR``: rebuilds the row files, the table and the error list."""
+    from graspd_jax.evaluate import summary
+
+    out = Path(folder)
+    if not (out / results_lib.OBJECTS_DIR).is_dir():
+        raise _settings_error(f"{out}: not a results folder (no {results_lib.OBJECTS_DIR}/)")
+    from graspd_jax.claims import Claimer
+
+    left_out: list[str] = []
+    with Claimer(out, folder="claims/_run") as lock:
+        lock.wait_for("summary")
+        try:
+            table = finalize(out, left_out=left_out)
+        except ValueError as e:
+            raise _settings_error(str(e)) from None
+        finally:
+            lock.release("summary")
+    for line in left_out:
+        print(f"left out: {line}", file=sys.stderr)
+    if not quiet:
+        print(summary.format_table([r for r in table if r["object"] == "overall"]
+                                   if len(table) > 2 * MAX_TABLE_OBJECTS else table))
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Runs the sweep. Returns the exit code: 0 when at least one object is done (now or
-    before), 1 when nothing could be done, 2 for bad arguments."""
+    """Runs the sweep. Returns the exit code (see the epilog of :func:`build_parser`)."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    if args.summarize_only:
+        return summarize_only(args.summarize_only, args.quiet)
+    if not args.out:
+        parser.error("the following arguments are required: --out")
     if not args.objects and not args.bundled:
         parser.error("give mesh files or folders, or --bundled")
     try:
         settings = settings_from_args(args)
-    except ValueError as e:
-        parser.error(str(e))
+    except SettingsError as e:
+        raise _settings_error(str(e)) from None
     from graspd_jax.hand import load_hand
 
     try:
         hand = load_hand(settings.hand_path, num_points=settings.config.hand.num_points,
                          seed=settings.config.hand.point_seed)
+        check_hand(hand, settings.config)
+    except SettingsError as e:
+        raise _settings_error(str(e)) from None
     except Exception as e:
-        parser.error(f"--hand {settings.hand_path}: {type(e).__name__}: {e}")
+        raise _settings_error(f"--hand {settings.hand_path}: {type(e).__name__}: {e}") from None
     return run(args, settings, hand, argv)
 
 
@@ -613,29 +1074,43 @@ def run(args: argparse.Namespace, settings: Settings, hand, argv: Sequence[str] 
     import jax
 
     from graspd_jax import optimizer as optimize_lib
+    from graspd_jax.claims import Claimer
     from graspd_jax.evaluate import summary
 
     t_start = time.perf_counter()
+    started_at = time.time()
     started = datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")
     out = Path(args.out)
+    quiet = args.quiet
+    fp = fingerprint(settings, hand)
+    result_versions = versions(RESULT_PACKAGES)
+    current = settings_dict(settings, hand)
+    if (out / results_lib.OBJECTS_DIR).is_dir() and not args.overwrite:
+        count, first = check_folder(out, fp, result_versions, current)
+        if count:
+            raise _settings_error(
+                f"{out} holds {count} result(s) made with other settings or package versions "
+                f"({first}); rerun with --overwrite to redo them with these settings, or use "
+                "another --out")
     (out / results_lib.OBJECTS_DIR).mkdir(parents=True, exist_ok=True)
     for folder in (out, out / results_lib.OBJECTS_DIR, out / results_lib.ERRORS_DIR):
         results_lib.remove_stale_temporaries(folder)
 
-    all_entries, skipped = discover(args.objects, bundled=args.bundled)
+    found, skipped = discover(args.objects, bundled=args.bundled, sizes=settings.sizes)
+    shas = {e.object_id: file_sha256(e.path) for e in found}
+    all_entries = distinct_from_folder(found, out, shas)
     shard_i, shard_n = args.shard
     entries = select_shard(all_entries, shard_i, shard_n)
-    fp = fingerprint(settings, hand)
-    todo = []
+    claimer = Claimer(out, timeout_s=args.claim_timeout)
+    ctx = Context(settings=settings, hand=hand, out=out, fingerprint=fp,
+                  result_versions=result_versions, shas=shas, claimer=claimer,
+                  started=started_at)
     stats = SweepStats(total=len(entries))
     for e in entries:
-        if results_lib.is_done(out, e.object_id, fp):
+        if ctx.done(e):
             stats.already_done += 1
             results_lib.clear_error(out, e.object_id)
-        else:
-            todo.append(e)
     ndev = len(jax.local_devices())
-    quiet = args.quiet
 
     def note(text):
         if not quiet:
@@ -643,7 +1118,7 @@ def run(args: argparse.Namespace, settings: Settings, hand, argv: Sequence[str] 
 
     note(f"{len(all_entries)} objects found"
          + (f", shard {shard_i}/{shard_n}: {len(entries)}" if shard_n > 1 else "")
-         + f"; {stats.already_done} already done, {len(todo)} to do; "
+         + f"; {stats.already_done} already done, {len(entries) - stats.already_done} to do; "
          f"{settings.grasps} grasps x {settings.config.optim.steps} steps each on "
          f"{ndev} {jax.default_backend()} device(s)")
     if skipped:
@@ -656,12 +1131,15 @@ def run(args: argparse.Namespace, settings: Settings, hand, argv: Sequence[str] 
     run_info = {
         "command": [sys.executable, "-m", "graspd_jax.sweep",
                     *(sys.argv[1:] if argv is None else list(argv))],
-        "cwd": os.getcwd(), "started": started, "settings": settings_dict(settings, hand),
-        "fingerprint": fp, "shard": [shard_i, shard_n], "versions": versions(),
+        "cwd": os.getcwd(), "started": started, "settings": current,
+        "fingerprint": fp, "result_versions": result_versions, "shard": [shard_i, shard_n],
+        "host": results_lib.HOST, "pid": os.getpid(), "versions": versions(),
         "devices": _devices(), "platform": platform.platform(),
-        "skipped_files": dict(skipped),
+        "skipped_files": dict(skipped), "cache": cache_info(),
     }
+    run_name = f"runs/{started.replace(':', '')}-{results_lib.HOST}-{os.getpid()}.json"
     results_lib.write_json(out / "run.json", run_info)
+    results_lib.write_json(out / run_name, run_info)
 
     recorder = None
     if args.rerun:
@@ -671,23 +1149,38 @@ def run(args: argparse.Namespace, settings: Settings, hand, argv: Sequence[str] 
     console = _Console(total=len(entries), initial=stats.already_done, quiet=quiet)
     traces_before = optimize_lib.TRACE_COUNT
     interrupted = False
+    todo = [e for e in entries if not ctx.done(e)]
     try:
-        run_objects(todo, settings, hand, out, console=console, recorder=recorder, stats=stats)
+        run_objects(todo, ctx, console=console, recorder=recorder, stats=stats)
     except KeyboardInterrupt:
         interrupted = True
         console.message("interrupted: finished objects are kept; rerun to resume", error=True)
     finally:
+        claimer.close()
         console.close()
         if recorder is not None:
             recorder.close()
-    table = finalize(out, thresholds=settings.eval_config.as_dict())
+    left_out: list[str] = []
+    with Claimer(out, timeout_s=args.claim_timeout, folder="claims/_run") as lock:
+        lock.wait_for("summary")  # one process at a time: the last one sees every result
+        try:
+            for folder in (out, out / results_lib.OBJECTS_DIR, out / results_lib.ERRORS_DIR):
+                results_lib.remove_stale_temporaries(folder)
+            table = finalize(out, thresholds=settings.eval_config.as_dict(), fingerprint=fp,
+                             result_versions=result_versions, left_out=left_out)
+        finally:
+            lock.release("summary")
+    if left_out:
+        note(f"left out of the summary: {len(left_out)} file(s), e.g. {left_out[0]}")
     stats.wall_s = time.perf_counter() - t_start
     run_info.update(
         finished=datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
         interrupted=interrupted, stats=dataclasses.asdict(stats),
         grasps_per_s=stats.grasps / stats.wall_s if stats.wall_s > 0 else None,
-        optimizer_traces=optimize_lib.TRACE_COUNT - traces_before)
+        optimizer_traces=optimize_lib.TRACE_COUNT - traces_before, left_out=left_out,
+        cache=cache_info())
     results_lib.write_json(out / "run.json", run_info)
+    results_lib.write_json(out / run_name, run_info)
 
     if not quiet:
         objects_in_table = {r["object"] for r in table} - {"overall"}
@@ -695,13 +1188,16 @@ def run(args: argparse.Namespace, settings: Settings, hand, argv: Sequence[str] 
             r for r in table if r["object"] == "overall"]
         print(summary.format_table(shown, settings.eval_config.as_dict()))
         print(f"{stats.succeeded} done, {stats.failed} failed, {stats.already_done} done "
-              f"before; {stats.grasps} grasps in {stats.wall_s:.1f} s "
-              f"({run_info['grasps_per_s'] or 0:.2f} grasps/s); results in {out}")
+              f"before, {stats.by_others} by other processes; {stats.grasps} grasps in "
+              f"{stats.wall_s:.1f} s ({run_info['grasps_per_s'] or 0:.2f} grasps/s); "
+              f"results in {out}")
         if stats.failed:
             print(f"errors: {out / 'errors.jsonl'}")
     if interrupted:
         return 130
-    if stats.succeeded + stats.already_done > 0:
+    if stats.failed_run:
+        return 3
+    if stats.succeeded + stats.already_done + stats.by_others > 0:
         return 0
     if not all_entries:
         print("no mesh files found", file=sys.stderr)

@@ -60,6 +60,13 @@ def _make_bad(folder: Path) -> None:
     os.symlink("loop.obj", folder / "loop.obj")
 
 
+def _dead_pid() -> int:
+    """The pid of a process that has exited (and been reaped)."""
+    proc = subprocess.Popen([sys.executable, "-c", "pass"])
+    proc.wait()
+    return proc.pid
+
+
 def _sweep(argv: list[str]) -> tuple[int, str, str]:
     out, err = io.StringIO(), io.StringIO()
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
@@ -201,14 +208,20 @@ def test_resume_skips_done_and_retries_errors(first, corpus, tmp_path):
     mtime = cube.stat().st_mtime_ns
     results.object_path(out, "open_box").unlink()  # lost
     results.object_path(out, "sub__ball").write_bytes(b"PK\x03\x04 truncated")  # corrupt
-    stale = out / "objects" / ".cube.npz.abc.tmp"  # what a killed writer leaves
+    stale = out / "objects" / ".cube.npz.abc.tmp"  # what a killed writer left, long ago
     stale.write_bytes(b"partial")
+    os.utime(stale, (time.time() - 2 * results.STALE_TMP_AGE_S,) * 2)
+    dead = out / "objects" / f".cube.npz.{results.HOST}.{_dead_pid()}.xyz.tmp"
+    dead.write_bytes(b"partial")  # a writer of this host that is gone: deleted at once
+    live = out / "objects" / f".cube.npz.{results.HOST}.{os.getpid()}.xyz.tmp"
+    live.write_bytes(b"partial")  # a live writer's (another sweep sharing the folder): kept
     trimesh.creation.box(extents=[0.03, 0.03, 0.03]).export(bad / "nan.obj")  # now fixed
     argv = [good, bad, bad / "notes.xyz", "--out", out, *FAST, "--no-simulate", "--quiet"]
     code, _, _ = _sweep(argv)
     assert code == 0
     assert cube.stat().st_mtime_ns == mtime  # not redone
-    assert not stale.exists()
+    assert not stale.exists() and not dead.exists() and live.exists()
+    live.unlink()
     for oid in GOOD:
         _assert_same(_arrays(out, oid), reference[oid])  # redone ones equal the first run
     errors = {e["object"] for e in results.read_jsonl(out / "errors.jsonl")}

@@ -1,0 +1,109 @@
+"""Settings are checked before any work: one line naming the file (and line) and the field.
+
+Each row is a settings file (or flags) the sweep must refuse with exit status 2, one line on
+stderr containing the expected text, no results folder made and no optimisation started.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+from pathlib import Path
+
+import pytest
+
+from graspd_jax import batching, sweep
+from graspd_jax import optimizer as optimize_module
+
+HAND_NO_FINGERS = """<mujoco><worldbody><body name="palm"><freejoint/>
+<geom type="box" size="0.04 0.01 0.05"/></body></worldbody></mujoco>"""
+HAND_ONE_FINGER = """<mujoco><worldbody><body name="palm"><freejoint/>
+<geom type="box" size="0.04 0.01 0.05"/>
+<body name="finger" pos="0 0 0.06"><joint name="j1" type="hinge" axis="1 0 0" range="0 1.5"/>
+<geom type="capsule" size="0.008 0.02"/></body></body></worldbody></mujoco>"""
+
+# (file name, file text or None, extra flags, text the one-line message must contain)
+CASES = [
+    ("s.toml", "[optim]\nlr_joints = nan\n", [],
+     "s.toml: [optim] lr_joints must be a finite number, got nan"),
+    ("s.toml", "[optim]\nlr_forces = 0\n", [], "s.toml: [optim] lr_forces must be > 0, got 0.0"),
+    ("s.toml", "[optim]\nlr_rotation = -0.01\n", [],
+     "s.toml: [optim] lr_rotation must be > 0, got -0.01"),
+    ("s.toml", "[optim]\nsteps = -5\n", [], "s.toml: [optim] steps must be >= 1, got -5"),
+    ("s.toml", "[optim]\nchunk = 0\n", [], "s.toml: [optim] chunk must be >= 1, got 0"),
+    ("s.toml", '[optim]\nsteps = "many"\n', [],
+     "s.toml: [optim] steps must be an integer, got str 'many'"),
+    ("s.toml", "[object]\nresolution = 10000\n", [],
+     "s.toml: [object] resolution must be in [8, 256], got 10000"),
+    ("s.toml", "[object]\nresolution = 1\n", [],
+     "s.toml: [object] resolution must be in [8, 256], got 1"),
+    (None, None, ["--resolution", "10000"],
+     "command line: [object] resolution must be in [8, 256], got 10000"),
+    ("s.toml", "[weights]\nguide = -1\n", [], "s.toml: [weights] guide must be >= 0, got -1.0"),
+    ("s.toml", '[evaluate]\nfriction_mu = "high"\n', [],
+     "s.toml: [evaluate] friction_mu must be a finite number, got str 'high'"),
+    ("s.toml", '[evaluate]\nsimulate = "yes"\n', [],
+     "s.toml: [evaluate] simulate must be true/false, got str 'yes'"),
+    ("s.toml", "[evaluate]\nmax_contacts = 0\n", [],
+     "s.toml: [evaluate] max_contacts must be >= 1, got 0"),
+    ("s.toml", '[evaluate]\nbackend = "gpu"\n', [],
+     "s.toml: [evaluate] backend must be one of ['rollout', 'process'], got 'gpu'"),
+    ("s.toml", "[evaluate]\nno_such_setting = 1\n", [],
+     "s.toml: [evaluate] unknown setting 'no_such_setting' in EvalConfig"),
+    ("s.toml", "[sweep]\ngrasps = 0\n", [], "s.toml: [sweep] grasps must be >= 1, got 0"),
+    ("s.toml", "[sweep]\nseed = 1.5\n", [], "s.toml: [sweep] seed must be an integer, got float"),
+    ("s.toml", "[sweep]\nscale = -1\n", [], "s.toml: [sweep] scale must be > 0, got -1.0"),
+    ("s.toml", "[sweep]\nsize = [0.1, -0.2]\n", [],
+     "s.toml: [sweep] size must be positive diagonals, got [0.1, -0.2]"),
+    ("s.toml", "[sweep]\ngraps = 3\n", [], "s.toml: [sweep] unknown setting 'graps'"),
+    ("s.toml", "[optim]\nsteps = 5\nsteps 6\n", [], "s.toml:3: TOML syntax error: Expected '='"),
+    ("s.yaml", "optim:\n  steps: [1, 2\n", [], "s.yaml:3: YAML syntax error: expected ','"),
+    ("s.yaml", "optim:\n  steps: 0\n", [], "s.yaml: [optim] steps must be >= 1, got 0"),
+    ("s.ini", "steps = 3\n", [], "s.ini: settings file must be .toml, .yaml or .yml"),
+    ("nohand.xml", HAND_NO_FINGERS, ["--hand"], "nohand.xml: the hand has no finger joints"),
+    ("onefinger.xml", HAND_ONE_FINGER, ["--hand"],
+     "grasp_points.json: body 'rh_ffdistal' is not in"),
+    ("missing.xml", None, ["--hand"], "missing.xml: no such MJCF file"),
+]
+
+
+@pytest.mark.parametrize("name,text,flags,expected", CASES,
+                         ids=[c[3].split(": ", 1)[-1][:40] for c in CASES])
+def test_bad_settings_stop_before_any_work(name, text, flags, expected, tmp_path, monkeypatch):
+    (tmp_path / "in").mkdir()
+    (tmp_path / "in" / "cube.obj").write_text("v 0 0 0\n")
+    out = tmp_path / "out"
+    argv = [str(tmp_path / "in"), "--out", str(out), "--grasps", "2", "--steps", "4",
+            "--no-simulate"]
+    if name is not None:
+        path = tmp_path / name
+        if text is not None:
+            path.write_text(text)
+        argv += [*flags, str(path)] if flags == ["--hand"] else ["--config", str(path), *flags]
+    else:
+        argv += flags
+
+    def no_optimisation(*a, **k):
+        raise AssertionError("optimisation started")
+
+    monkeypatch.setattr(batching, "optimize_in_batches", no_optimisation)
+    traces = optimize_module.TRACE_COUNT
+    err = io.StringIO()
+    with pytest.raises(SystemExit) as e, contextlib.redirect_stderr(err), \
+            contextlib.redirect_stdout(io.StringIO()):
+        sweep.main(argv)
+    lines = err.getvalue().splitlines()
+    assert e.value.code == 2
+    assert len(lines) == 1, lines
+    assert expected in lines[0], lines[0]
+    assert not out.exists()  # nothing written, nothing optimised
+    assert optimize_module.TRACE_COUNT == traces
+
+
+def test_grasp_points_of_the_bundled_hand_load():
+    from graspd_jax.config import Config
+    from graspd_jax.hand import load_hand
+
+    hand = load_hand()
+    sweep.check_hand(hand, Config.liu2020())  # grasp points on: does not raise
+    assert Path(hand.path).name == "shadow_hand.xml"
