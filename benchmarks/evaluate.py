@@ -101,8 +101,9 @@ def rollouts(inputs: dict, args) -> None:
         parts = np.split(d["parts"], d["splits"])
         hand_path = str(d["hand_path"])
         if not os.path.exists(hand_path):  # inputs written on another machine
-            hand_path = os.path.join(os.path.dirname(__file__), "..", "models", "shadow_hand",
-                                     "shadow_hand.xml")
+            from graspd_jax.hand import DEFAULT_HAND_PATH
+
+            hand_path = str(DEFAULT_HAND_PATH)
         scene = simulate.build_scene(hand_path, tuple(d["joint_names"].tolist()), parts,
                                      d["vertices"], d["faces"], bool(d["watertight"]),
                                      EvalConfig())

@@ -33,7 +33,8 @@ Per-object npz fields (n grasps, J joints; the same names are used in JSONL/CSV 
   ``graspd_jax.evaluate.METRIC_FIELDS`` (n,), hand_path, hand_sha256, config_json (optimiser
   and evaluation settings), thresholds_json (the evaluation's thresholds), fingerprint (hash of
   the settings that determine results), versions_json (versions of the packages that made it),
-  optimize_s, evaluate_s, schema_version.
+  optimize_s, evaluate_s, schema_version; written by the sweep also ``written_by``
+  ("<host>:<pid>" of the process that wrote it; optional).
 """
 
 from __future__ import annotations
@@ -337,8 +338,9 @@ def load_object_result(path: str | os.PathLike) -> ObjectResult:
     missing = [k for k in REQUIRED if k not in arrays]
     if missing:
         raise ValueError(f"{path}: missing fields {missing}")
-    for k in _STRING_SCALARS:
-        arrays[k] = str(arrays[k])
+    for k in _STRING_SCALARS + ("written_by",):
+        if k in arrays:
+            arrays[k] = str(arrays[k])
     for k in ("object_scale", "object_size", "optimize_s", "evaluate_s"):
         arrays[k] = float(arrays[k])
     for k in ("seed", "sweep_seed", "schema_version"):

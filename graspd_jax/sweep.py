@@ -757,6 +757,7 @@ def _evaluate_and_write(hand, obj, entry, grasps, opt_s, settings, out, fp, conf
         hand_path=hand.path, hand_sha256=hand.sha256, config=config_json, fingerprint=fp,
         versions=result_versions, mesh_sha256=mesh_sha, size=entry.size,
         optimize_s=opt_s, evaluate_s=eval_s)
+    arrays["written_by"] = np.asarray(f"{results_lib.HOST}:{os.getpid()}")
     if not claimer.owns(entry.object_id):
         return None
     results_lib.write_npz(results_lib.object_path(out, entry.object_id), arrays)
@@ -955,7 +956,8 @@ def finalize(out: str | os.PathLike, thresholds: dict | None = None, *,
 
     Args:
       out: the results folder.
-      thresholds: the evaluation thresholds for the table (default: the first result's).
+      thresholds: the evaluation thresholds for the table (default: run.json's evaluation
+        settings, else the first result's).
       fingerprint, result_versions: only results made with these settings and versions go
         in (default: those recorded in ``run.json``; without one, every result, if they all
         agree).
@@ -974,6 +976,8 @@ def finalize(out: str | os.PathLike, thresholds: dict | None = None, *,
         try:
             run = json.loads((out / "run.json").read_text())
             fingerprint, result_versions = run["fingerprint"], run["result_versions"]
+            if thresholds is None:
+                thresholds = run["settings"]["evaluate"]
         except (OSError, ValueError, KeyError):
             keys = {(r["fingerprint"], r["versions_json"])
                     for _, r in results_lib.iter_records(out) if r is not None}

@@ -8,6 +8,7 @@ The optimiser is compiled once for this module (every sweep here uses --grasps 2
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import io
 import json
 import os
@@ -16,6 +17,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -29,7 +31,8 @@ REPO = Path(__file__).resolve().parents[1]
 FAST = ["--grasps", "2", "--steps", "4", "--resolution", "24"]
 GOOD = ("cube", "open_box", "sub__ball")
 BAD = ("empty", "junk", "junk_text", "nan", "triangle", "flat", "huge", "notes", "loop")
-TIMING_FIELDS = ("optimize_s", "evaluate_s")
+TIMING_FIELDS = ("optimize_s", "evaluate_s", "written_by")
+"""Fields that differ between two runs of the same settings."""
 
 
 def _make_good(folder: Path) -> None:
@@ -392,3 +395,195 @@ def test_sigkill_then_resume_equals_uninterrupted(corpus, first, tmp_path):
     for oid in ("a_cube", "b_big", "c_ball"):
         _assert_same(_arrays(out, oid), _arrays(reference, oid))
     assert len(results.read_jsonl(out / "grasps.jsonl")) == 6
+
+
+# ------------------------------------------------------------- results you can trust
+
+
+def _fast_object(corpus):
+    from graspd_jax import Config, load_hand, load_object
+
+    config = Config().replace(optim={"steps": 4}, object={"resolution": 24})
+    hand = load_hand(num_points=config.hand.num_points, seed=config.hand.point_seed)
+    obj = load_object(corpus / "good" / "cube.obj", 1.0, resolution=24,
+                      num_surface=config.object.num_surface)
+    return hand, obj, config
+
+
+def test_batches_give_the_same_grasps(first, corpus):
+    """A forced batch size, and a memory budget for one grasp, give the one-batch grasps."""
+    from graspd_jax import batching
+
+    hand, obj, config = _fast_object(corpus)
+    reference = _arrays(first["out"], "cube")
+    seed = sweep.object_seed(0, "cube")
+    per = batching.calibrated_bytes_per_grasp(hand, obj, config)
+    by_budget = batching.plan_batches(hand, obj, 2, config, budget_bytes=int(1.5 * per))
+    forced = batching.plan_batches(hand, obj, 2, config.replace(optim={"max_batch": 1}))
+    assert (by_budget.batch, by_budget.batches, by_budget.source) == (1, 2, "calibrated")
+    assert (forced.batch, forced.batches, forced.source) == (1, 2, "forced")
+    assert "2 grasps in 2 batches of 1" in by_budget.describe()
+    one = batching.plan_batches(hand, obj, 2, config, budget_bytes=int(1e12))
+    assert one.batches == 1
+    for plan in (by_budget, one):
+        g = batching.optimize_in_batches(hand, obj, key=seed, num_grasps=2, config=config,
+                                         plan=plan)
+        for name in ("wrist_pos", "wrist_quat", "joints", "pregrasp_joints", "loss"):
+            np.testing.assert_allclose(getattr(g, name), reference[name], rtol=1e-5,
+                                       atol=1e-6, err_msg=name)
+        assert g.seed == seed
+
+
+def test_stale_mesh_other_folder_copies_and_mixed_settings(first, corpus, tmp_path):
+    src = tmp_path / "src"
+    shutil.copytree(corpus / "good", src)
+    out = tmp_path / "out"
+    argv = [src, "--out", out, *FAST, "--no-simulate", "--quiet"]
+    assert _sweep(argv)[0] == 0
+    cube = results.object_path(out, "cube")
+    ball_mtime = results.object_path(out, "sub__ball").stat().st_mtime_ns
+    old_sha = results.load_object_result(cube)["mesh_sha256"]
+    # the same file with new content: redone, not "already done"
+    trimesh.creation.box(extents=[0.032, 0.03, 0.034]).export(src / "cube.obj")
+    assert _sweep(argv)[0] == 0
+    r = results.load_object_result(cube)
+    assert r["mesh_sha256"] != old_sha and r["mesh_sha256"] == sweep.file_sha256(src / "cube.obj")
+    assert results.object_path(out, "sub__ball").stat().st_mtime_ns == ball_mtime
+    # a same-named file of another folder with other content: a distinct id, both kept
+    other = tmp_path / "other"
+    other.mkdir()
+    trimesh.creation.box(extents=[0.028, 0.03, 0.03]).export(other / "cube.obj")
+    assert _sweep([other, "--out", out, *FAST, "--no-simulate", "--quiet"])[0] == 0
+    ids = sorted(p.stem for p in (out / "objects").glob("*.npz"))
+    hashed = [i for i in ids if i.startswith("cube-")]
+    assert len(hashed) == 1 and "cube" in ids
+    table = json.loads((out / "summary.json").read_text())["rows"]
+    assert {row["object"] for row in table} == set(GOOD) | set(hashed) | {"overall"}
+    # an npz copied under another name is not a second object
+    shutil.copy(results.object_path(out, "open_box"), out / "objects" / "zzz.npz")
+    assert not results.is_done(out, "zzz")
+    left_out: list[str] = []
+    sweep.finalize(out, left_out=left_out)
+    assert any("zzz.npz: holds object 'open_box'" in line for line in left_out)
+    rows = results.read_jsonl(out / "grasps.jsonl")
+    assert len(rows) == 2 * 4 and "zzz" not in {r["object_id"] for r in rows}
+    (out / "objects" / "zzz.npz").unlink()
+    # other settings into the same folder: stops at once, one line saying how to proceed
+    err = io.StringIO()
+    with pytest.raises(SystemExit) as e, contextlib.redirect_stderr(err):
+        sweep.main([str(a) for a in [*argv, "--seed", "1"]])
+    assert e.value.code == 2
+    (line,) = err.getvalue().splitlines()
+    assert "holds 4 result(s) made with other settings" in line and "--overwrite" in line
+    assert "sweep.seed 0 -> 1" in line
+    # --overwrite redoes the swept object; results of other settings stay out of the summary
+    code, _, _ = _sweep([src / "cube.obj", "--out", out, *FAST, "--no-simulate", "--quiet",
+                         "--seed", "1", "--overwrite"])
+    assert code == 0
+    assert results.load_object_result(cube)["sweep_seed"] == 1
+    table = json.loads((out / "summary.json").read_text())["rows"]
+    assert {row["object"] for row in table} == {"cube", "overall"}
+    assert {r["object_id"] for r in results.read_jsonl(out / "grasps.jsonl")} == {"cube"}
+    run = json.loads((out / "run.json").read_text())
+    assert len(run["left_out"]) == 3 and run["cache"]["sdf"]["path"]
+    # files are written with the mode open() gives (not mkstemp's 0600)
+    umask = os.umask(0)
+    os.umask(umask)
+    for name in ("summary.json", "summary.csv", "grasps.jsonl", "run.json"):
+        assert (out / name).stat().st_mode & 0o777 == 0o666 & ~umask, name
+    # --summarize-only rebuilds the same summary
+    summary_before = (out / "summary.json").read_text()
+    (out / "summary.json").unlink()
+    assert _sweep(["--summarize-only", out, "--quiet"])[0] == 0
+    assert (out / "summary.json").read_text() == summary_before
+
+
+def test_sizes_and_all_invalid(first, corpus, tmp_path, monkeypatch):
+    from graspd_jax import batching
+
+    out = tmp_path / "out"
+    cube = corpus / "good" / "cube.obj"
+    code, _, _ = _sweep([cube, "--out", out, *FAST, "--no-simulate", "--quiet",
+                         "--size", "0.05,0.08"])
+    assert code == 0
+    diag = float(np.linalg.norm([0.03, 0.03, 0.035]))
+    for size in (0.05, 0.08):
+        r = results.load_object_result(results.object_path(out, f"cube@{size:g}"))
+        assert r["object_size"] == size
+        np.testing.assert_allclose(r["object_scale"] * diag, size, rtol=1e-9)
+        entry = sweep.ObjectEntry(f"cube@{size:g}", cube, size)
+        settings = sweep.settings_from_args(sweep.build_parser().parse_args(
+            [str(cube), "--out", str(out), *FAST]))
+        mesh = sweep.load_entry(entry, settings).mesh
+        np.testing.assert_allclose(np.linalg.norm(np.ptp(mesh.vertices, axis=0)), size,
+                                   rtol=1e-9)
+        assert r["seed"] == sweep.object_seed(0, f"cube@{size:g}")
+    # every grasp non-finite: failed (not done), exit status 3
+    real = batching.optimize_in_batches
+
+    def all_invalid(*a, **k):
+        g = real(*a, **k)
+        return dataclasses.replace(g, valid=np.zeros(len(g), bool))
+
+    monkeypatch.setattr(batching, "optimize_in_batches", all_invalid)
+    out2 = tmp_path / "out2"
+    code, _, _ = _sweep([cube, "--out", out2, *FAST, "--no-simulate", "--quiet"])
+    assert code == 3
+    assert not results.is_done(out2, "cube")
+    (err,) = results.read_jsonl(out2 / "errors.jsonl")
+    assert "all 2 grasps are invalid" in err["reason"] and err["stage"] == "optimize"
+
+
+@pytest.mark.slow
+def test_three_processes_share_one_folder_one_killed(corpus, tmp_path):
+    """3 sweeps into one folder at once, one SIGKILLed while it holds an object: the final
+    summary equals a single-process run's, object for object; nothing is written twice."""
+    src = tmp_path / "in"
+    src.mkdir()
+    for k in range(6):
+        trimesh.creation.box(extents=[0.03, 0.03 + 0.001 * k, 0.035]).export(src / f"b{k}.obj")
+    out = tmp_path / "shared"
+    argv = [str(src), "--out", str(out), *FAST, "--no-simulate", "--quiet"]
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    env.setdefault("JAX_COMPILATION_CACHE_DIR", str(tmp_path / "jax_cache"))
+    procs = [subprocess.Popen([sys.executable, "-m", "graspd_jax.sweep", *argv], env=env,
+                              cwd=tmp_path, stdout=subprocess.DEVNULL,
+                              stderr=subprocess.PIPE) for _ in range(3)]
+    victim = procs[0]
+    claims = out / "claims"
+    try:
+        deadline = time.time() + 1800
+        while time.time() < deadline and victim.poll() is None:
+            held = [p for p in claims.glob("*.lock") if f'"pid": {victim.pid}' in
+                    (p.read_text() if p.exists() else "")] if claims.is_dir() else []
+            if held and any(results.object_path(out, f"b{k}").exists() for k in range(6)):
+                break
+            time.sleep(0.05)
+        assert victim.poll() is None, "the victim ended before it could be killed"
+        os.kill(victim.pid, signal.SIGKILL)
+        victim.wait()
+        codes = [p.wait(timeout=1800) for p in procs[1:]]
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+    assert codes == [0, 0], [p.stderr.read().decode()[-2000:] for p in procs[1:]]
+    reference = tmp_path / "single"
+    assert _sweep([src, "--out", reference, *FAST, "--no-simulate", "--quiet"])[0] == 0
+    ids = [f"b{k}" for k in range(6)]
+    assert sorted(p.stem for p in (out / "objects").glob("*.npz")) == ids
+    for oid in ids:
+        _assert_same(_arrays(out, oid), _arrays(reference, oid))
+    strip = lambda rows: sorted(rows, key=lambda r: (r["object"], r["subset"]))  # noqa: E731
+    assert strip(json.loads((out / "summary.json").read_text())["rows"]) == strip(
+        json.loads((reference / "summary.json").read_text())["rows"])
+    assert len(results.read_jsonl(out / "grasps.jsonl")) == 2 * len(ids)
+    assert not list(claims.glob("*.lock")) and not list(out.rglob("*.tmp"))
+    writers = Counter(int(results.load_object_result(results.object_path(out, oid))
+                          ["written_by"].rsplit(":", 1)[1]) for oid in ids)
+    runs = [json.loads(p.read_text()) for p in (out / "runs").glob("*.json")]
+    survivors = {r["pid"]: r["stats"]["succeeded"] for r in runs if r["pid"] != victim.pid}
+    assert len(survivors) == 2
+    for pid, succeeded in survivors.items():  # each result a survivor wrote is in the folder
+        assert writers[pid] == succeeded
+    assert sum(writers.values()) == len(ids) and set(writers) <= {*survivors, victim.pid}
