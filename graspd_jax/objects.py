@@ -314,8 +314,11 @@ def load_object(
     the object so the evaluator simulates exactly them. The grid, the surface samples and
     :func:`surface_distance` describe the solid chosen by ``geometry``.
 
+    Point clouds (a faceless ``.ply``, ``.pcd``, ``.xyz``, ``.npy``) and multi-view depth
+    folders (a folder with ``views.json``) go to :func:`graspd_jax.depth.load_sensed`.
+
     Args:
-      path: mesh file (see :func:`load_mesh`).
+      path: mesh file (see :func:`load_mesh`), point cloud or depth folder.
       scale: factor from file units to metres.
       resolution: grid nodes per axis R.
       cache_dir: SDF cache folder (decompositions go in its ``coacd`` sub-folder); default:
@@ -333,6 +336,12 @@ def load_object(
     """
     if geometry not in _solid.GEOMETRIES:
         raise ValueError(f"geometry must be one of {_solid.GEOMETRIES}, got {geometry!r}")
+    from graspd_jax import depth as _depth  # sensed inputs: point clouds, depth folders
+
+    if _depth.is_sensed_input(path):
+        return _depth.load_sensed(path, scale, resolution=resolution, cache_dir=cache_dir,
+                                  num_surface=num_surface, size=size, geometry=geometry,
+                                  decomposition=decomposition)
     mesh = load_mesh(path, scale, size)
     parts_dir = Path(cache_dir).expanduser() / "coacd" if cache_dir is not None else None
     parts = _decomposition.collision_parts(mesh, decomposition, cache_dir=parts_dir)

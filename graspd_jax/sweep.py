@@ -91,8 +91,9 @@ class ObjectEntry:
 
 def _supported(name: str) -> bool:
     from graspd_jax.objects import SUPPORTED_EXTENSIONS
+    from graspd_jax.pointcloud import DISCOVERED_EXTENSIONS
 
-    return Path(name).suffix.lower() in SUPPORTED_EXTENSIONS
+    return Path(name).suffix.lower() in SUPPORTED_EXTENSIONS + DISCOVERED_EXTENSIONS
 
 
 def _walk(root: Path) -> tuple[list[Path], Counter]:
@@ -110,6 +111,10 @@ def _walk(root: Path) -> tuple[list[Path], Counter]:
             dirs[:] = []
             continue
         seen.add((st.st_dev, st.st_ino))
+        if folder != str(root) and os.path.isfile(os.path.join(folder, "views.json")):
+            found.append(Path(folder))  # a multi-view depth folder is one object
+            dirs[:] = []
+            continue
         dirs.sort()
         for name in sorted(files):
             if _supported(name):
@@ -151,7 +156,7 @@ def discover(inputs: Sequence[str | os.PathLike], *, bundled: bool = False
     else:
         roots_bundled = []
     for root in roots:
-        if root.is_dir():
+        if root.is_dir() and not (root / "views.json").is_file():
             files, skip = _walk(root)
             skipped.update(skip)
             pairs.extend((f, f.relative_to(root)) for f in files)
@@ -462,7 +467,9 @@ def _evaluate_and_write(hand, obj, entry, grasps, opt_s, settings, out, fp, conf
     from graspd_jax.evaluate import evaluate
 
     t0 = time.perf_counter()
-    metrics = evaluate(hand, obj, grasps, config=settings.eval_config)
+    truth = getattr(obj, "ground_truth", None)  # sensed objects: score on the true mesh
+    metrics = evaluate(hand, obj if truth is None else truth, grasps,
+                       config=settings.eval_config)
     eval_s = time.perf_counter() - t0
     arrays = results_lib.pack_object(
         object_id=entry.object_id, mesh=obj.mesh, grasps=grasps, metrics=metrics,
