@@ -7,10 +7,14 @@ turns oriented points into the same :class:`graspd_jax.objects.GraspObject` a me
   ``igl.fast_winding_number(P, N, A, Q)``), with per-point areas ``A = pi r_k^2 / k``
   (``r_k``: distance to the k-th nearest neighbour, so the areas sum to the sampled surface
   area for uniform sampling). A query is **inside where w > 1/2**.
-* **Magnitude**: distance to the nearest *splat*: a disk of radius ``r_k`` centred at a point,
+* **Magnitude**: distance to the nearest *splat*: a disk of radius ``SPLAT_RADIUS_FACTOR r_k``
+  centred at a point,
   perpendicular to its normal, minimised over the ``SPLAT_NEIGHBOURS`` nearest points. On a
   plane it is the exact point-to-plane distance (no ripple between points, unlike the distance
   to the nearest point); far from the cloud it tends to the distance to the nearest point.
+  Outside a sharp edge the splats overhang it by up to their radius (the distance there is
+  underestimated by at most that); the factor 1/2 balances that against the gaps between
+  random samples (on a box sampled at ~3 mm the error stays below 3 mm, on a sphere 0.3 mm).
 * **Surface** for the evaluator (collision, metrics, convex decomposition): marching cubes of
   that grid at level 0 with ``igl.marching_cubes`` (libigl is already locked for the SDF;
   scikit-image is not in the lock and open3d would add hundreds of MB for one function).
@@ -55,6 +59,8 @@ AREA_NEIGHBOURS = 8
 """k of the per-point area ``pi r_k^2 / k`` and of the splat radius ``r_k``."""
 SPLAT_NEIGHBOURS = 4
 """Nearest points whose splats the distance magnitude is minimised over."""
+SPLAT_RADIUS_FACTOR = 0.5
+"""Splat radius as a fraction of ``r_k`` (k = ``AREA_NEIGHBOURS``)."""
 MIN_POINTS = 32
 """Fewest points accepted."""
 INSIDE_WINDING = 0.5
@@ -261,7 +267,8 @@ class OrientedCloud:
     """Oriented points and what the distance queries need (numpy, metres).
 
     Attributes:
-      points: (N,3); normals: (N,3) unit, outward; areas: (N,) m^2; radius: (N,) splat radii.
+      points: (N,3); normals: (N,3) unit, outward; areas: (N,) m^2; radius: (N,) splat radii
+      (``SPLAT_RADIUS_FACTOR r_k``), metres.
     """
 
     points: np.ndarray
@@ -274,7 +281,8 @@ class OrientedCloud:
         points = np.ascontiguousarray(points, np.float64)
         radius = splat_radius(points)
         return cls(points, np.ascontiguousarray(normals, np.float64),
-                   np.pi * radius ** 2 / min(AREA_NEIGHBOURS, len(points) - 1), radius)
+                   np.pi * radius ** 2 / min(AREA_NEIGHBOURS, len(points) - 1),
+                   SPLAT_RADIUS_FACTOR * radius)
 
     def winding(self, x) -> np.ndarray:
         """Point-cloud fast winding number at query points, (M,)."""
