@@ -411,8 +411,9 @@ def object_from_points(
         h.update(normals.tobytes())
         digest = h.hexdigest()
     mesh = _objects.Mesh(
-        vertices=np.ascontiguousarray(verts - centre), faces=faces, offset=centre, scale=float(scale),
-        name=name, path=str(path), sha256=digest, watertight=bool(tm.is_watertight))
+        vertices=np.ascontiguousarray(verts - centre), faces=faces, offset=centre,
+        scale=float(scale), name=name, path=str(path), sha256=digest,
+        watertight=bool(tm.is_watertight))
     parts_dir = Path(cache_dir).expanduser() / "coacd" if cache_dir is not None else None
     parts = _decomposition.collision_parts(mesh, decomposition, cache_dir=parts_dir)
     solid = _solid.Solid(mesh, _solid.convex_pieces(parts), geometry)

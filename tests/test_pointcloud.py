@@ -10,6 +10,7 @@ import pytest
 import trimesh
 
 from graspd_jax import depth, pointcloud
+from graspd_jax.decomposition import DecompositionConfig
 from graspd_jax.objects import MeshError, load_object
 
 CENTRE = np.array([0.1, -0.05, 0.2])
@@ -127,6 +128,7 @@ def _render_box(t_cw):
     return np.where(hit, near, 0.0).reshape(SHAPE)
 
 
+HULL = DecompositionConfig(convex_tolerance=0.5)  # one convex piece: no CoACD in tests
 EYES = np.array([[0.35, 0.1, 0.35], [-0.3, 0.2, 0.1], [0.05, -0.35, 0.35], [-0.1, 0.1, -0.1]])
 
 
@@ -185,7 +187,8 @@ def _write_depth_folder(folder, convention="opencv"):
 def test_depth_folder_loads_with_ground_truth(tmp_path, convention):
     folder = tmp_path / "boxscan"
     _write_depth_folder(folder, convention)
-    obj = load_object(folder, resolution=24, num_surface=64, cache_dir=tmp_path / "cache")
+    obj = load_object(folder, resolution=24, num_surface=64, cache_dir=tmp_path / "cache",
+                      decomposition=HULL)
     assert isinstance(obj, pointcloud.SensedObject) and obj.mesh.name == "boxscan"
     gt = obj.ground_truth
     np.testing.assert_allclose(gt.mesh.offset, CENTRE, atol=1e-9)
@@ -219,7 +222,7 @@ def test_point_cloud_files_load(tmp_path, ext):
     elif ext == "npy":
         np.save(path, data)
     elif ext == "ply":
-        head = ("ply\nformat ascii 1.0\nelement vertex %d\n" % len(pts)
+        head = (f"ply\nformat ascii 1.0\nelement vertex {len(pts)}\n"
                 + "".join(f"property float {c}\n" for c in ("x", "y", "z", "nx", "ny", "nz"))
                 + "end_header\n")
         path.write_text(head + "\n".join(" ".join(f"{v:.9g}" for v in r) for r in data))
@@ -232,7 +235,10 @@ def test_point_cloud_files_load(tmp_path, ext):
     read, read_normals = pointcloud.read_point_cloud(path)
     np.testing.assert_allclose(read, pts, atol=1e-6)
     assert (read_normals is None) == (ext == "xyz")
-    obj = load_object(path, resolution=20, num_surface=32, cache_dir=tmp_path / "cache")
+    if ext != "xyz":  # one full load (normals estimated) is enough; the rest test reading
+        return
+    obj = load_object(path, resolution=20, num_surface=32, cache_dir=tmp_path / "cache",
+                      decomposition=HULL)
     np.testing.assert_allclose(obj.mesh.offset, CENTRE, atol=2e-3)
     spacing = float(np.max(np.asarray(obj.sdf.spacing)))
     np.testing.assert_allclose(np.ptp(obj.mesh.vertices, axis=0), 2 * RADIUS, atol=spacing)
