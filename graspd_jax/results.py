@@ -55,7 +55,7 @@ import numpy as np
 
 from graspd_jax.evaluate.config import BOOL_METRIC_FIELDS, METRIC_FIELDS
 
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 OBJECTS_DIR = "objects"
 ERRORS_DIR = "errors"
 TMP_SUFFIX = ".tmp"
@@ -64,8 +64,9 @@ os.umask(_UMASK)
 _FILE_MODE = 0o666 & ~_UMASK
 """Mode of written files (as ``open`` would create them; mkstemp's are private)."""
 
-PER_GRASP_ARRAYS = ("wrist_pos", "wrist_quat", "joints", "pregrasp_joints", "squeeze_joints",
-                    "loss", "valid") + METRIC_FIELDS
+PER_GRASP_ARRAYS = ("wrist_pos", "wrist_quat", "joints", "pregrasp_wrist_pos",
+                    "pregrasp_wrist_quat", "pregrasp_joints", "squeeze_joints", "loss", "valid",
+                    "score") + METRIC_FIELDS
 """Fields with one entry per grasp (leading axis n), besides ``grasp`` and ``loss_<term>``."""
 SCALARS = ("object_id", "object_path", "object_sha256", "mesh_sha256", "object_size",
            "object_scale", "object_watertight", "seed", "sweep_seed", "hand_path", "hand_sha256",
@@ -300,8 +301,11 @@ def pack_object(
         "wrist_pos": np.asarray(grasps.wrist_pos, np.float64),
         "wrist_quat": np.asarray(grasps.wrist_quat, np.float64),
         "joints": np.asarray(grasps.joints, np.float64),
+        "pregrasp_wrist_pos": np.asarray(grasps.pregrasp_wrist_pos, np.float64),
+        "pregrasp_wrist_quat": np.asarray(grasps.pregrasp_wrist_quat, np.float64),
         "pregrasp_joints": np.asarray(grasps.pregrasp_joints, np.float64),
         "squeeze_joints": np.asarray(grasps.squeeze_joints, np.float64),
+        "score": np.asarray(grasps.score, np.float64),
         "joint_names": np.asarray(list(grasps.joint_names), dtype=str),
         "loss": np.asarray(grasps.loss, np.float64),
         "loss_terms": np.asarray(list(terms), dtype=str).reshape(len(terms)),

@@ -75,7 +75,7 @@ outputs (in --out DIR):
   objects/<id>.npz      every grasp of one object: poses in the mesh file's frame (after
                         --scale), pregrasp/squeeze joints, losses, metrics, settings
   grasps.jsonl/.csv     one row per grasp, same names as in the npz
-  summary.json/.csv     the Grasp'D table (top-2 / top-5 grasps per object by loss)
+  summary.json/.csv     the Grasp'D table (top-2 / top-5 grasps per object by predicted success)
   errors.jsonl          one line per object that could not be done, with the reason
   run.json              settings, versions, devices, command line, cache location and size
   claims/<id>.lock      objects being worked on (deleted when done)
@@ -1004,7 +1004,8 @@ def finalize(out: str | os.PathLike, thresholds: dict | None = None, *,
             if fingerprint is not None else ())
     for r in kept:
         rows.extend(r.rows())
-        per_object[r.object_id] = (metrics_from_result(r), np.asarray(r["loss"]))
+        # ranked by the predicted-success score (best first), as summary_rows ranks by "loss"
+        per_object[r.object_id] = (metrics_from_result(r), -np.asarray(r["score"]))
         if thresholds is None:
             thresholds = r.thresholds
     results_lib.write_text(out / "grasps.jsonl", results_lib.to_jsonl(rows))
