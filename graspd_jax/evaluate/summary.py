@@ -2,10 +2,11 @@
 
 Per object, grasps are ranked by a key, ascending (non-finite last, ties by index): the sweep
 passes minus the predicted-success score (``Grasps.score``), so top-k are the k grasps the
-optimiser predicts hold best; any loss-like key works. For each k the columns are means over that object's top-k grasps; CA/IV is the
-ratio of those means (as in the paper's table; ``inf`` when IV is 0). ``success`` and
-``max_pen_mm`` are over all of the object's grasps. The ``overall`` rows average the per-object
-top-k values over objects, and pool all grasps for success rate and the penetration means.
+optimiser predicts hold best; any loss-like key works. For each k the columns are means over
+that object's top-k grasps; CA/IV is the ratio of those means (as in the paper's table;
+``inf`` when IV is 0). ``success`` and ``max_pen_mm`` are over all of the object's grasps.
+The ``overall`` rows average the per-object top-k values over objects, and pool all grasps
+for success rate and the penetration means.
 
 SD (simulation displacement, cm) is a grasp's object displacement averaged over the six pull
 directions (``sim_displacement_cm_mean``). A failed direction's displacement is wherever the
