@@ -187,9 +187,12 @@ def _concat(parts: list[optimizer.Grasps]) -> optimizer.Grasps:
     return dataclasses.replace(
         parts[0],
         wrist_pos=cat("wrist_pos"), wrist_quat=cat("wrist_quat"), joints=cat("joints"),
+        pregrasp_wrist_pos=cat("pregrasp_wrist_pos"),
+        pregrasp_wrist_quat=cat("pregrasp_wrist_quat"),
         pregrasp_joints=cat("pregrasp_joints"), squeeze_joints=cat("squeeze_joints"),
-        loss=cat("loss"), valid=cat("valid"),
+        loss=cat("loss"), valid=cat("valid"), score=cat("score"),
         terms={k: np.concatenate([g.terms[k] for g in parts]) for k in parts[0].terms},
+        features={k: np.concatenate([g.features[k] for g in parts]) for k in parts[0].features},
     )
 
 
