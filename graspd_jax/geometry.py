@@ -114,7 +114,9 @@ def convex_sdf(x: jax.Array, planes: jax.Array) -> jax.Array:
     """Signed distance to the convex polytope ``{y : n_f . y <= d_f for all f}``.
 
     Exact inside and on the surface; outside the largest plane distance, a lower bound of the
-    true distance (see the module docstring). Planes may repeat (padding).
+    true distance (see the module docstring). Planes may repeat (padding). The gradient in x
+    is the normal of one maximising plane (the first), a unit vector also on edges and
+    vertices.
 
     Args:
       x: (3,) query point, geom frame.
@@ -123,22 +125,43 @@ def convex_sdf(x: jax.Array, planes: jax.Array) -> jax.Array:
     Returns:
       () signed distance.
     """
-    return max_plane(planes[:, :3] @ x - planes[:, 3])
+    return convex_sdf_points(x[None], planes)[0]
 
 
-def max_plane(heights: jax.Array) -> jax.Array:
-    """Max over the last axis whose gradient goes to ONE maximiser (the first), not split
-    among ties like ``jnp.max``'s: at a polytope's edge or vertex the gradient stays a unit
-    face normal.
+@jax.custom_vjp
+def convex_sdf_points(x: jax.Array, planes: jax.Array) -> jax.Array:
+    """`convex_sdf` of N points against one polytope: one (N, 3) @ (3, F) product.
 
     Args:
-      heights: (..., F) plane heights ``n . x - d``.
+      x: (N, 3) query points, geom frame.
+      planes: (F, 4) rows (n, d), unit outward normals n.
 
     Returns:
-      (...) their maximum.
+      (N,) signed distances. Gradient in x: the maximising plane's normal; none in planes
+      (hand geometry is constant).
     """
-    best = jnp.argmax(jax.lax.stop_gradient(heights), axis=-1)
-    return jnp.take_along_axis(heights, best[..., None], axis=-1)[..., 0]
+    return jnp.max(_heights(x, planes), axis=0)
+
+
+def _heights(x, planes):
+    """(F, N) plane heights: broadcast FMAs, planes-major so the max over planes is an
+    elementwise max of rows (vectorised; a K = 3 matmul and a minor-axis max are slow on
+    XLA CPU)."""
+    n, d = planes[:, :3], planes[:, 3]
+    return n[:, :1] * x[:, 0] + n[:, 1:2] * x[:, 1] + n[:, 2:3] * x[:, 2] - d[:, None]
+
+
+def _convex_fwd(x, planes):
+    return jnp.max(_heights(x, planes), axis=0), (x, planes)
+
+
+def _convex_bwd(res, g):
+    x, planes = res  # recompute: the forward pass keeps no (F, N) array
+    best = jnp.argmax(_heights(x, planes), axis=0)
+    return g[:, None] * planes[best, :3], jnp.zeros_like(planes)
+
+
+convex_sdf_points.defvjp(_convex_fwd, _convex_bwd)
 
 
 def primitive_sdf(geom_type: int, size: jax.Array, x: jax.Array) -> jax.Array:
@@ -269,6 +292,46 @@ def hull_planes(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     flip = d < n @ vertices.mean(axis=0)  # the centroid must be on the inner side
     n[flip], d[flip] = -n[flip], -d[flip]
     return np.concatenate([n, d[:, None]], axis=1)
+
+
+def reduce_planes(planes: np.ndarray, tolerance: float) -> np.ndarray:
+    """A subset of a convex polytope's planes whose polytope sticks out by at most tolerance.
+
+    Fewer half-spaces bound a larger polytope, so the subset's SDF is never above the full
+    one's (it reports at least the true penetration) and its corners lie at most
+    ``tolerance`` outside the full polytope (measured by the full polytope's SDF). Greedy: start
+    from the planes most aligned with +-x, +-y, +-z, then repeatedly add, for every corner of
+    the current polytope that sticks out more than tolerance, the full plane that is maximal
+    there (scipy's HalfspaceIntersection for the corners).
+
+    Args:
+      planes: (F, 4) rows (n, d) of a bounded polytope containing its vertex centroid.
+      tolerance: m; 0 returns all planes.
+
+    Returns:
+      (K, 4) the subset, K <= F, in the input's order.
+    """
+    from scipy.spatial import HalfspaceIntersection
+
+    if tolerance <= 0:
+        return planes
+    n, d = planes[:, :3], planes[:, 3]
+    # an interior point: the Chebyshev centre would do; the mean of the plane "feet" suffices
+    inner = np.linalg.lstsq(n, d - np.min(d) * 0.5, rcond=None)[0]
+    if not np.all(n @ inner - d < 0):
+        inner = np.zeros(3)
+    keep = set(int(i) for i in np.argmax(np.concatenate([n, -n], axis=1), axis=0))
+    for _ in range(planes.shape[0]):
+        sub = planes[sorted(keep)]
+        corners = HalfspaceIntersection(
+            np.concatenate([sub[:, :3], -sub[:, 3:]], axis=1), inner
+        ).intersections
+        height = corners @ n.T - d  # (C, F)
+        out = height.max(axis=1) > tolerance
+        if not out.any():
+            break
+        keep |= set(int(i) for i in np.argmax(height[out], axis=1))
+    return planes[sorted(keep)]
 
 
 def triangle_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:

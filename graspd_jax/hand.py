@@ -42,6 +42,7 @@ DESCRIPTION_NAME = "hand.toml"  # the hand description beside the MJCF
 MIN_POINTS_PER_GEOM = 4
 _OVERSAMPLE = 16  # candidates per kept point for farthest-point sampling
 _GENERIC_OPEN_FRACTION = 0.15  # no open pose given: this fraction from straight to upper
+HULL_TOLERANCE = 1e-4  # m, default outward tolerance of the reduced mesh-hull planes
 
 
 class _StaticArray:
@@ -80,7 +81,8 @@ class Hand:
       point_area: (P,) m^2 of surface each sample stands for.
       geom_size: (G, 3) MuJoCo geom_size.
       hull_planes: (H, F, 4) face planes (n, d) of each mesh geom's convex hull in its geom
-        frame, ``n . x <= d`` inside; padded to F by repeating a plane. (0, 1, 4) if no mesh.
+        frame, ``n . x <= d`` inside (the subset of `load_hand`'s ``hull_tolerance``); padded
+        to F by repeating a plane. (0, 1, 4) if no mesh.
       palm_center_local: (3,) palm centre in the root frame, m (``hand.toml`` [palm]).
       palm_normal_local: (3,) outward unit palm normal, root frame.
       open_joints: (J,) relaxed open posture, rad, coupled joints equal.
@@ -274,7 +276,9 @@ def _coupling(
     return coupling, tuple(name[h] for h in heads), lo, hi
 
 
-def load_hand(path=None, *, num_points: int = 1024, seed: int = 0) -> Hand:
+def load_hand(
+    path=None, *, num_points: int = 1024, seed: int = 0, hull_tolerance: float = HULL_TOLERANCE
+) -> Hand:
     """Load an MJCF hand, put it in MJX, read its description and sample its surfaces.
 
     Args:
@@ -285,6 +289,11 @@ def load_hand(path=None, *, num_points: int = 1024, seed: int = 0) -> Hand:
         ``models/shadow_hand/README.md``.
       num_points: P, total surface samples, split over geoms in proportion to area.
       seed: seed of the (deterministic) surface sampling.
+      hull_tolerance: m. The SDF of a mesh geom uses the subset of its hull's face planes
+        (`geometry.reduce_planes`) whose polytope sticks out of the hull by at most this: the
+        SDF is never above the exact hull's (penetration is never under-reported) and at most
+        this below it. 0: every face plane (exact inside; Menagerie's distal pads have
+        2126 / 2324 faces, ~10x the cost). Surface samples are always on the exact hull.
 
     Returns:
       Hand.
@@ -355,7 +364,8 @@ def load_hand(path=None, *, num_points: int = 1024, seed: int = 0) -> Hand:
     meshes = sorted({int(m.geom_dataid[g]) for g, t in zip(geom_ids, geom_type)
                      if t == geometry.MESH})
     hulls = [_mesh_hull(m, k) for k in meshes]
-    planes = [geometry.hull_planes(v, f) for v, f in hulls]
+    planes = [geometry.reduce_planes(geometry.hull_planes(v, f), hull_tolerance)
+              for v, f in hulls]
     num_planes = max((p.shape[0] for p in planes), default=1)
     hull_planes = np.stack(
         [np.concatenate([p, np.repeat(p[:1], num_planes - p.shape[0], axis=0)]) for p in planes]
@@ -681,10 +691,17 @@ def geom_sdf(hand: Hand, xpos: jax.Array, xmat: jax.Array, x: jax.Array) -> jax.
         blocks, order = [], []
         for t in np.unique(hand.geom_type):
             idx = np.flatnonzero(hand.geom_type == t)
-            if t == geometry.MESH:
-                planes = hand.hull_planes[hand.geom_hull[idx]]  # (k, F, 4)
-                heights = jnp.einsum("mki,kfi->mkf", local[:, idx], planes[..., :3])
-                blocks.append(geometry.max_plane(heights - planes[None, :, :, 3]))
+            if t == geometry.MESH:  # one (M k, 3) @ (3, F) product per distinct hull
+                cols_of = [np.flatnonzero(hand.geom_hull[idx] == h)
+                           for h in np.unique(hand.geom_hull[idx])]
+                parts = [
+                    geometry.convex_sdf_points(
+                        local[:, idx[c]].reshape(-1, 3), hand.hull_planes[hand.geom_hull[idx[c[0]]]]
+                    ).reshape(x.shape[0], c.size)
+                    for c in cols_of
+                ]
+                blocks.append(jnp.concatenate(parts, axis=1))
+                idx = np.concatenate([idx[c] for c in cols_of])
             else:
                 blocks.append(per_geom(int(t), hand.geom_size[idx], local[:, idx]))
             order.append(idx)

@@ -44,7 +44,8 @@ REMOVED_JOINTS = ("rh_WRJ2", "rh_WRJ1")
 
 @pytest.fixture(scope="module")
 def hand() -> H.Hand:
-    return H.load_hand(num_points=NUM_POINTS, seed=0)
+    """Exact mesh hulls (every face plane), for the exactness tests against oracles."""
+    return H.load_hand(num_points=NUM_POINTS, seed=0, hull_tolerance=0.0)
 
 
 @pytest.fixture(scope="module")
@@ -421,6 +422,30 @@ def test_surface_points_allocated_by_area(hand, mj_model):
         assert np.array_equal(
             np.asarray(h.geom_point_start), np.concatenate([[0], np.cumsum(counts)])
         )
+
+
+def test_default_reduced_hull_planes_are_conservative_and_close(hand):
+    """The default hand's hull planes are a subset of the exact hull's; its mesh SDF is never
+    above the exact one and at most ~HULL_TOLERANCE below it near the pads."""
+    red = H.load_hand(num_points=64)
+    tol = H.HULL_TOLERANCE
+    assert red.hull_planes.shape[0] == hand.hull_planes.shape[0] == 2
+    rng = np.random.default_rng(11)
+    for k in range(2):
+        full = np.unique(np.asarray(hand.hull_planes[k], np.float64), axis=0)
+        sub = np.unique(np.asarray(red.hull_planes[k], np.float64), axis=0)
+        assert len(sub) < len(full) / 5
+        assert all(np.any(np.all(np.abs(full - q) < 1e-7, axis=1)) for q in sub)
+        # points within 3 mm of the pad surface, inside and outside
+        g = int(np.flatnonzero(np.asarray(hand.geom_hull) == k)[0])
+        a, b = hand.geom_point_start[g], hand.geom_point_start[g + 1]
+        surf = np.asarray(hand.points_local[a:b], np.float64)
+        nrm = np.asarray(hand.normals_local[a:b], np.float64)
+        x = surf + rng.uniform(-3e-3, 3e-3, size=(len(surf), 1)) * nrm
+        f_full = np.max(x @ full[:, :3].T - full[:, 3], axis=1)
+        f_sub = np.max(x @ sub[:, :3].T - sub[:, 3], axis=1)
+        assert np.all(f_sub <= f_full + 1e-9)
+        assert np.all(f_full - f_sub <= 1.5 * tol)
 
 
 def test_surface_sampling_is_deterministic():

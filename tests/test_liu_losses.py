@@ -221,11 +221,12 @@ def test_terms_jit_vmap_grad(hand, kin):
     np.testing.assert_allclose(float(values[0]), float(single), rtol=1e-5)
 
 
-def test_grasp_points_on_collision_geometry_float64(hand, mj):
+def test_grasp_points_on_collision_geometry_float64(mj):
     """Every grasp point is on its body's collision geometry (float64, body frame): the
     smallest signed distance to the body's geoms is 0 within 1e-7 m (hull planes float32)."""
     from graspd_jax import geometry
 
+    hand = hand_lib.load_hand(num_points=64, hull_tolerance=0.0)  # every hull face plane
     body, pos, nrm, labels = liu.load_grasp_points(hand)
     planes = np.asarray(hand.hull_planes, np.float64)
     for b, p, label in zip(body, pos, labels):
