@@ -10,7 +10,8 @@ re-centred) vertices; here it is that convex polytope, given by its face planes
 Distances are negative inside. The primitives' SDFs are exact. The polytope's SDF is
 ``max_f (n_f . x - d_f)``: exact inside and on the surface, a lower bound outside (exact where
 the nearest surface point is inside a face; below the true distance near edges and vertices,
-by a factor ~cos of the angle between the adjacent face normals). Every function is for one
+by a factor ~cos of the angle between the adjacent face normals). `reduce_planes` picks a
+conservative subset of a dense hull's planes within a tolerance. Every function is for one
 query point and has finite gradients everywhere, including the centre of a sphere, the axis
 of a capsule or cylinder, the centre of a box and a polytope's edges and vertices (there the
 gradient is some finite subgradient).
