@@ -427,7 +427,7 @@ def test_surface_points_allocated_by_area(hand, mj_model):
 def test_default_reduced_hull_planes_are_conservative_and_close(hand):
     """The default hand's hull planes are a subset of the exact hull's; its mesh SDF is never
     above the exact one and at most ~HULL_TOLERANCE below it near the pads."""
-    red = H.load_hand(num_points=64)
+    red = H.load_hand(num_points=256)
     tol = H.HULL_TOLERANCE
     assert red.hull_planes.shape[0] == hand.hull_planes.shape[0] == 2
     rng = np.random.default_rng(11)

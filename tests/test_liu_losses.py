@@ -226,7 +226,7 @@ def test_grasp_points_on_collision_geometry_float64(mj):
     smallest signed distance to the body's geoms is 0 within 1e-7 m (hull planes float32)."""
     from graspd_jax import geometry
 
-    hand = hand_lib.load_hand(num_points=64, hull_tolerance=0.0)  # every hull face plane
+    hand = hand_lib.load_hand(num_points=256, hull_tolerance=0.0)  # every hull face plane
     body, pos, nrm, labels = liu.load_grasp_points(hand)
     planes = np.asarray(hand.hull_planes, np.float64)
     for b, p, label in zip(body, pos, labels):
