@@ -136,18 +136,12 @@ def fingertip_links(hand: hand_lib.Hand) -> tuple[tuple[int, ...], int]:
 
 def palm_normal_local(hand: hand_lib.Hand) -> jax.Array:
     """(3,) outward palm normal in the hand's root frame."""
-    n = getattr(hand, "palm_normal_local", None)
-    if n is None:  # hands loaded before hand descriptions existed
-        n = hand_lib.PALM_NORMAL_LOCAL
-    return jnp.asarray(n, jnp.float32)
+    return jnp.asarray(hand.palm_normal_local, jnp.float32)
 
 
 def open_joints(hand: hand_lib.Hand) -> jax.Array:
     """(J,) the hand's relaxed open pose (concrete: call outside jit)."""
-    q = getattr(hand, "open_joints", None)
-    if q is None:  # hands loaded before hand descriptions existed
-        q = hand_lib.default_open_joints(hand)
-    return jnp.asarray(q, jnp.float32)
+    return jnp.asarray(hand.open_joints, jnp.float32)
 
 
 # --------------------------------------------------------------------------- per grasp

@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import math
 import re
+import tomllib
 from html.parser import HTMLParser
 from pathlib import Path
 
@@ -22,9 +23,12 @@ from scipy.spatial.transform import Rotation
 from graspd_jax import report, results, sweep
 from graspd_jax.assets import bundled_paths
 from graspd_jax.evaluate import Metrics
-from graspd_jax.hand import DEFAULT_HAND_PATH, PALM_CENTER_LOCAL, PALM_NORMAL_LOCAL
+from graspd_jax.hand import DEFAULT_HAND_PATH
 from graspd_jax.objects import load_mesh
 from graspd_jax.optimizer import Grasps
+
+# the bundled hand's palm, from its description file (hand.toml beside the MJCF)
+_PALM = tomllib.loads((DEFAULT_HAND_PATH.parent / "hand.toml").read_text())["palm"]
 
 N = 5
 OBJECTS = ("mug", "banana")
@@ -52,13 +56,14 @@ def _grasps(mesh, joint_names, lo, hi, rng):
     rot = Rotation.random(N, random_state=int(rng.integers(1 << 30)))
     centre = mesh.offset
     radius = float(np.max(np.linalg.norm(mesh.vertices, axis=1)))
-    normal = rot.apply(PALM_NORMAL_LOCAL)
-    wrist = centre - normal * (radius + 0.01) - rot.apply(PALM_CENTER_LOCAL)
+    normal = rot.apply(np.asarray(_PALM["normal"], float))
+    wrist = centre - normal * (radius + 0.01) - rot.apply(np.asarray(_PALM["center"], float))
     q = rng.uniform(lo, lo + 0.3 * (hi - lo), (N, len(lo)))
     loss = rng.permutation(N).astype(float) + 0.5
     return Grasps(wrist_pos=wrist, wrist_quat=rot.as_quat(scalar_first=True), joints=q,
                   pregrasp_joints=q, squeeze_joints=q, loss=loss, terms={"task": loss / 2},
-                  valid=np.ones(N, bool), joint_names=joint_names)
+                  valid=np.ones(N, bool), joint_names=joint_names,
+                  score=1.0 / (1.0 + loss))  # best by score = lowest loss
 
 
 @pytest.fixture(scope="module")
@@ -80,7 +85,8 @@ def folder(tmp_path_factory):
         arrays = results.pack_object(
             object_id=oid, mesh=mesh, grasps=grasps, metrics=metrics, seed=1, sweep_seed=0,
             hand_path=str(DEFAULT_HAND_PATH), hand_sha256="0" * 64, config=config,
-            fingerprint="fp", optimize_s=1.5, evaluate_s=0.5)
+            fingerprint="fp", optimize_s=1.5, evaluate_s=0.5, versions={"graspd_jax": "test"},
+            mesh_sha256=mesh.sha256, size=None)
         results.write_npz(results.object_path(out, oid), arrays)
     bad = tmp / "in" / "broken.obj"
     bad.parent.mkdir()
