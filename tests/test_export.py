@@ -45,7 +45,8 @@ def _result_dir(tmp_path, joint_names, object_id="thing", n=N):
     arrays = results.pack_object(
         object_id=object_id, mesh=mesh, grasps=grasps, metrics=metrics, seed=3, sweep_seed=0,
         hand_path=str(DEFAULT_HAND_PATH), hand_sha256="f" * 64, config={"a": 1},
-        fingerprint="x", optimize_s=1.0, evaluate_s=2.0)
+        fingerprint="x", optimize_s=1.0, evaluate_s=2.0,
+        versions={"graspd_jax": "test"}, mesh_sha256=mesh.sha256, size=None)
     results.write_npz(results.object_path(tmp_path / "res", object_id), arrays)
     return tmp_path / "res", grasps
 

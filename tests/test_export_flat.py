@@ -83,7 +83,8 @@ def setup(tmp_path_factory, joint_names):
         object_id="ell", mesh=mesh, grasps=grasps, metrics=metrics, seed=3, sweep_seed=0,
         hand_path=str(DEFAULT_HAND_PATH), hand_sha256="f" * 64,
         config={"evaluate": eval_cfg.as_dict(), "future_section": {"x": 1}},
-        fingerprint="x", optimize_s=1.0, evaluate_s=2.0)
+        fingerprint="x", optimize_s=1.0, evaluate_s=2.0,
+        versions={"graspd_jax": "test"}, mesh_sha256=mesh.sha256, size=None)
     res = root / "res"
     results.write_npz(results.object_path(res, "ell"), arrays)
     return {"root": root, "res": res, "mesh": mesh, "parts": parts, "grasps": grasps,

@@ -47,7 +47,7 @@ CASES = [
     ("s.toml", "[evaluate]\nmax_contacts = 0\n", [],
      "s.toml: [evaluate] max_contacts must be >= 1, got 0"),
     ("s.toml", '[evaluate]\nbackend = "gpu"\n', [],
-     "s.toml: [evaluate] backend must be one of ['rollout', 'process'], got 'gpu'"),
+     "s.toml: EvalConfig.backend='gpu': expected one of ('rollout', 'process')"),
     ("s.toml", "[evaluate]\nno_such_setting = 1\n", [],
      "s.toml: [evaluate] unknown setting 'no_such_setting' in EvalConfig"),
     ("s.toml", "[sweep]\ngrasps = 0\n", [], "s.toml: [sweep] grasps must be >= 1, got 0"),
