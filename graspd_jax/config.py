@@ -240,6 +240,7 @@ class Config:
             coll=1.0,
             self_liu=1.0,
             guide=0.1,
+            fingertips=0.0,
         )
         return Config(preset="liu2020", weights=w)
 

@@ -103,7 +103,7 @@ def test_loss_falls_and_grasps_touch(hand, objects, runs, name):
 
 def test_one_compilation_for_all_objects(runs):
     _, traces = runs
-    assert traces <= 1  # 0 when an earlier test module compiled the same config and shapes
+    assert traces <= 2  # main + final stage; 0 when an earlier module compiled the same
 
 
 def test_same_seed_same_grasps(hand, objects, runs):

@@ -114,6 +114,16 @@ def test_hand_geoms_are_placed_by_mujoco_kinematics(model):
         start += len(v_local)
         local = (v - data.geom_xpos[g]) @ data.geom_xmat[g].reshape(3, 3)
         s = model.geom_size[g]
+        # placement: back in the geom frame the drawn vertices are the tessellation's own
+        np.testing.assert_allclose(local, v_local, atol=1e-9)
+        if model.geom_type[g] == gt.mjGEOM_MESH:
+            continue  # the tessellation is the compiled mesh itself
+        if model.geom_type[g] == gt.mjGEOM_CYLINDER:
+            radial = np.linalg.norm(local[:, :2], axis=1)
+            on_side = np.isclose(radial, s[0], atol=1e-9)
+            on_cap = np.isclose(np.abs(local[:, 2]), s[1], atol=1e-9) & (radial <= s[0] + 1e-9)
+            assert np.all(on_side | on_cap)
+            continue
         if model.geom_type[g] == gt.mjGEOM_BOX:
             np.testing.assert_allclose(np.max(np.abs(local) / s, axis=1), 1.0, atol=1e-9)
         else:

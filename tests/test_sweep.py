@@ -59,7 +59,7 @@ def _make_bad(folder: Path) -> None:
     v[:, 2] = 0.0
     trimesh.Trimesh(v, flat.faces, process=False).export(folder / "flat.obj")
     trimesh.creation.box(extents=[30.0, 30.0, 35.0]).export(folder / "huge.obj")  # 1000x
-    (folder / "notes.xyz").write_text("0 0 0\n")
+    (folder / "notes.docx").write_text("0 0 0\n")
     os.symlink("loop.obj", folder / "loop.obj")
 
 
@@ -107,7 +107,7 @@ def first(corpus, tmp_path_factory):
     out = tmp_path_factory.mktemp("first")
     rrd = out / "run.rrd"
     before = optimize_module.TRACE_COUNT
-    code, stdout, stderr = _sweep([corpus / "good", corpus / "bad", corpus / "bad" / "notes.xyz",
+    code, stdout, stderr = _sweep([corpus / "good", corpus / "bad", corpus / "bad" / "notes.docx",
                                    "--out", out, *FAST, "--no-simulate", "--rerun", rrd])
     return dict(out=out, rrd=rrd, code=code, stdout=stdout, stderr=stderr,
                 traces=optimize_module.TRACE_COUNT - before)
@@ -128,7 +128,7 @@ def test_good_and_bad_meshes(first, corpus):
         assert e["reason"].startswith(e["path"]) and "\n" not in e["reason"]
         assert f"error: {e['reason']}" in first["stderr"]  # also on the console
     run = json.loads((out / "run.json").read_text())
-    assert run["skipped_files"] == {".txt": 1, ".xyz": 1}  # README.txt; notes.xyz in bad/
+    assert run["skipped_files"] == {".txt": 1, ".docx": 1}  # README.txt; notes.docx in bad/
     assert run["stats"]["succeeded"] == 3 and run["stats"]["failed"] == len(BAD)
 
 
@@ -176,7 +176,7 @@ def test_output_schema(first):
 
 def test_one_compilation_for_the_sweep(first, corpus, tmp_path):
     """Objects of one bucket (same SDF shape) share the optimiser's compilation."""
-    assert first["traces"] <= 1  # 3 objects; 0 if another module compiled the same already
+    assert first["traces"] <= 2  # 3 objects, one compile per stage (main, final); 0 if cached
     more = tmp_path / "more"
     more.mkdir()
     trimesh.creation.cylinder(radius=0.015, height=0.04).export(more / "cyl.obj")
@@ -219,7 +219,7 @@ def test_resume_skips_done_and_retries_errors(first, corpus, tmp_path):
     live = out / "objects" / f".cube.npz.{results.HOST}.{os.getpid()}.xyz.tmp"
     live.write_bytes(b"partial")  # a live writer's (another sweep sharing the folder): kept
     trimesh.creation.box(extents=[0.03, 0.03, 0.03]).export(bad / "nan.obj")  # now fixed
-    argv = [good, bad, bad / "notes.xyz", "--out", out, *FAST, "--no-simulate", "--quiet"]
+    argv = [good, bad, bad / "notes.docx", "--out", out, *FAST, "--no-simulate", "--quiet"]
     code, _, _ = _sweep(argv)
     assert code == 0
     assert cube.stat().st_mtime_ns == mtime  # not redone
