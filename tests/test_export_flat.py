@@ -149,8 +149,10 @@ def _place_ours(setup, scene, i: int, joints_field: str):
     """Our scene's state with the hand at grasp i (wrist moved into the internal frame)."""
     g, mesh = setup["grasps"], setup["mesh"]
     data = mujoco.MjData(scene.model)
-    data.mocap_pos[0] = g.wrist_pos[i] - mesh.offset
-    data.mocap_quat[0] = g.wrist_quat[i]
+    pos, quat = g.wrist_pos[i] - mesh.offset, g.wrist_quat[i]
+    data.mocap_pos[scene.mocap_id], data.mocap_quat[scene.mocap_id] = pos, quat
+    if scene.root_qposadr >= 0:  # the free root welded to the mocap body starts on it
+        data.qpos[scene.root_qposadr:scene.root_qposadr + 7] = np.concatenate([pos, quat])
     data.qpos[scene.hand_qposadr] = getattr(g, joints_field)[i]
     mujoco.mj_kinematics(scene.model, data)
     return data

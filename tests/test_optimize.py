@@ -19,7 +19,7 @@ N = 4
 CONFIG = Config().replace(
     hand={"num_points": 256},
     object={"resolution": 32, "num_surface": 128},
-    optim={"steps": 300, "chunk": 100},
+    optim={"steps": 300, "chunk": 75},  # 225 main + 75 final steps: one length each
 )
 
 
