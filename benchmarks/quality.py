@@ -34,7 +34,7 @@ import jax
 import numpy as np
 
 import graspd_jax as gj
-from graspd_jax import assets
+from graspd_jax import assets, objects
 from graspd_jax.config import Config
 from graspd_jax.evaluate import EvalConfig
 
@@ -58,8 +58,7 @@ def ablation_settings(name: str, base: Config) -> tuple[Config, EvalConfig, dict
     elif name == "no_fingertips":
         cfg = base.replace(weights={"fingertips": 0.0})
     elif name == "mesh_sdf":
-        cfg = base
-        load = {"geometry": "mesh"}
+        cfg = base.replace(object={"geometry": "mesh"})
     elif name == "legacy_eval":
         cfg = base
         ev = EvalConfig.legacy()
@@ -92,6 +91,7 @@ def _get(m, name, n):
 
 def run(names, sizes, grasps, steps, ablation, base) -> list[dict]:
     cfg, ev, load = ablation_settings(ablation, base)
+    load = {**objects.object_kwargs(cfg.object), **load}
     hand = gj.load_hand(num_points=cfg.hand.num_points)
     rows = []
     paths = [p for p in assets.bundled_paths() if not names or p.stem in names]

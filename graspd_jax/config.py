@@ -135,7 +135,10 @@ class FinalConfig:
 
     fraction: float = 0.25
     penetration_gain: float = 30.0
-    clearance: float = 0.0005
+    # 1.5 mm: hand samples lie ~7 mm apart (768 samples), and between samples a cylinder
+    # link dips ~1.5 mm further into a convex object than its samples do (measured in MuJoCo
+    # on the sphere at 16 cm: contact depth p50 1.55 mm at 0.5 mm clearance, 0.3 mm at 1.5 mm)
+    clearance: float = 0.0015
     keep_band: float = 0.003
     surface: float = 0.3
 
@@ -159,7 +162,7 @@ class ExecConfig:
     backoff: tuple[float, ...] = (0.0, 0.01, 0.02, 0.03, 0.05)
     open: tuple[float, ...] = (0.3, 0.6, 1.0)
     path_samples: int = 8
-    path_clearance: float = 0.0
+    path_clearance: float = 0.002  # m; above the ~1.5 mm the samples miss between them
     path_contact_frac: float = 0.1
     squeeze_force: float = 10.0
     squeeze_mode: str = "planned"

@@ -46,18 +46,26 @@ def _one(tree, i):
 def test_pregrasp_path_is_clear_when_densely_resampled(setup):
     hand, obj, cfg, params, grasps = setup
     e = cfg.execution
-    for i in range(len(grasps)):
-        p = _one(params, i)
-        pre = execution.pregrasp(hand, obj.sdf, p, cfg, execution.open_joints(hand))
-        rot = params_lib.wrist_matrix(p)
-        q = params_lib.joints(hand, p)
-        s = np.linspace(0.0, 1.0 - e.path_contact_frac, 41)
-        worst = np.inf
-        for si in s:
+    open_q = execution.open_joints(hand)
+    s = jnp.linspace(0.0, 1.0 - e.path_contact_frac, 41)
+
+    @jax.jit
+    def check(p):
+        """The pregrasp and the deepest hand sample at 41 points of its path (compiled once:
+        eager op-by-op dispatch of the same code takes minutes)."""
+        pre = execution.pregrasp(hand, obj.sdf, p, cfg, open_q)
+        rot, q = params_lib.wrist_matrix(p), params_lib.joints(hand, p)
+
+        def at(si):
             hs = losses_lib.hand_state_at(hand, pre.wrist_pos + si * (p.wrist_pos - pre.wrist_pos),
                                           rot, pre.joints + si * (q - pre.joints))
-            d = jax.vmap(lambda x: sdf_lib.sdf_value(obj.sdf, x))(hs.points)
-            worst = min(worst, float(jnp.min(d)))
+            return jnp.min(jax.vmap(lambda x: sdf_lib.sdf_value(obj.sdf, x))(hs.points))
+
+        return pre, jnp.min(jax.vmap(at)(s))
+
+    for i in range(len(grasps)):
+        pre, worst = check(_one(params, i))
+        worst = float(worst)
         if bool(pre.clear):
             # between the 8 checked samples the path may dip a little: well under 1 mm
             assert worst > -1e-3, (i, worst)
@@ -77,14 +85,19 @@ def test_squeeze_exerts_planned_forces_in_mujoco(setup):
     d = mujoco.MjData(m)
     act = execution.actuator_model(hand)
     cpl = execution.coupling(hand)
+
+    @jax.jit
+    def forces(p):
+        pose = execution.grasp_pose(hand, obj.sdf, p)
+        return losses_lib.hand_state(hand, p), execution.planned_forces(p, cfg, pose)
+
     qadr = [m.jnt_qposadr[m.joint(n).id] for n in hand.joint_names]
     vadr = [m.jnt_dofadr[m.joint(n).id] for n in hand.joint_names]
     checked = 0
     for i in range(len(grasps)):
         p = _one(params, i)
-        hs = losses_lib.hand_state(hand, p)
-        pose = execution.grasp_pose(hand, obj.sdf, p)
-        f = np.asarray(execution.planned_forces(p, cfg, pose), np.float64)
+        hs, f = forces(p)
+        f = np.asarray(f, np.float64)
         if not np.any(f):
             continue
         # MuJoCo qpos in the internal (object) frame
