@@ -89,7 +89,7 @@ def _get(m, name, n):
     return np.full(n, np.nan) if v is None else np.asarray(v, np.float64)
 
 
-def run(names, sizes, grasps, steps, ablation, base) -> list[dict]:
+def run(names, sizes, grasps, steps, ablation, base, jsonl=None) -> list[dict]:
     cfg, ev, load = ablation_settings(ablation, base)
     load = {**objects.object_kwargs(cfg.object), **load}
     hand = gj.load_hand(num_points=cfg.hand.num_points)
@@ -127,6 +127,9 @@ def run(names, sizes, grasps, steps, ablation, base) -> list[dict]:
                 load_s=t1 - t0, optimize_s=t2 - t1, evaluate_s=t3 - t2,
             ))
             r = rows[-1]
+            if jsonl:  # one line per (object, size) as it finishes: a cut-off run keeps them
+                with open(jsonl, "a") as f:
+                    f.write(json.dumps(r, default=float) + "\n")
             print(f"{r['object']:>10} {size:.2f}  success {r['success']:.2f}  top5 {r['top5']:.2f}"
                   f"  pen p50/p95 {r['pen_p50']:.2f}/{r['pen_p95']:.2f} mm"
                   f"  simpen {r['simpen_p50']:.2f}/{r['simpen_p95']:.2f}"
@@ -164,6 +167,7 @@ def main() -> None:
     ap.add_argument("--set", default="{}", help='settings over the preset, JSON of Config '
                     'sections, e.g. \'{"execution": {"squeeze_force": 30}}\'')
     ap.add_argument("--json", default=None)
+    ap.add_argument("--jsonl", default=None, help="append each (object, size) row here")
     a = ap.parse_args()
     sizes = [float(s) for s in a.sizes.split(",") if s]
     names = [s for s in a.objects.split(",") if s]
@@ -175,7 +179,7 @@ def main() -> None:
     result = {"settings": vars(a), "devices": str(jax.devices()), "runs": {}}
     for ab in ablations:
         print(f"--- ablation: {ab}", flush=True)
-        rows = run(names, sizes, a.grasps, a.steps, ab, base)
+        rows = run(names, sizes, a.grasps, a.steps, ab, base, a.jsonl)
         o = overall(rows)
         result["runs"][ab] = {"rows": rows, "overall": o}
         print(f"overall [{ab}] pairs {o['pairs']}  success {o['success']:.3f}  top5 "
