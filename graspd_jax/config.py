@@ -155,7 +155,9 @@ class ExecConfig:
     Squeeze: dof targets = grasp + K_p^-1 J^T f (the hand's actuator gains from its MJCF), f the
     planned contact forces (the relaxation's desired forces, envelope over the task wrenches)
     scaled so their total normal force is `squeeze_force` N, each actuator's torque clipped to
-    its force range. `squeeze_mode = "mirror"` is the older rule squeeze = 2 grasp - pregrasp
+    its force range, after the dofs have closed the gap the final stage leaves (`close_gap`:
+    least squares over the samples that carry force). `squeeze_mode = "mirror"` is the older
+    rule squeeze = 2 grasp - pregrasp
     (kept for ablations).
     """
 
@@ -166,6 +168,7 @@ class ExecConfig:
     path_contact_frac: float = 0.1
     squeeze_force: float = 10.0
     squeeze_mode: str = "planned"
+    close_gap: bool = True
 
 
 @dataclass(frozen=True)

@@ -10,10 +10,11 @@ body) and the finger targets move by straight interpolation pregrasp -> grasp ->
   keeps every hand sample outside the object (before the last stretch, where contact is made)
   is taken, else the one with the most clearance.
 * **Squeeze** (`squeeze`): position targets past the grasp chosen so the servos exert the
-  planned contact forces: dof targets = grasp + K_p^-1 J^T f, with f the relaxation's desired
-  forces (mean over the task wrenches: the internal grip they share) scaled to a total normal
-  force, J the Jacobian of the contact points w.r.t. the dofs, and K_p, moment arms and force
-  ranges read from the hand's MJCF actuators (`actuator_model`).
+  planned contact forces: dof targets = grasp + closing + K_p^-1 J^T f (closing: the
+  least-squares dof motion that closes the final stage's clearance gap), with f the
+  relaxation's desired forces (mean over the task wrenches: the internal grip they share)
+  scaled to a total normal force, J the Jacobian of the contact points w.r.t. the dofs, and
+  K_p, moment arms and force ranges read from the hand's MJCF actuators (`actuator_model`).
 * **Fingertip contact** (`fingertip_distances`): the closest sample of each fingertip link.
 
 Everything here is for one grasp, unjitted (vmapped by the optimiser's finalisation).
@@ -303,15 +304,22 @@ def planned_forces(params: params_lib.GraspParams, config: Config,
     return f * scale
 
 
-def squeeze(hand: hand_lib.Hand, obj: sdf_lib.ObjectSDF, params: params_lib.GraspParams,
-            config: Config, pose: GraspPose | None = None) -> jax.Array:
-    """(J,) squeeze joints: position targets at which the servos exert the planned forces.
+class SqueezeDeltas(NamedTuple):
+    """The two parts of a squeeze, (D,) dof increments from the grasp.
 
-    dof target = dof + clip(tau / m, +-force_limit) / (kp * m), tau = J^T f the generalized
-    force the planned forces f (on the object) need, m the actuator's moment arm on the dof.
-    Dofs without a position actuator keep the grasp value. A grasp with no planned force
-    closes each dof slightly (0.05 rad) against its opening direction instead.
+    Attributes:
+      closing: closes the gap the final stage leaves (`final.clearance`): the least-squares
+        dof motion that brings every sample carrying planned force onto the surface.
+      pressing: K_p^-1 J^T f past the surface, the servo offset that exerts the planned forces.
     """
+
+    closing: jax.Array
+    pressing: jax.Array
+
+
+def squeeze_deltas(hand: hand_lib.Hand, obj: sdf_lib.ObjectSDF, params: params_lib.GraspParams,
+                   config: Config, pose: GraspPose | None = None) -> SqueezeDeltas:
+    """The closing and pressing parts of the squeeze of one grasp (see `squeeze`)."""
     act = actuator_model(hand)
     pose = grasp_pose(hand, obj, params) if pose is None else pose
     f = jax.lax.stop_gradient(planned_forces(params, config, pose))
@@ -321,8 +329,50 @@ def squeeze(hand: hand_lib.Hand, obj: sdf_lib.ObjectSDF, params: params_lib.Gras
     m = jnp.asarray(act.moment, dtype)
     limit = jnp.asarray(act.force_limit, dtype)
     force = jnp.clip(tau / m, -limit, limit)
-    delta = jnp.where(kp > 0, force / jnp.maximum(kp, 1e-9) / m, 0.0)
+    pressing = jnp.where(kp > 0, force / jnp.maximum(kp, 1e-9) / m, 0.0)
     has_force = jnp.sum(jnp.abs(f)) > 0
-    delta = jnp.where(has_force, delta, -0.05 * pose.away)
-    target = _joints(hand, pose.dofs + delta)
+    pressing = jnp.where(has_force, pressing, -0.05 * pose.away)
+    closing = jnp.zeros_like(pressing)
+    if config.execution.close_gap:
+        closing = jnp.where(has_force, _gap_closing(hand, params, pose, f), 0.0)
+    return SqueezeDeltas(closing=jax.lax.stop_gradient(closing), pressing=pressing)
+
+
+def _gap_closing(hand: hand_lib.Hand, params: params_lib.GraspParams, pose: GraspPose,
+                 f: jax.Array) -> jax.Array:
+    """(D,) argmin_x sum_c (a_c . x + d_c)^2 + LAMBDA |x|^2 over the samples c carrying planned
+    force, a_c = J_c^T n_c (how the dofs move sample c along its outward normal, m/rad) and
+    d_c its gap; clipped to +-MAX_CLOSING rad."""
+    def pts(x):
+        return losses_lib.hand_state_at(hand, params.wrist_pos, pose.rot, _joints(hand, x)).points
+
+    jac = jax.jacfwd(pts)(pose.dofs)  # (P, 3, D)
+    n = contact_lib.safe_normalize(pose.grad)
+    a = jnp.einsum("pk,pkd->pd", n, jac)
+    w = (jnp.sum(jnp.abs(f), axis=-1) > 0).astype(a.dtype)
+    gap = jnp.maximum(pose.dist, 0.0)
+    lhs = (a * w[:, None]).T @ a + _CLOSING_LAMBDA * jnp.eye(a.shape[1], dtype=a.dtype)
+    rhs = -(a * w[:, None]).T @ gap
+    x = jnp.linalg.solve(lhs, rhs)
+    return jnp.clip(jnp.where(jnp.isfinite(x), x, 0.0), -_MAX_CLOSING, _MAX_CLOSING)
+
+
+_CLOSING_LAMBDA = 1e-5  # m^2: a dof moving no contact (|a| << 3 mm/rad) stays put
+_MAX_CLOSING = 0.3  # rad
+
+
+def squeeze(hand: hand_lib.Hand, obj: sdf_lib.ObjectSDF, params: params_lib.GraspParams,
+            config: Config, pose: GraspPose | None = None) -> jax.Array:
+    """(J,) squeeze joints: position targets at which the servos exert the planned forces.
+
+    dof target = dof + closing + clip(tau / m, +-force_limit) / (kp * m): `closing` brings
+    the samples that carry planned force onto the surface (`squeeze_deltas`; off with
+    `execution.close_gap = False`), tau = J^T f the generalized force the planned forces f (on
+    the object) need, m the actuator's moment arm on the dof. Dofs without a position actuator
+    keep the grasp value. A grasp with no planned force closes each dof slightly (0.05 rad)
+    against its opening direction instead.
+    """
+    pose = grasp_pose(hand, obj, params) if pose is None else pose
+    d = squeeze_deltas(hand, obj, params, config, pose)
+    target = _joints(hand, pose.dofs + d.closing + d.pressing)
     return jnp.clip(target, hand.lower, hand.upper)

@@ -89,17 +89,28 @@ def test_squeeze_exerts_planned_forces_in_mujoco(setup):
     @jax.jit
     def forces(p):
         pose = execution.grasp_pose(hand, obj.sdf, p)
-        return losses_lib.hand_state(hand, p), execution.planned_forces(p, cfg, pose)
+        closing = execution.squeeze_deltas(hand, obj.sdf, p, cfg, pose).closing
+        closed = losses_lib.hand_state_at(hand, p.wrist_pos, pose.rot,
+                                          execution._joints(hand, pose.dofs + closing))
+        d_closed = jax.vmap(lambda x: sdf_lib.sdf_value(obj.sdf, x))(closed.points)
+        return (losses_lib.hand_state(hand, p), execution.planned_forces(p, cfg, pose),
+                closing, pose.dist, d_closed)
 
     qadr = [m.jnt_qposadr[m.joint(n).id] for n in hand.joint_names]
     vadr = [m.jnt_dofadr[m.joint(n).id] for n in hand.joint_names]
     checked = 0
     for i in range(len(grasps)):
         p = _one(params, i)
-        hs, f = forces(p)
-        f = np.asarray(f, np.float64)
+        hs, f, closing, d_grasp, d_closed = forces(p)
+        f, closing = np.asarray(f, np.float64), np.asarray(closing, np.float64)
         if not np.any(f):
             continue
+        # the closing motion brings the samples that carry force (the final stage leaves them
+        # `final.clearance` off the surface) onto it
+        loaded = np.any(f != 0, axis=1)
+        gap_before = np.mean(np.abs(np.asarray(d_grasp)[loaded]))
+        gap_after = np.mean(np.abs(np.asarray(d_closed)[loaded]))
+        assert gap_after < 0.5 * gap_before, (gap_before, gap_after)
         # MuJoCo qpos in the internal (object) frame
         d.qpos[:3] = np.asarray(p.wrist_pos)
         d.qpos[3:7] = np.asarray(params_lib.wrist_quat(p))
@@ -114,7 +125,10 @@ def test_squeeze_exerts_planned_forces_in_mujoco(setup):
             mujoco.mj_jac(m, d, jacp, None, pts[k], body[k])
             tau += jacp.T @ f[k]
         tau_dof = cpl.T @ tau[vadr]
-        # servos at the squeeze targets, evaluated at the grasp pose
+        # servos at the squeeze targets, evaluated where the fingers touch: the grasp + closing
+        q_dof = np.linalg.pinv(cpl) @ grasps.joints[i]
+        d.qpos[qadr] = np.clip(cpl @ (q_dof + closing), hand.lower, hand.upper)
+        mujoco.mj_forward(m, d)
         d.ctrl[:] = 0
         sq = grasps.squeeze_joints[i]
         d2 = mujoco.MjData(m)
@@ -127,9 +141,8 @@ def test_squeeze_exerts_planned_forces_in_mujoco(setup):
         lim = act.force_limit * act.moment
         expect = np.clip(tau_dof, -lim, lim)
         # joints pushed against their limits cannot follow: compare the others
-        q_dof = np.linalg.pinv(cpl) @ grasps.joints[i]
         sq_dof = np.linalg.pinv(cpl) @ sq
-        free = (act.kp > 0) & np.isclose(sq_dof - q_dof,
+        free = (act.kp > 0) & np.isclose(sq_dof - q_dof - closing,
                                          expect / np.maximum(act.kp, 1e-9) / act.moment**2,
                                          atol=1e-4)
         assert free.sum() >= 0.5 * (act.kp > 0).sum()
