@@ -1,0 +1,77 @@
+"""Per-grasp diagnosis of one bundled object: what the optimiser sees next to what MuJoCo does.
+
+    python benchmarks/diagnose.py --object sphere --grasps 8 --steps 300
+    python benchmarks/diagnose.py --object mug --set '{"final": {"clearance": 0.0005}}'
+
+For every grasp: the gap (mm) of each fingertip's closest sample in the optimiser's SDF, its
+deepest sample, the links within 3 mm; then the rollout protocol's verdict (MuJoCo C):
+success, directions held, fingertips touching after the squeeze, MuJoCo's hand-object and
+hand-hand contact depth at the grasp pose, the largest object displacement.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from quality import load_sized
+
+import graspd_jax as gj
+from graspd_jax import assets, execution, objects
+from graspd_jax import hand as hand_lib
+from graspd_jax import sdf as sdf_lib
+from graspd_jax.config import Config
+from graspd_jax.evaluate import EvalConfig
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--object", default="sphere")
+    ap.add_argument("--size", type=float, default=0.16, help="bounding-box diagonal, m")
+    ap.add_argument("--grasps", type=int, default=8)
+    ap.add_argument("--steps", type=int, default=300)
+    ap.add_argument("--points", type=int, default=384, help="hand samples")
+    ap.add_argument("--set", default="{}", help="Config sections as JSON, over the defaults")
+    a = ap.parse_args()
+    cfg = Config().replace(optim={"steps": a.steps}, hand={"num_points": a.points})
+    cfg = cfg.replace(**json.loads(a.set))
+    hand = gj.load_hand(num_points=cfg.hand.num_points)
+    path = next(p for p in assets.bundled_paths() if p.stem == a.object)
+    obj = load_sized(path, a.size, **objects.object_kwargs(cfg.object))
+    t0 = time.perf_counter()
+    g = gj.optimize(hand, obj, key=0, num_grasps=a.grasps, config=cfg)
+    t1 = time.perf_counter()
+    m = gj.evaluate(hand, obj, g, config=EvalConfig())
+    t2 = time.perf_counter()
+    q = np.concatenate([g.wrist_pos - obj.mesh.offset, g.wrist_quat, g.joints], 1)
+    pts = jax.vmap(lambda x: hand_lib.surface_points(hand, x)[0])(jnp.asarray(q, jnp.float32))
+    d = np.asarray(jax.vmap(jax.vmap(lambda x: sdf_lib.sdf_value(obj.sdf, x)))(pts))
+    tips = np.asarray(jax.vmap(lambda dd: execution.fingertip_distances(hand, dd))(
+        jnp.asarray(d)))
+    link = np.asarray(hand.point_link)
+    print(f"{a.object} {a.size:.2f} m, {a.grasps} grasps x {a.steps} steps, {a.points} samples; "
+          f"optimise {t1 - t0:.1f} s, evaluate {t2 - t1:.1f} s; settings {a.set}")
+    print("fingertip gaps (mm) in the order", [hand.link_names[t] for t in
+                                               execution.fingertip_links(hand)[0]])
+    for i in range(len(g)):
+        near = sorted({hand.link_names[k].removeprefix("rh_") for k in link[d[i] < 3e-3]})
+        print(f"g{i} tips {np.round(tips[i] * 1e3, 1)} deepest {max(0.0, -d[i].min()) * 1e3:.2f}"
+              f" mm, {len(near)} links near {near} | success {bool(m.sim_success[i])} held "
+              f"{m.sim_directions_held[i]:.0f}/6 tips-touching {m.fingertips_in_contact[i]:.0f}"
+              f" mujoco depth {m.sim_penetration_mm[i]:.2f} self {m.self_penetration_mm[i]:.2f}"
+              f" mm, displacement {m.sim_displacement_cm_max[i]:.1f} cm")
+    print(f"overall: success {np.mean(m.sim_success):.3f}, >= 3 fingertips touching "
+          f"{np.mean(m.fingertips_in_contact >= 3):.3f}, directions held "
+          f"{np.mean(m.sim_directions_held):.2f}/6, mujoco depth p50/p95 "
+          f"{np.percentile(m.sim_penetration_mm, 50):.2f}/"
+          f"{np.percentile(m.sim_penetration_mm, 95):.2f} mm, self p50/p95 "
+          f"{np.percentile(m.self_penetration_mm, 50):.2f}/"
+          f"{np.percentile(m.self_penetration_mm, 95):.2f} mm")
+
+
+if __name__ == "__main__":
+    main()
