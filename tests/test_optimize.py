@@ -70,7 +70,10 @@ def _contact_stats(hand, obj, grasps):
     q = np.concatenate([grasps.wrist_pos - obj.mesh.offset, grasps.wrist_quat, grasps.joints], 1)
     pts = jax.vmap(lambda x: hand_lib.surface_points(hand, x)[0])(jnp.asarray(q, jnp.float32))
     d = np.asarray(jax.vmap(jax.vmap(lambda x: sdf_lib.sdf_value(obj.sdf, x)))(pts))
-    links = [len(set(hand.point_link[d[i] < 3e-3].tolist())) for i in range(len(grasps))]
+    # the final stage leaves contact samples `final.clearance` off the surface (the squeeze
+    # closes that gap): a link touches when it lies within 3 mm of that standoff
+    near = CONFIG.final.clearance + 3e-3
+    links = [len(set(hand.point_link[d[i] < near].tolist())) for i in range(len(grasps))]
     return np.array(links), np.maximum(0.0, -d.min(axis=1)) * 1e3
 
 
@@ -94,7 +97,8 @@ def test_loss_falls_and_grasps_touch(hand, objects, runs, name):
     # The final loss is well below the loss of the initial poses for every grasp.
     assert np.all(g.loss < 0.5 * initial), (g.loss, initial)
     links, pen_mm = _contact_stats(hand, obj, g)
-    # Most grasps touch the object with >= 3 links, and penetrate it by < 3 mm.
+    # Most grasps touch the object with >= 3 links (see _contact_stats), and penetrate it by
+    # < 3 mm.
     assert np.mean(links >= 3) >= 0.75, links
     assert np.all(pen_mm < 3.0), pen_mm
     # The Grasp'D task term (balance of the 6 object-weight wrenches) is mostly satisfied.
