@@ -392,6 +392,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "at once)")
     p.add_argument("--summarize-only", metavar="DIR",
                    help="only rebuild DIR's grasps.*, summary.* and errors.jsonl")
+    p.add_argument("--clear-cache", action="store_true",
+                   help="delete the SDF-grid and decomposition caches ($GRASPD_JAX_CACHE, "
+                        "default ~/.cache/graspd_jax) and exit")
     p.add_argument("--no-simulate", action="store_true",
                    help="skip the MuJoCo rollouts (sim_* fields are NaN / False)")
     p.add_argument("--rerun", metavar="FILE.rrd",
@@ -1062,6 +1065,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Runs the sweep. Returns the exit code (see the epilog of :func:`build_parser`)."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    if args.clear_cache:
+        from graspd_jax import cache as cache_lib
+
+        root = cache_lib.cache_root()
+        print(f"removed {cache_lib.clear_cache(root)} cache entries from {root}")
+        return 0
     if args.summarize_only:
         return summarize_only(args.summarize_only, args.quiet)
     if not args.out:

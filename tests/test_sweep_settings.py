@@ -107,3 +107,20 @@ def test_grasp_points_of_the_bundled_hand_load():
     hand = load_hand()
     sweep.check_hand(hand, Config.liu2020())  # grasp points on: does not raise
     assert Path(hand.path).name == "shadow_hand.xml"
+
+
+def test_clear_cache_flag_empties_the_cache(tmp_path, monkeypatch, capsys):
+    """`--clear-cache` removes the cached entries under $GRASPD_JAX_CACHE, nothing else."""
+    from graspd_jax import cache as cache_lib
+    from graspd_jax import sweep
+
+    monkeypatch.setenv(cache_lib.CACHE_ENV_VAR, str(tmp_path))
+    for kind in cache_lib.KINDS:
+        (tmp_path / kind).mkdir()
+        (tmp_path / kind / f"entry{cache_lib.SUFFIX}").write_bytes(b"x")
+    (tmp_path / "keep.txt").write_text("mine")
+    assert cache_lib.cache_info(tmp_path)["entries"] == len(cache_lib.KINDS)
+    assert sweep.main(["--clear-cache"]) == 0
+    assert f"removed {len(cache_lib.KINDS)} cache entries" in capsys.readouterr().out
+    assert cache_lib.cache_info(tmp_path)["entries"] == 0
+    assert (tmp_path / "keep.txt").read_text() == "mine"
