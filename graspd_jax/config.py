@@ -157,8 +157,7 @@ class ExecConfig:
     scaled so their total normal force is `squeeze_force` N, each actuator's torque clipped to
     its force range, after the dofs have closed the gap the final stage leaves (`close_gap`:
     least squares over the samples that carry force). `squeeze_mode = "mirror"` is the older
-    rule squeeze = 2 grasp - pregrasp
-    (kept for ablations).
+    rule squeeze = 2 grasp - pregrasp (kept for ablations).
     """
 
     backoff: tuple[float, ...] = (0.0, 0.01, 0.02, 0.03, 0.05)

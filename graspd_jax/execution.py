@@ -173,6 +173,12 @@ def _sample_dist(obj: sdf_lib.ObjectSDF, points: jax.Array) -> jax.Array:
     return jax.vmap(lambda x: sdf_lib.sdf_value(obj, x))(points)
 
 
+def _points_at(hand: hand_lib.Hand, wrist_pos: jax.Array, rot: jax.Array,
+               dofs: jax.Array) -> jax.Array:
+    """(P, 3) hand samples with the wrist at (wrist_pos, rot) and the finger dofs (D,)."""
+    return losses_lib.hand_state_at(hand, wrist_pos, rot, _joints(hand, dofs)).points
+
+
 class GraspPose(NamedTuple):
     """One forward pass and one reverse-mode product at a grasp, shared by the pregrasp,
     the squeeze and the score features.
@@ -203,10 +209,7 @@ def grasp_pose(hand: hand_lib.Hand, obj: sdf_lib.ObjectSDF,
     q = params_lib.joints(hand, params)
     dofs = _dofs(hand, q)
 
-    def pts(x):
-        return losses_lib.hand_state_at(hand, params.wrist_pos, rot, _joints(hand, x)).points
-
-    points, vjp = jax.vjp(pts, dofs)
+    points, vjp = jax.vjp(functools.partial(_points_at, hand, params.wrist_pos, rot), dofs)
     dist, grad = jax.vmap(lambda x: sdf_lib.sdf_value_and_grad(obj, x))(points)
     near = dist < 2.0 * CONTACT_BAND_M
     g = vjp(jnp.where(near[:, None], grad, 0.0))[0]
@@ -338,15 +341,17 @@ def squeeze_deltas(hand: hand_lib.Hand, obj: sdf_lib.ObjectSDF, params: params_l
     return SqueezeDeltas(closing=jax.lax.stop_gradient(closing), pressing=pressing)
 
 
+_CLOSING_LAMBDA = 1e-5  # m^2: a dof moving no contact (|a| << 3 mm/rad) stays put
+_MAX_CLOSING = 0.3  # rad
+
+
 def _gap_closing(hand: hand_lib.Hand, params: params_lib.GraspParams, pose: GraspPose,
                  f: jax.Array) -> jax.Array:
-    """(D,) argmin_x sum_c (a_c . x + d_c)^2 + LAMBDA |x|^2 over the samples c carrying planned
-    force, a_c = J_c^T n_c (how the dofs move sample c along its outward normal, m/rad) and
-    d_c its gap; clipped to +-MAX_CLOSING rad."""
-    def pts(x):
-        return losses_lib.hand_state_at(hand, params.wrist_pos, pose.rot, _joints(hand, x)).points
-
-    jac = jax.jacfwd(pts)(pose.dofs)  # (P, 3, D)
+    """(D,) argmin_x sum_c (a_c . x + d_c)^2 + _CLOSING_LAMBDA |x|^2 over the samples c
+    carrying planned force, a_c = J_c^T n_c (how the dofs move sample c along its outward
+    normal, m/rad) and d_c its gap; clipped to +-_MAX_CLOSING rad."""
+    jac = jax.jacfwd(functools.partial(_points_at, hand, params.wrist_pos, pose.rot))(
+        pose.dofs)  # (P, 3, D)
     n = contact_lib.safe_normalize(pose.grad)
     a = jnp.einsum("pk,pkd->pd", n, jac)
     w = (jnp.sum(jnp.abs(f), axis=-1) > 0).astype(a.dtype)
@@ -356,9 +361,6 @@ def _gap_closing(hand: hand_lib.Hand, params: params_lib.GraspParams, pose: Gras
     x = jnp.linalg.solve(lhs, rhs)
     return jnp.clip(jnp.where(jnp.isfinite(x), x, 0.0), -_MAX_CLOSING, _MAX_CLOSING)
 
-
-_CLOSING_LAMBDA = 1e-5  # m^2: a dof moving no contact (|a| << 3 mm/rad) stays put
-_MAX_CLOSING = 0.3  # rad
 
 
 def squeeze(hand: hand_lib.Hand, obj: sdf_lib.ObjectSDF, params: params_lib.GraspParams,
