@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import pickle
 import time
 
 import jax
@@ -36,6 +37,7 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=300)
     ap.add_argument("--points", type=int, default=384, help="hand samples")
     ap.add_argument("--set", default="{}", help="Config sections as JSON, over the defaults")
+    ap.add_argument("--save", default=None, help="write the grasps here (a pickled Grasps)")
     a = ap.parse_args()
     cfg = Config().replace(optim={"steps": a.steps}, hand={"num_points": a.points})
     cfg = cfg.replace(**json.loads(a.set))
@@ -45,6 +47,9 @@ def main() -> None:
     t0 = time.perf_counter()
     g = gj.optimize(hand, obj, key=0, num_grasps=a.grasps, config=cfg)
     t1 = time.perf_counter()
+    if a.save:
+        with open(a.save, "wb") as f:
+            pickle.dump(g, f)
     m = gj.evaluate(hand, obj, g, config=EvalConfig())
     t2 = time.perf_counter()
     q = np.concatenate([g.wrist_pos - obj.mesh.offset, g.wrist_quat, g.joints], 1)

@@ -37,6 +37,10 @@ class ContactConfig:
         the main stage; the final stage's target gap).
       keep_band: samples with signed distance below this are the `surface` term's contact
         samples, m.
+      enclosure_band, enclosure_softness: a sample's weight in the `enclosure` term is
+        sigmoid((band - d) / softness) (m, m).
+      enclosure_by_finger: the `enclosure` term counts each finger (and the palm) as one
+        contact, as a servo squeeze presses them, instead of each sample.
     """
 
     stiffness: float = 1000.0
@@ -51,6 +55,9 @@ class ContactConfig:
     task_torque: float = 0.01
     clearance: float = 0.0
     keep_band: float = 0.003
+    enclosure_band: float = 0.005
+    enclosure_softness: float = 0.002
+    enclosure_by_finger: bool = True
 
 
 @dataclass(frozen=True)
@@ -70,6 +77,7 @@ class LossWeights:
     guide: float = 0.1  # 002: L_guide on the labelled finger-pad/palm points [cm^2]
     surface: float = 0.0  # contact samples (d < keep_band) pulled to the clearance [mm^2]
     fingertips: float = 0.3  # thumb tip + the 2 closest other fingertips to the surface [cm^2]
+    enclosure: float = 0.0  # mean wrench of equal inward forces at the contacts [1]
 
 
 @dataclass(frozen=True)

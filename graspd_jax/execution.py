@@ -40,6 +40,40 @@ from graspd_jax.config import Config
 CONTACT_BAND_M = 0.003
 """A hand sample within this distance of the surface is a contact sample (the evaluator's CA
 threshold)."""
+ENCLOSURE_BAND_M = 0.005
+"""Samples within this distance count for the escape margin (the final stage leaves a
+1.5 mm gap that the squeeze closes)."""
+
+
+def _fibonacci_directions(n: int) -> np.ndarray:
+    """(n, 3) unit directions spread evenly over the sphere."""
+    i = np.arange(n) + 0.5
+    z = 1.0 - 2.0 * i / n
+    r = np.sqrt(1.0 - z * z)
+    phi = np.pi * (1.0 + 5.0**0.5) * i
+    return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
+
+
+_DIRECTIONS = _fibonacci_directions(2048)
+
+
+def escape_margin(normals: jax.Array, contact: jax.Array) -> jax.Array:
+    """() max over directions v of min over contacts i of -v . n_i (2048 directions, ~4.5 deg apart,
+    so it is up to ~0.04 below the exact maximum).
+
+    n_i are the object's outward normals at the contact samples: moving the object along v
+    takes it off contact i when v . n_i < 0. A positive margin s means a direction exists in
+    which the object leaves every contact at an angle >= asin(s) to its tangent plane: with
+    all contact normals in one hemisphere, a squeeze pushes the object out. Negative: the
+    contacts surround it. 1 when there is no contact.
+
+    Args:
+      normals: (P, 3) unit outward object normals at the hand samples.
+      contact: (P,) bool, which samples are contacts.
+    """
+    v = jnp.asarray(_DIRECTIONS, normals.dtype)
+    s = jnp.where(contact[None, :], -(v @ normals.T), jnp.inf)  # (V, P)
+    return jnp.minimum(jnp.max(jnp.min(s, axis=1)), 1.0)
 
 
 # --------------------------------------------------------------------------- hand structure

@@ -14,6 +14,11 @@ Grasp'D (001) terms, with its problem relaxation:
   object_in_hand object surface samples inside the hand's geoms                        [mm^2]
   self_collision hand samples (every k-th) inside another, non-adjacent link: sum depth [mm]
   fingertips    thumb tip and the 2 closest other fingertips pulled to the surface     [cm^2]
+  enclosure     the mean wrench of unit inward forces at the contact samples (DexGraspNet's
+                E_fc with equal forces): |mean f|^2 + |mean tau / L|^2. A position-servo
+                squeeze presses every contact with comparable force, so the contacts must
+                surround the object: with every contact normal in one hemisphere the squeeze
+                pushes the object out of the hand.                                      [1]
   joint_limits  logits beyond +-3 (sigmoid saturating): sum relu(|z| - 3)^2
   joint_prior   joints away from mid-range: sum ((q - mid) / range)^2
 Liu et al. (002) terms, on the labelled grasp points of the hand (lengths in
@@ -33,6 +38,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from graspd_jax import contact as contact_lib
 from graspd_jax import hand as hand_lib
@@ -177,6 +183,18 @@ def grasp_terms(
             d = con.dist if need_contacts else jax.vmap(
                 lambda x: sdf_lib.sdf_value(obj, x))(hs.points)
             terms["fingertips"] = fingertip_opposition(hand, d)
+    if w.enclosure > 0:
+        with jax.named_scope("enclosure"):
+            if need_contacts:
+                d, n = con.dist, con.normals
+            else:
+                d, g = jax.vmap(lambda x: sdf_lib.sdf_value_and_grad(obj, x))(hs.points)
+                n = contact_lib.safe_normalize(g)
+            length = jax.lax.stop_gradient(object_radius(obj))
+            groups = (np.asarray(hand.finger_of_link)[np.asarray(hand.point_link)]
+                      if c.enclosure_by_finger else None)
+            terms["enclosure"] = enclosure(hs.points, n, d, length, band=c.enclosure_band,
+                                           softness=c.enclosure_softness, groups=groups)
     if w.joint_limits > 0:
         terms["joint_limits"] = jnp.sum(jnp.maximum(0.0, jnp.abs(params.joint_logits) - 3.0) ** 2)
     if w.joint_prior > 0:
@@ -201,6 +219,45 @@ def fingertip_opposition(hand: hand_lib.Hand, dist: jax.Array, others: int = 2) 
     gap = jnp.maximum(execution.fingertip_distances(hand, dist), 0.0) / 0.01  # cm
     rest = jnp.sort(jnp.delete(gap, thumb))[:others] if len(tips) > 1 else gap[:0]
     return gap[thumb] ** 2 + jnp.sum(rest**2)
+
+
+def enclosure(points: jax.Array, normals: jax.Array, dist: jax.Array, length: jax.Array, *,
+              band: float, softness: float, groups: np.ndarray | None = None) -> jax.Array:
+    """() squared mean wrench, about the object frame's origin, of unit forces pressing the
+    contacts into the object: |mean f|^2 + |mean tau / L|^2.
+
+    Each sample's contact weight is a_i = sigmoid((band - d_i) / softness). Without
+    `groups` every sample is one contact of force a_i. With `groups` (a static group id per
+    sample, e.g. the finger of its link: a position servo presses each finger with its own
+    force, the palm reacts) each group is one contact at the a-weighted mean of its samples'
+    points and inward normals, weighted A_g / (A_g + 1) with A_g = sum of its a_i (a group
+    that touches counts ~1 whatever its number of samples).
+
+    0 when the contacts surround the object (a squeeze by equal forces is balanced); 1 when
+    every contact presses the same way (e.g. 0.25 for samples spread evenly over a
+    hemisphere of a sphere).
+
+    Args:
+      points: (P, 3) hand samples, object frame. normals: (P, 3) object outward unit normals
+        at them. dist: (P,) their signed distance, m. length: () torque length, m.
+      band: contact distance, m. softness: width of the contact weight's ramp, m.
+      groups: (P,) int group of each sample, or None.
+    """
+    a = jax.nn.sigmoid((band - dist) / softness)
+    f = -normals
+    tau = jnp.cross(points, f)
+    if groups is not None:
+        groups = np.asarray(groups)
+        ids, seg = np.unique(groups, return_inverse=True)
+        k = len(ids)
+        a_g = jax.ops.segment_sum(a, seg, num_segments=k)
+        f = jax.ops.segment_sum(a[:, None] * f, seg, num_segments=k) / (a_g[:, None] + 1e-6)
+        tau = jax.ops.segment_sum(a[:, None] * tau, seg, num_segments=k) / (a_g[:, None] + 1e-6)
+        a = a_g / (a_g + 1.0)
+    total = jnp.sum(a) + 1e-6
+    force = jnp.sum(a[:, None] * f, axis=0) / total
+    torque = jnp.sum(a[:, None] * tau, axis=0) / (total * length)
+    return jnp.sum(force**2) + jnp.sum(torque**2)
 
 
 def _liu_terms(

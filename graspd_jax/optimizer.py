@@ -22,6 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from graspd_jax import adam, execution, init_poses
+from graspd_jax import contact as contact_lib
 from graspd_jax import hand as hand_lib
 from graspd_jax import losses as losses_lib
 from graspd_jax import params as params_lib
@@ -205,7 +206,8 @@ def grasp_features(hand, params, pose, pre, terms) -> dict[str, jax.Array]:
     """What predicts whether ONE grasp holds, each (): fingertips within 3 mm of the surface,
     whether the thumb's is, deepest hand sample in the object (mm), deepest self-penetration
     of a hand sample in another link (mm), the pregrasp path's clearance (mm), the task
-    residual of the relaxation. `pose` is `execution.grasp_pose` of the grasp."""
+    residual of the relaxation, the escape margin of the contacts (`execution.escape_margin`).
+    `pose` is `execution.grasp_pose` of the grasp."""
     from graspd_jax import liu_losses
 
     d = pose.dist
@@ -222,6 +224,8 @@ def grasp_features(hand, params, pose, pre, terms) -> dict[str, jax.Array]:
         "self_penetration_mm": self_pen * 1e3,
         "pregrasp_clearance_mm": pre.clearance * 1e3,
         "task": terms.get("task", jnp.zeros(())),
+        "escape_margin": execution.escape_margin(
+            contact_lib.safe_normalize(pose.grad), d < execution.ENCLOSURE_BAND_M),
     }
 
 
@@ -229,8 +233,10 @@ def grasp_score(features: dict[str, np.ndarray]) -> np.ndarray:
     """(n,) predicted success in [0, 1] from `grasp_features` (numpy).
 
     A product of soft requirements, each ~1 when met: the thumb and >= 2 other fingertips in
-    contact, no penetration beyond 1 mm (object and self), a collision-free approach, and a
-    small relaxation task residual (the desired forces balance the pulls).
+    contact, no penetration beyond 1 mm (object and self), a collision-free approach, a
+    small relaxation task residual (the desired forces balance the pulls), and contacts
+    that surround the object (escape margin below 0.2: no direction in which the object
+    leaves every contact at more than ~12 degrees).
     """
     sig = lambda x: 1.0 / (1.0 + np.exp(-x))  # noqa: E731
     f = {k: np.asarray(v, np.float64) for k, v in features.items()}
@@ -239,6 +245,8 @@ def grasp_score(features: dict[str, np.ndarray]) -> np.ndarray:
     s = s * sig(4.0 * (1.0 - f["max_penetration_mm"])) * sig(4.0 * (1.0 - f["self_penetration_mm"]))
     s = s * sig(2.0 * (f["pregrasp_clearance_mm"] + 1.0))
     s = s * sig(-(np.log10(np.maximum(f["task"], 1e-12)) + 1.0))
+    if "escape_margin" in f:
+        s = s * sig(12.0 * (0.2 - f["escape_margin"]))
     return np.where(np.isfinite(s), s, 0.0)
 
 

@@ -87,3 +87,88 @@ def test_net_wrench_and_tasks():
     tasks = contact.task_wrenches(0.1, 9.81, torques=True, torque=0.01)
     assert tasks.shape == (12, 6)
     np.testing.assert_allclose(jnp.linalg.norm(tasks[:6, :3], axis=1), 0.981, rtol=1e-6)
+
+
+def _sphere_samples(n=4000, radius=0.05):
+    v = np.random.default_rng(0).normal(size=(n, 3))
+    v /= np.linalg.norm(v, axis=1, keepdims=True)
+    return v * radius, v
+
+
+@pytest.mark.parametrize("cap, expected", [(-1.0, 0.0), (0.0, 0.25), (0.5, 0.5625)])
+def test_enclosure_of_spherical_caps_matches_the_closed_form(cap, expected):
+    # contacts on the cap z > cap of a sphere: the mean inward unit normal has length
+    # (1 + cap) / 2 (the area-mean of n_z over a cap of uniform samples), no torque, so the
+    # loss is ((1 + cap) / 2)^2.
+    from graspd_jax import losses
+
+    pts, n = _sphere_samples()
+    d = np.where(n[:, 2] > cap, 0.0, 0.05)
+    e = losses.enclosure(jnp.asarray(pts), jnp.asarray(n), jnp.asarray(d), jnp.asarray(0.05),
+                         band=0.005, softness=1e-4)
+    assert float(e) == pytest.approx(expected, abs=0.01)
+
+
+def test_enclosure_torque_and_float64_gradient():
+    from graspd_jax import losses
+
+    with jax.enable_x64(True):
+        # two contacts pushing +y and -y at x = +-0.1 (a couple): no net force, torque 0.2
+        pts = jnp.array([[0.1, 0.0, 0.0], [-0.1, 0.0, 0.0]], jnp.float64)
+        n = jnp.array([[0.0, -1.0, 0.0], [0.0, 1.0, 0.0]], jnp.float64)
+        d = jnp.zeros(2, jnp.float64)
+        kw = dict(band=0.005, softness=0.002)
+        e = losses.enclosure(pts, n, d, jnp.float64(0.1), **kw)
+        assert float(e) == pytest.approx(1.0, rel=1e-4)  # |tau| / (A L) = 0.2 / (2 * 0.1)
+
+        f = lambda dd: losses.enclosure(pts, n, dd, jnp.float64(0.1), **kw)  # noqa: E731
+        x = jnp.array([0.001, -0.002], jnp.float64)
+        g = jax.grad(f)(x)
+        for i in range(2):
+            e_i = jnp.zeros(2, jnp.float64).at[i].set(1e-7)
+            assert float(g[i]) == pytest.approx(float((f(x + e_i) - f(x - e_i)) / 2e-7),
+                                                rel=1e-5, abs=1e-9)
+        # no contact anywhere and zero normals: finite value and gradient
+        z = jnp.zeros((3, 3), jnp.float64)
+        g0 = jax.grad(lambda p: losses.enclosure(p, z, jnp.ones(3), 0.1, **kw))(z)
+        assert np.all(np.isfinite(np.asarray(g0)))
+
+
+def test_escape_margin_of_one_sided_and_surrounding_contacts():
+    from graspd_jax import execution
+
+    _, n = _sphere_samples(2000)
+    n = jnp.asarray(n, jnp.float32)
+    # contacts on the cap z > 0.5 (within 60 deg of +z): the object escapes along -z,
+    # leaving every contact at >= 30 deg to its tangent plane: margin sin(30 deg) = 0.5
+    cap = jnp.asarray(n[:, 2] > 0.5)
+    assert 0.46 <= float(execution.escape_margin(n, cap)) <= 0.5
+    # contacts all round: no escape
+    assert float(execution.escape_margin(n, jnp.ones(len(n), bool))) < -0.9
+    # two opposed contacts (a pinch): the object can still slide along the plane between them
+    pinch = jnp.array([[1.0, 0, 0], [-1.0, 0, 0]])
+    assert float(execution.escape_margin(pinch, jnp.ones(2, bool))) == pytest.approx(0.0,
+                                                                                      abs=0.01)
+    # no contact
+    assert float(execution.escape_margin(n, jnp.zeros(len(n), bool))) == 1.0
+
+
+def test_enclosure_by_group_counts_each_finger_once():
+    from graspd_jax import losses
+
+    # ten palm samples press along +x, one fingertip sample along -x, all at the surface
+    n = np.zeros((11, 3))
+    n[:10, 0], n[10, 0] = -1.0, 1.0  # outward normals
+    pts = -0.05 * n
+    d = np.zeros(11)
+    kw = dict(band=0.005, softness=0.002)
+    args = (jnp.asarray(pts), jnp.asarray(n), jnp.asarray(d), jnp.asarray(0.05))
+    a = 1.0 / (1.0 + np.exp(-2.5))  # sigmoid(band / softness)
+    per_sample = (9 * a / (11 * a)) ** 2
+    assert float(losses.enclosure(*args, **kw)) == pytest.approx(per_sample, rel=1e-4)
+    w_palm, w_tip = 10 * a / (10 * a + 1), a / (a + 1)
+    grouped = ((w_palm - w_tip) / (w_palm + w_tip)) ** 2
+    groups = np.array([0] * 10 + [1])
+    assert float(losses.enclosure(*args, **kw, groups=groups)) == pytest.approx(grouped,
+                                                                                rel=1e-4)
+    assert grouped < per_sample
