@@ -22,7 +22,7 @@ import numpy as np
 from quality import load_sized
 
 import graspd_jax as gj
-from graspd_jax import assets, execution, objects
+from graspd_jax import assets, execution, objects, optimizer
 from graspd_jax import hand as hand_lib
 from graspd_jax import sdf as sdf_lib
 from graspd_jax.config import Config
@@ -38,6 +38,9 @@ def main() -> None:
     ap.add_argument("--points", type=int, default=384, help="hand samples")
     ap.add_argument("--set", default="{}", help="Config sections as JSON, over the defaults")
     ap.add_argument("--save", default=None, help="write the grasps here (a pickled Grasps)")
+    ap.add_argument("--variants", default="[]",
+                    help="JSON list of Config sections: the same optimised grasps finalised "
+                         "(pregrasp, squeeze) with each and evaluated again")
     a = ap.parse_args()
     cfg = Config().replace(optim={"steps": a.steps}, hand={"num_points": a.points})
     cfg = cfg.replace(**json.loads(a.set))
@@ -45,7 +48,9 @@ def main() -> None:
     path = next(p for p in assets.bundled_paths() if p.stem == a.object)
     obj = load_sized(path, a.size, **objects.object_kwargs(cfg.object))
     t0 = time.perf_counter()
-    g = gj.optimize(hand, obj, key=0, num_grasps=a.grasps, config=cfg)
+    last = {}
+    g = gj.optimize(hand, obj, key=0, num_grasps=a.grasps, config=cfg,
+                    on_chunk=lambda done, p, loss: last.update(params=p))
     t1 = time.perf_counter()
     if a.save:
         with open(a.save, "wb") as f:
@@ -76,6 +81,13 @@ def main() -> None:
           f"{np.percentile(m.sim_penetration_mm, 95):.2f} mm, self p50/p95 "
           f"{np.percentile(m.self_penetration_mm, 50):.2f}/"
           f"{np.percentile(m.self_penetration_mm, 95):.2f} mm")
+    for v in json.loads(a.variants):
+        gv = optimizer.grasps_from_params(hand, obj, last["params"], config=cfg.replace(**v))
+        mv = gj.evaluate(hand, obj, gv, config=EvalConfig())
+        print(f"variant {json.dumps(v)}: success {np.mean(mv.sim_success):.3f} "
+              f"({int(np.sum(mv.sim_success))}/{len(gv)}), held "
+              f"{np.asarray(mv.sim_directions_held, int).tolist()}, tips-touching "
+              f"{np.asarray(mv.fingertips_in_contact, int).tolist()}")
 
 
 if __name__ == "__main__":

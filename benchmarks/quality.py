@@ -17,6 +17,9 @@ Ablations (`--ablations`): each switches one change off alone —
   no_final       final zero-penetration stage off (final.fraction = 0)
   no_pregrasp    pregrasp wrist kept at the grasp pose, fingers only opened
   mirror_squeeze squeeze = 2 grasp - pregrasp (the old rule) instead of planned forces
+  no_press       the squeeze closes the gap only, presses nothing past the surface
+                 (execution.press_depth = 0)
+  enclosure      not an ablation: the enclosure term switched on (weights.enclosure = 30)
   no_fingertips  the fingertip-opposition term off
   mesh_sdf       optimise against the mesh SDF instead of mesh + simulated convex pieces
   legacy_eval    the old evaluator settings (EvalConfig.legacy()), same grasps as "none"
@@ -38,8 +41,8 @@ from graspd_jax import assets, objects
 from graspd_jax.config import Config
 from graspd_jax.evaluate import EvalConfig
 
-ABLATIONS = ("none", "no_final", "no_pregrasp", "mirror_squeeze", "no_fingertips", "mesh_sdf",
-             "legacy_eval")
+ABLATIONS = ("none", "no_final", "no_pregrasp", "mirror_squeeze", "no_press", "no_fingertips",
+             "mesh_sdf", "legacy_eval", "enclosure")
 SD_CAP_CM = 5.0
 
 
@@ -55,6 +58,10 @@ def ablation_settings(name: str, base: Config) -> tuple[Config, EvalConfig, dict
         cfg = base.replace(execution={"backoff": (0.0,)})
     elif name == "mirror_squeeze":
         cfg = base.replace(execution={"squeeze_mode": "mirror"})
+    elif name == "no_press":
+        cfg = base.replace(execution={"press_depth": 0.0})
+    elif name == "enclosure":
+        cfg = base.replace(weights={"enclosure": 30.0})
     elif name == "no_fingertips":
         cfg = base.replace(weights={"fingertips": 0.0})
     elif name == "mesh_sdf":

@@ -164,7 +164,9 @@ class ExecConfig:
     planned contact forces (the relaxation's desired forces, envelope over the task wrenches)
     scaled so their total normal force is `squeeze_force` N, each actuator's torque clipped to
     its force range, after the dofs have closed the gap the final stage leaves (`close_gap`:
-    least squares over the samples that carry force). `squeeze_mode = "mirror"` is the older
+    least squares over the samples that carry force) and then pressed them `press_depth` (m)
+    past the surface along its normal (the servo keeps pushing: an object the approach
+    nudged a few mm is still caught). `squeeze_mode = "mirror"` is the older
     rule squeeze = 2 grasp - pregrasp (kept for ablations).
     """
 
@@ -176,6 +178,9 @@ class ExecConfig:
     squeeze_force: float = 10.0
     squeeze_mode: str = "planned"
     close_gap: bool = True
+    # 5 mm: on MuJoCo's geometry, closing every contact 5 mm (or 10) past the surface held 3 of
+    # 8 bottle grasps (16 cm) against 2 of 8 for the gap alone, 1 of 8 for 20 mm or more
+    press_depth: float = 0.005
 
 
 @dataclass(frozen=True)

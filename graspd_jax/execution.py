@@ -11,7 +11,8 @@ body) and the finger targets move by straight interpolation pregrasp -> grasp ->
   is taken, else the one with the most clearance.
 * **Squeeze** (`squeeze`): position targets past the grasp chosen so the servos exert the
   planned contact forces: dof targets = grasp + closing + K_p^-1 J^T f (closing: the
-  least-squares dof motion that closes the final stage's clearance gap), with f the
+  least-squares dof motion that closes the final stage's clearance gap and presses the
+  contacts `press_depth` past the surface), with f the
   relaxation's desired forces (mean over the task wrenches: the internal grip they share)
   scaled to a total normal force, J the Jacobian of the contact points w.r.t. the dofs, and
   K_p, moment arms and force ranges read from the hand's MJCF actuators (`actuator_model`).
@@ -346,7 +347,8 @@ class SqueezeDeltas(NamedTuple):
 
     Attributes:
       closing: closes the gap the final stage leaves (`final.clearance`): the least-squares
-        dof motion that brings every sample carrying planned force onto the surface.
+        dof motion that brings every sample carrying planned force `execution.press_depth`
+        past the surface.
       pressing: K_p^-1 J^T f past the surface, the servo offset that exerts the planned forces.
     """
 
@@ -371,25 +373,33 @@ def squeeze_deltas(hand: hand_lib.Hand, obj: sdf_lib.ObjectSDF, params: params_l
     pressing = jnp.where(has_force, pressing, -0.05 * pose.away)
     closing = jnp.zeros_like(pressing)
     if config.execution.close_gap:
-        closing = jnp.where(has_force, _gap_closing(hand, params, pose, f), 0.0)
+        closing = jnp.where(has_force, _gap_closing(hand, params, pose, f,
+                                                    config.execution.press_depth), 0.0)
     return SqueezeDeltas(closing=jax.lax.stop_gradient(closing), pressing=pressing)
 
 
+CLOSING_BAND_M = 0.004
+"""Samples within this distance of the surface are closed and pressed by the squeeze."""
 _CLOSING_LAMBDA = 1e-5  # m^2: a dof moving no contact (|a| << 3 mm/rad) stays put
 _MAX_CLOSING = 0.3  # rad
 
 
 def _gap_closing(hand: hand_lib.Hand, params: params_lib.GraspParams, pose: GraspPose,
-                 f: jax.Array) -> jax.Array:
-    """(D,) argmin_x sum_c (a_c . x + d_c)^2 + _CLOSING_LAMBDA |x|^2 over the samples c
-    carrying planned force, a_c = J_c^T n_c (how the dofs move sample c along its outward
-    normal, m/rad) and d_c its gap; clipped to +-_MAX_CLOSING rad."""
+                 f: jax.Array, depth: float = 0.0) -> jax.Array:
+    """(D,) argmin_x sum_c (a_c . x + d_c + depth)^2 + _CLOSING_LAMBDA |x|^2 over the samples
+    c carrying planned force or within `CLOSING_BAND_M` of the surface, a_c = J_c^T n_c (how
+    the dofs move sample c along its outward normal, m/rad), d_c its gap and `depth` (m) how
+    far past the surface it is pressed;
+    clipped to +-_MAX_CLOSING rad."""
     jac = jax.jacfwd(functools.partial(_points_at, hand, params.wrist_pos, pose.rot))(
         pose.dofs)  # (P, 3, D)
     n = contact_lib.safe_normalize(pose.grad)
     a = jnp.einsum("pk,pkd->pd", n, jac)
-    w = (jnp.sum(jnp.abs(f), axis=-1) > 0).astype(a.dtype)
-    gap = jnp.maximum(pose.dist, 0.0)
+    # every sample near the surface, not only those the plan loads: a link that touches
+    # without planned force would otherwise stay put while the others press (on MuJoCo's
+    # geometry, pressing all links within 4 mm held 3 of 8 bottle grasps, the loaded ones 2)
+    w = ((jnp.sum(jnp.abs(f), axis=-1) > 0) | (pose.dist < CLOSING_BAND_M)).astype(a.dtype)
+    gap = jnp.maximum(pose.dist, 0.0) + depth
     lhs = (a * w[:, None]).T @ a + _CLOSING_LAMBDA * jnp.eye(a.shape[1], dtype=a.dtype)
     rhs = -(a * w[:, None]).T @ gap
     x = jnp.linalg.solve(lhs, rhs)

@@ -106,10 +106,11 @@ def test_squeeze_exerts_planned_forces_in_mujoco(setup):
         if not np.any(f):
             continue
         # the closing motion brings the samples that carry force (the final stage leaves them
-        # `final.clearance` off the surface) onto it
+        # `final.clearance` off the surface) `press_depth` past it
         loaded = np.any(f != 0, axis=1)
-        gap_before = np.mean(np.abs(np.asarray(d_grasp)[loaded]))
-        gap_after = np.mean(np.abs(np.asarray(d_closed)[loaded]))
+        depth = cfg.execution.press_depth
+        gap_before = np.mean(np.abs(np.asarray(d_grasp)[loaded] + depth))
+        gap_after = np.mean(np.abs(np.asarray(d_closed)[loaded] + depth))
         assert gap_after < 0.5 * gap_before, (gap_before, gap_after)
         # MuJoCo qpos in the internal (object) frame
         d.qpos[:3] = np.asarray(p.wrist_pos)
