@@ -234,9 +234,8 @@ def grasp_score(features: dict[str, np.ndarray]) -> np.ndarray:
 
     A product of soft requirements, each ~1 when met: the thumb and >= 2 other fingertips in
     contact, no penetration beyond 1 mm (object and self), a collision-free approach, a
-    small relaxation task residual (the desired forces balance the pulls), and contacts
-    that surround the object (escape margin below 0.2: no direction in which the object
-    leaves every contact at more than ~12 degrees).
+    small relaxation task residual (the desired forces balance the pulls). The escape margin
+    is a feature but not a factor: on the bottle at 16 cm a grasp with margin 0.46 held.
     """
     sig = lambda x: 1.0 / (1.0 + np.exp(-x))  # noqa: E731
     f = {k: np.asarray(v, np.float64) for k, v in features.items()}
@@ -245,8 +244,6 @@ def grasp_score(features: dict[str, np.ndarray]) -> np.ndarray:
     s = s * sig(4.0 * (1.0 - f["max_penetration_mm"])) * sig(4.0 * (1.0 - f["self_penetration_mm"]))
     s = s * sig(2.0 * (f["pregrasp_clearance_mm"] + 1.0))
     s = s * sig(-(np.log10(np.maximum(f["task"], 1e-12)) + 1.0))
-    if "escape_margin" in f:
-        s = s * sig(12.0 * (0.2 - f["escape_margin"]))
     return np.where(np.isfinite(s), s, 0.0)
 
 
