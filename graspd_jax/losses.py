@@ -15,7 +15,8 @@ Grasp'D (001) terms, with its problem relaxation:
   self_collision hand samples (every k-th) inside another, non-adjacent link: sum depth [mm]
   fingertips    thumb tip and the 2 closest other fingertips pulled to the surface     [cm^2]
   enclosure     the mean wrench of unit inward forces, one per touching finger and the palm
-                (`contact.enclosure_by_finger`; else per sample; DexGraspNet's E_fc, equal forces): |mean f|^2 + |mean tau / L|^2. A position-servo
+                (`contact.enclosure_by_finger`; else one per sample), DexGraspNet's E_fc
+                with equal forces: |mean f|^2 + |mean tau / L|^2. A position-servo
                 squeeze presses every contact with comparable force, so the contacts must
                 surround the object: with every contact normal in one hemisphere the squeeze
                 pushes the object out of the hand.                                      [1]
