@@ -195,11 +195,18 @@ class InitConfig:
 
 @dataclass(frozen=True)
 class HandConfig:
-    """num_points: hand surface samples P; self_collision_stride: every k-th sample is tested
-    against the other links (the self-collision term costs P x G primitive distances)."""
+    """num_points: hand surface samples P.
+
+    self_collision_model: "spheres" (default): the spheres inscribed in every geom against
+    the geoms of the links MuJoCo lets collide (`graspd_jax.self_collision`; the Shadow Hand:
+    ~5.9k sphere-geom distances, exact for its capsules); "points": every
+    `self_collision_stride`-th surface sample against the other links (P / k x G distances;
+    misses overlaps between samples: a 13 mm thumb-in-index overlap read 0 at 384 samples).
+    """
 
     num_points: int = 768
     point_seed: int = 0
+    self_collision_model: str = "spheres"
     self_collision_stride: int = 4
 
 
@@ -346,7 +353,7 @@ class Config:
         for f in fields(self):
             section = getattr(self, f.name)
             if is_dataclass(section):
-                check_dataclass(section, f.name, RULES.get(f.name, {}))
+                check_dataclass(section, f.name, RULES.get(f.name, {}), CHOICES.get(f.name))
         return self
 
 
@@ -420,6 +427,12 @@ RULES: dict[str, dict[str, Rule]] = {
 }
 """Per section, per field: the accepted range (fields not named: any finite value of their
 type; loss weights: >= 0)."""
+CHOICES: dict[str, dict[str, tuple[str, ...]]] = {
+    "hand": {"self_collision_model": ("spheres", "points")},
+    "execution": {"squeeze_mode": ("planned", "mirror")},
+    "object": {"geometry": ("union", "mesh", "parts")},
+}
+"""Per section, per string field: the accepted values."""
 _DEFAULT_RULES = {"weights": _NONNEG}
 
 EVAL_RULES: dict[str, Rule] = {

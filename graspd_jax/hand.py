@@ -32,7 +32,7 @@ import numpy as np
 from mujoco import mjx
 from scipy.spatial import ConvexHull
 
-from graspd_jax import geometry
+from graspd_jax import geometry, self_collision
 
 DEFAULT_HAND_PATH = (
     Path(__file__).resolve().parent / "models" / "shadow_hand" / "shadow_hand.xml"
@@ -110,6 +110,12 @@ class Hand:
       sha256: static hash of the MJCF file.
       link_exclusion: static (L, L) bool, True where link j is ignored for the self-collision
         of link i's points: exactly the body pairs MuJoCo's collision filter skips.
+      sphere_local: (S, 3) centres of the spheres inscribed in the geoms, geom frame
+        (`self_collision`); sphere_radius: (S,); sphere_geom: static (S,) their geom.
+      self_hull_planes: (H, F', 4) like hull_planes, reduced with
+        `self_collision.HULL_TOLERANCE` (the self-collision's mesh SDF: fewer planes).
+      self_pair_sphere, self_pair_geom: static (K,) the (sphere, geom) pairs the sphere
+        self-collision tests (`self_collision.build_pairs`).
     """
 
     model: mjx.Model
@@ -146,6 +152,12 @@ class Hand:
     path: str = field(metadata=dict(static=True))
     sha256: str = field(metadata=dict(static=True))
     link_exclusion: np.ndarray | None = field(default=None, metadata=dict(static=True))
+    sphere_local: jax.Array | None = None
+    self_hull_planes: jax.Array | None = None
+    sphere_radius: jax.Array | None = None
+    sphere_geom: np.ndarray | None = field(default=None, metadata=dict(static=True))
+    self_pair_sphere: np.ndarray | None = field(default=None, metadata=dict(static=True))
+    self_pair_geom: np.ndarray | None = field(default=None, metadata=dict(static=True))
 
     @property
     def num_joints(self) -> int:
@@ -435,7 +447,24 @@ def load_hand(
         path=str(path),
         sha256=hashlib.sha256(path.read_bytes()).hexdigest(),
     )
-    hand = dataclasses.replace(hand, link_exclusion=_link_exclusion(hand, m))
+    exclusion = _link_exclusion(hand, m)
+    sphere_geom, sphere_local, sphere_radius = self_collision.build_spheres(
+        geom_type, geom_size,
+        [(hulls[h][0], planes[h]) if h >= 0 else None for h in geom_hull])
+    pair_sphere, pair_geom = self_collision.build_pairs(
+        sphere_geom, geom_type, np.asarray(geom_link), exclusion)
+    self_planes = [geometry.reduce_planes(geometry.hull_planes(v, f),
+                                          max(hull_tolerance, self_collision.HULL_TOLERANCE))
+                   for v, f in hulls]
+    num_self = max((p.shape[0] for p in self_planes), default=1)
+    hand = dataclasses.replace(
+        hand, link_exclusion=exclusion,
+        self_hull_planes=jnp.asarray(np.stack(
+            [np.concatenate([p, np.repeat(p[:1], num_self - p.shape[0], axis=0)])
+             for p in self_planes]) if self_planes else np.zeros((0, 1, 4)), jnp.float32),
+        sphere_local=jnp.asarray(sphere_local, jnp.float32),
+        sphere_radius=jnp.asarray(sphere_radius, jnp.float32),
+        sphere_geom=sphere_geom, self_pair_sphere=pair_sphere, self_pair_geom=pair_geom)
     return _describe(hand, m, path.parent / DESCRIPTION_NAME)
 
 

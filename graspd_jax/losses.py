@@ -12,7 +12,10 @@ Grasp'D (001) terms, with its problem relaxation:
   surface       final stage: contact samples (d_i < keep_band) pulled to the clearance:
                 sum (d_i - c)^2                                                        [mm^2]
   object_in_hand object surface samples inside the hand's geoms                        [mm^2]
-  self_collision hand samples (every k-th) inside another, non-adjacent link: sum depth [mm]
+  self_collision overlap of the hand's links that MuJoCo lets collide: sum over the spheres
+                inscribed in each geom of their depth in the other link's geoms
+                (`self_collision`; or every k-th surface sample's, hand.self_collision_model)
+                                                                                       [mm]
   fingertips    thumb tip and the 2 closest other fingertips pulled to the surface     [cm^2]
   enclosure     the mean wrench of unit inward forces, one per touching finger and the palm
                 (`contact.enclosure_by_finger`; else one per sample), DexGraspNet's E_fc
@@ -45,6 +48,7 @@ from graspd_jax import contact as contact_lib
 from graspd_jax import hand as hand_lib
 from graspd_jax import params as params_lib
 from graspd_jax import sdf as sdf_lib
+from graspd_jax import self_collision
 from graspd_jax.config import Config, LiuConfig
 
 _MM = 1e-3
@@ -175,10 +179,14 @@ def grasp_terms(
         from graspd_jax import liu_losses
 
         with jax.named_scope("self_collision"):
-            k = config.hand.self_collision_stride
-            terms["self_collision"] = liu_losses.l_self(
-                hand, hs.geom_pos, hs.geom_mat, hs.points[::k], hand.point_link[::k]
-            ) / _MM
+            if config.hand.self_collision_model == "spheres":
+                terms["self_collision"] = jnp.sum(
+                    self_collision.pair_depths(hand, hs.geom_pos, hs.geom_mat)) / _MM
+            else:
+                k = config.hand.self_collision_stride
+                terms["self_collision"] = liu_losses.l_self(
+                    hand, hs.geom_pos, hs.geom_mat, hs.points[::k], hand.point_link[::k]
+                ) / _MM
     if w.fingertips > 0:
         with jax.named_scope("fingertips"):
             d = con.dist if need_contacts else jax.vmap(

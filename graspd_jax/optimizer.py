@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from graspd_jax import adam, execution, init_poses
+from graspd_jax import adam, execution, init_poses, self_collision
 from graspd_jax import contact as contact_lib
 from graspd_jax import hand as hand_lib
 from graspd_jax import losses as losses_lib
@@ -205,7 +205,8 @@ def _finalize(params, hand, obj, open_q, *, config: Config):
 def grasp_features(hand, params, pose, pre, terms) -> dict[str, jax.Array]:
     """What predicts whether ONE grasp holds, each (): fingertips within 3 mm of the surface,
     whether the thumb's is, deepest hand sample in the object (mm), deepest self-penetration
-    of a hand sample in another link (mm), the pregrasp path's clearance (mm), the task
+    (mm: of a hand sample, or of a sphere inscribed in a geom (`self_collision`), in another
+    link), the pregrasp path's clearance (mm), the task
     residual of the relaxation, the escape margin of the contacts (`execution.escape_margin`).
     `pose` is `execution.grasp_pose` of the grasp."""
     from graspd_jax import liu_losses
@@ -217,6 +218,8 @@ def grasp_features(hand, params, pose, pre, terms) -> dict[str, jax.Array]:
     link_d = hand_lib.link_sdf(hand, xpos, xmat, pose.points)
     excluded = jnp.asarray(liu_losses.link_exclusion_mask(hand))[hand.point_link]
     self_pen = jnp.max(jnp.where(excluded, 0.0, jnp.maximum(0.0, -link_d)))
+    if hand.sphere_geom is not None and hand.self_pair_sphere.size:
+        self_pen = jnp.maximum(self_pen, jnp.max(self_collision.pair_depths(hand, xpos, xmat)))
     return {
         "fingertips_in_contact": jnp.sum(tips < execution.CONTACT_BAND_M).astype(jnp.float32),
         "thumb_in_contact": (tips[thumb] < execution.CONTACT_BAND_M).astype(jnp.float32),

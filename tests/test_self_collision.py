@@ -1,0 +1,189 @@
+"""graspd_jax.self_collision: the sphere proxies against MuJoCo C's own hand-hand contacts."""
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+
+from graspd_jax import geometry
+from graspd_jax import hand as H
+from graspd_jax import self_collision as sc
+
+NUM_CONFIGS = 48
+EXACT_TYPES = (geometry.SPHERE, geometry.CAPSULE)
+
+
+@pytest.fixture(scope="module")
+def hand() -> H.Hand:
+    return H.load_hand(num_points=256)
+
+
+@pytest.fixture(scope="module")
+def configs(hand) -> np.ndarray:
+    """(N, 7 + J) hand at the origin, joints uniform within their limits (coupled J1 = J2
+    not enforced: MuJoCo collides whatever pose it is given)."""
+    rng = np.random.default_rng(3)
+    lo, hi = np.asarray(hand.lower), np.asarray(hand.upper)
+    joints = rng.uniform(lo, hi, size=(NUM_CONFIGS, lo.size))
+    wrist = np.tile([0, 0, 0, 1, 0, 0, 0], (NUM_CONFIGS, 1))
+    return np.concatenate([wrist, joints], axis=1)
+
+
+@pytest.fixture(scope="module")
+def mujoco_depths(hand, configs) -> list[dict[tuple[int, int], float]]:
+    """Per config, MuJoCo C's deepest contact per (link, link) pair, m (the bundled MJCF with
+    its own collision filter: contype/conaffinity, parent-child, <exclude>)."""
+    m = mujoco.MjModel.from_xml_path(hand.path)
+    d = mujoco.MjData(m)
+    link_of_body = {m.body(n).id: i for i, n in enumerate(hand.link_names)}
+    out = []
+    for q in configs:
+        d.qpos[:] = q
+        mujoco.mj_forward(m, d)
+        pairs: dict[tuple[int, int], float] = {}
+        for c in d.contact[: d.ncon]:
+            a, b = (link_of_body[int(m.geom_bodyid[g])] for g in (c.geom1, c.geom2))
+            key = (min(a, b), max(a, b))
+            pairs[key] = max(pairs.get(key, 0.0), -float(c.dist))
+        out.append(pairs)
+    return out
+
+
+@pytest.fixture(scope="module")
+def our_depths(hand, configs) -> list[dict[tuple[int, int], float]]:
+    """Per config, the deepest sphere overlap per (link, link) pair, m."""
+    @jax.jit
+    def depths(q):
+        xpos, xmat = H.geom_poses(hand, q)
+        return sc.pair_depths(hand, xpos, xmat)
+
+    link = np.asarray(hand.geom_link)
+    a = link[hand.sphere_geom[hand.self_pair_sphere]]
+    b = link[hand.self_pair_geom]
+    out = []
+    for q in configs:
+        dep = np.asarray(depths(jnp.asarray(q, jnp.float32)))
+        pairs: dict[tuple[int, int], float] = {}
+        for i, j, x in zip(a, b, dep):
+            key = (min(i, j), max(i, j))
+            pairs[key] = max(pairs.get(key, 0.0), float(x))
+        out.append(pairs)
+    return out
+
+
+def _exact_pair(hand, key) -> bool:
+    """Both links made only of spheres and capsules (the spheres are those links exactly)."""
+    types = np.asarray(hand.geom_type)
+    link = np.asarray(hand.geom_link)
+    return all(np.all(np.isin(types[link == k], EXACT_TYPES)) for k in key)
+
+
+def test_spheres_are_inscribed_in_their_geoms(hand):
+    """Every sphere lies inside its geom: the geom's SDF at the centre <= -radius."""
+    xpos = jnp.zeros((len(hand.geom_ids), 3))
+    xmat = jnp.tile(jnp.eye(3), (len(hand.geom_ids), 1, 1))
+    for g in range(len(hand.geom_ids)):
+        k = hand.sphere_geom == g
+        assert k.any(), f"geom {g} has no sphere"
+        centres = hand.sphere_local[k]
+        sdf = np.asarray(H.geom_sdf(hand, xpos, xmat, centres))[:, g]
+        assert np.all(sdf <= -np.asarray(hand.sphere_radius[k]) + 2e-6)
+
+
+def test_capsules_are_covered_within_three_percent_of_their_radius(hand):
+    """A capsule's surface samples are at most ~3 % of its radius outside its spheres (the
+    valleys between spheres half a radius apart): the proxy is the capsule."""
+    for g in np.flatnonzero(np.asarray(hand.geom_type) == geometry.CAPSULE):
+        k = hand.sphere_geom == g
+        c, r = np.asarray(hand.sphere_local[k]), np.asarray(hand.sphere_radius[k])
+        a, b = hand.geom_point_start[g], hand.geom_point_start[g + 1]
+        p = np.asarray(hand.points_local[a:b])
+        gap = (np.linalg.norm(p[:, None] - c[None], axis=2) - r[None]).min(axis=1)
+        assert gap.max() <= 0.035 * r.max()
+
+
+def test_pairs_are_mujocos_colliding_links_only(hand):
+    link = np.asarray(hand.geom_link)
+    a = link[hand.sphere_geom[hand.self_pair_sphere]]
+    b = link[hand.self_pair_geom]
+    assert np.all(a != b)
+    assert not np.any(hand.link_exclusion[a, b])
+    # every colliding link pair is tested
+    tested = {(min(i, j), max(i, j)) for i, j in zip(a, b)}
+    n = hand.num_links
+    colliding = {(i, j) for i in range(n) for j in range(i + 1, n) if not hand.link_exclusion[i, j]}
+    assert tested == colliding
+
+
+def test_some_configs_self_collide(mujoco_depths):
+    """The oracle side is not vacuous: random poses put fingers through each other."""
+    deep = [max(p.values(), default=0.0) for p in mujoco_depths]
+    assert sum(x > 2e-3 for x in deep) >= NUM_CONFIGS // 4
+
+
+def test_depth_matches_mujoco_on_capsule_pairs(hand, mujoco_depths, our_depths):
+    """Links made of capsules and spheres: the sphere overlap is MuJoCo's contact depth to
+    within the valleys between spheres (3 % of a radius) and float32."""
+    checked = 0
+    for mj, ours in zip(mujoco_depths, our_depths):
+        for key in set(mj) | set(ours):
+            if not _exact_pair(hand, key):
+                continue
+            x, y = ours.get(key, 0.0), mj.get(key, 0.0)
+            assert abs(x - y) <= 4e-4, (key, x, y)
+            checked += y > 1e-3
+    assert checked >= 5
+
+
+def test_depth_bounds_mujoco_on_every_pair(hand, mujoco_depths, our_depths):
+    """Every link pair, the mesh pads included, within 2.5 mm of MuJoCo's depth (and 20 % of
+    it, for overlaps of a centimetre and more): under it by at most how far a pad's surface
+    lies outside its inscribed balls; over it by at most
+    how much the hull's largest plane distance, a lower bound of the distance outside a
+    convex hull, falls short beside the pad's edges (conservative); pairs MuJoCo finds 5 mm
+    apart or more show no overlap."""
+    for mj, ours in zip(mujoco_depths, our_depths):
+        for key in set(mj) | set(ours):
+            x, y = ours.get(key, 0.0), mj.get(key, 0.0)
+            assert 0.8 * y - 2.5e-3 <= x <= y + 2.5e-3, (key, x, y)
+
+
+def test_no_overlap_where_mujoco_finds_the_links_apart(hand, configs):
+    """Geoms MuJoCo's distance query puts >= 3 mm apart show no overlap here."""
+    m = mujoco.MjModel.from_xml_path(hand.path)
+    d = mujoco.MjData(m)
+    fromto = np.zeros(6)
+    pa = hand.sphere_geom[hand.self_pair_sphere]
+    checked = 0
+    for q in configs[:12]:
+        d.qpos[:] = q
+        mujoco.mj_forward(m, d)
+        xpos, xmat = H.geom_poses(hand, jnp.asarray(q, jnp.float32))
+        dep = np.asarray(sc.pair_depths(hand, xpos, xmat))
+        for ga, gb in {(int(a), int(b)) for a, b in zip(pa, hand.self_pair_geom)}:
+            dist = mujoco.mj_geomDistance(m, d, int(hand.geom_ids[ga]), int(hand.geom_ids[gb]),
+                                          0.01, fromto)
+            if dist >= 3e-3:
+                assert dep[(pa == ga) & (hand.self_pair_geom == gb)].max() == 0.0
+                checked += 1
+    assert checked > 100
+
+
+def test_depth_gradient_is_finite_and_pushes_apart(hand, configs, mujoco_depths):
+    """d(sum of overlaps)/d(joints) is finite everywhere and a small step against it
+    lowers the overlap (the term can be descended)."""
+    def total(q):
+        xpos, xmat = H.geom_poses(hand, q)
+        return jnp.sum(sc.pair_depths(hand, xpos, xmat))
+
+    f = jax.jit(jax.value_and_grad(total))
+    i = int(np.argmax([max(p.values(), default=0.0) for p in mujoco_depths]))
+    q = jnp.asarray(configs[i], jnp.float32)
+    v, g = f(q)
+    assert np.all(np.isfinite(np.asarray(g))) and float(v) > 0
+    step = 1e-3 / (float(jnp.linalg.norm(g[7:])) + 1e-12)
+    v2, _ = f(q.at[7:].add(-step * g[7:]))
+    assert float(v2) < float(v)
+    for q in configs[:8]:  # finite on poses with and without overlaps
+        assert np.all(np.isfinite(np.asarray(f(jnp.asarray(q, jnp.float32))[1])))
