@@ -22,6 +22,8 @@ Ablations (`--ablations`): each switches one change off alone —
   enclosure      not an ablation: the enclosure term switched on (weights.enclosure = 30)
   no_fingertips  the fingertip-opposition term off
   mesh_sdf       optimise against the mesh SDF instead of mesh + simulated convex pieces
+  self_points    self-collision on surface samples (every 4th; all in the final stage)
+                 instead of the spheres inscribed in the geoms
   legacy_eval    the old evaluator settings (EvalConfig.legacy()), same grasps as "none"
 """
 
@@ -42,7 +44,7 @@ from graspd_jax.config import Config
 from graspd_jax.evaluate import EvalConfig
 
 ABLATIONS = ("none", "no_final", "no_pregrasp", "mirror_squeeze", "no_press", "no_fingertips",
-             "mesh_sdf", "legacy_eval", "enclosure")
+             "mesh_sdf", "self_points", "legacy_eval", "enclosure")
 SD_CAP_CM = 5.0
 
 
@@ -62,6 +64,8 @@ def ablation_settings(name: str, base: Config) -> tuple[Config, EvalConfig, dict
         cfg = base.replace(execution={"press_depth": 0.0})
     elif name == "enclosure":
         cfg = base.replace(weights={"enclosure": 30.0})
+    elif name == "self_points":
+        cfg = base.replace(hand={"self_collision_model": "points"})
     elif name == "no_fingertips":
         cfg = base.replace(weights={"fingertips": 0.0})
     elif name == "mesh_sdf":

@@ -36,3 +36,16 @@ def test_from_file_toml_and_yaml(tmp_path):
 def test_round_trip_dict():
     c = Config.liu2020().replace(optim={"steps": 7})
     assert Config.from_dict(c.to_dict()) == c
+
+
+@pytest.mark.parametrize("section,field", [("hand", "self_collision_model"),
+                                           ("execution", "squeeze_mode"),
+                                           ("object", "geometry")])
+def test_string_choices_are_validated(section, field):
+    """A misspelt choice fails at validation, naming the field and the choices, instead of
+    silently falling through to another branch."""
+    with pytest.raises(ValueError, match=rf"\[{section}\] {field} must be one of"):
+        Config().replace(**{section: {field: "nope"}}).validate()
+    for ok in {"hand": ("spheres", "points"), "execution": ("planned", "mirror"),
+               "object": ("union", "mesh", "parts")}[section]:
+        Config().replace(**{section: {field: ok}}).validate()
