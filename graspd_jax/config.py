@@ -67,6 +67,7 @@ class LossWeights:
     force_match: float = 1.0  # Grasp'D relaxation (1): actual normal forces match desired
     task: float = 10.0  # Grasp'D relaxation (2): desired forces balance each task wrench
     penetration: float = 0.3  # hand samples inside the object (true surface)
+    sphere_penetration: float = 0.0  # inscribed hand spheres inside the object (opt-in)
     object_in_hand: float = 0.3  # object surface samples inside hand geoms
     self_collision: float = 0.3  # hand samples of one link inside another link
     joint_limits: float = 1.0  # joints near their limits (sigmoid saturation)
@@ -257,6 +258,7 @@ class Config:
             force_match=0.0,
             task=0.0,
             penetration=0.0,
+            sphere_penetration=0.0,
             object_in_hand=0.0,
             self_collision=0.0,
             joint_limits=0.0,
@@ -281,6 +283,7 @@ class Config:
             w,
             force_match=0.0,
             penetration=max(w.penetration, base.penetration) * gain,
+            sphere_penetration=max(w.sphere_penetration, base.sphere_penetration) * gain,
             object_in_hand=max(w.object_in_hand, base.object_in_hand) * gain,
             self_collision=max(w.self_collision, base.self_collision) * gain,
             self_liu=0.0,

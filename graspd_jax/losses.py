@@ -9,6 +9,10 @@ Grasp'D (001) terms, with its problem relaxation:
                 pose and the desired forces see)
   penetration   hand samples inside the true object surface: sum_i max(0, c - d_i)^2    [mm^2]
                 (c = `contact.clearance`: 0 in the main stage, the final stage's target gap)
+  sphere_penetration the spheres inscribed in the hand's geoms (`self_collision`) inside the
+                true surface: sum_s max(0, c + r_s - d(c_s))^2. The surface samples are
+                sparse (~5 on a distal pad at 384): an object edge between them went 3-6 mm
+                into the pads of mug grasps that our samples saw clear                 [mm^2]
   surface       final stage: contact samples (d_i < keep_band) pulled to the clearance:
                 sum (d_i - c)^2                                                        [mm^2]
   object_in_hand object surface samples inside the hand's geoms                        [mm^2]
@@ -165,6 +169,12 @@ def grasp_terms(
                 terms["task"] = jnp.mean(jnp.sum((resid * scale) ** 2, axis=-1))
     if w.penetration > 0:
         terms["penetration"] = jnp.sum(jnp.maximum(0.0, (c.clearance - con.dist) / _MM) ** 2)
+    if w.sphere_penetration > 0:
+        with jax.named_scope("sphere_penetration"):
+            centres = self_collision.sphere_centres(hand, hs.geom_pos, hs.geom_mat)
+            d = jax.vmap(lambda x: sdf_lib.sdf_value(obj, x))(centres)
+            depth = c.clearance + hand.sphere_radius - d
+            terms["sphere_penetration"] = jnp.sum(jnp.maximum(0.0, depth / _MM) ** 2)
     if w.surface > 0:
         with jax.named_scope("surface"):
             d = con.dist if need_contacts else jax.vmap(

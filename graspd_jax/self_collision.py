@@ -193,6 +193,17 @@ def build_pairs(
             np.concatenate(pair_geom).astype(np.int32))
 
 
+def sphere_centres(hand, xpos: jax.Array, xmat: jax.Array) -> jax.Array:
+    """(S, 3) world centres of the inscribed spheres (radii: ``hand.sphere_radius``).
+
+    Args:
+      hand: a `hand.Hand` with its spheres.
+      xpos: (G, 3) geom positions. xmat: (G, 3, 3) geom orientations.
+    """
+    sg = hand.sphere_geom
+    return jnp.einsum("sij,sj->si", xmat[sg], hand.sphere_local) + xpos[sg]
+
+
 def pair_depths(hand, xpos: jax.Array, xmat: jax.Array) -> jax.Array:
     """Overlap of every tested (sphere, geom) pair, m.
 
@@ -205,8 +216,7 @@ def pair_depths(hand, xpos: jax.Array, xmat: jax.Array) -> jax.Array:
       (K,) max(0, r_s - sdf_b(c_s)) per pair, in the order of the pairs (sorted by geom).
     """
     with jax.named_scope("self_collision.pair_depths"):
-        sg = hand.sphere_geom
-        centres = jnp.einsum("sij,sj->si", xmat[sg], hand.sphere_local) + xpos[sg]  # (S, 3)
+        centres = sphere_centres(hand, xpos, xmat)
         ps, pg = hand.self_pair_sphere, hand.self_pair_geom
         depths = []
         for b in np.unique(pg):  # one static block per tested geom: its pose is shared

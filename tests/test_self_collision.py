@@ -187,3 +187,53 @@ def test_depth_gradient_is_finite_and_pushes_apart(hand, configs, mujoco_depths)
     assert float(v2) < float(v)
     for q in configs[:8]:  # finite on poses with and without overlaps
         assert np.all(np.isfinite(np.asarray(f(jnp.asarray(q, jnp.float32))[1])))
+
+
+def test_sphere_penetration_term_is_the_spheres_depth_in_an_analytic_ball(hand, tmp_path):
+    """The loss term sphere_penetration = sum_s max(0, r_s - d(c_s))^2 [mm^2], with d the
+    analytic distance to a ball (radius 3.5 cm, its bbox centre at the origin); zero with the
+    hand clear of it; its gradient moves the hand out."""
+    import dataclasses
+
+    import trimesh
+
+    from graspd_jax import losses as losses_lib
+    from graspd_jax import optimizer as opt
+    from graspd_jax import params as params_lib
+    from graspd_jax.config import Config, LossWeights
+    from graspd_jax.objects import load_object
+
+    radius = 0.035
+    path = tmp_path / "ball.obj"
+    trimesh.creation.icosphere(subdivisions=4, radius=radius).export(path)
+    obj = load_object(path, resolution=48, cache_dir=tmp_path / "cache")
+    weights = {f.name: 0.0 for f in dataclasses.fields(LossWeights)}
+    config = Config().replace(weights={**weights, "sphere_penetration": 1.0})
+    sched = losses_lib.schedule(jnp.asarray(0), config)
+    p0 = opt.initial_params(hand, obj, key=jax.random.key(0), num_grasps=2, config=config)
+    # the first grasp moved so its spheres' mean is 1 cm from the ball's centre: many inside
+    first = jax.tree.map(lambda x: x[0], p0)
+    mean = sc.sphere_centres(hand, *H.geom_poses(hand, params_lib.qpos(hand, first))).mean(0)
+    p0 = dataclasses.replace(
+        p0, wrist_pos=p0.wrist_pos.at[0].add(jnp.array([0.01, 0.0, 0.0]) - mean))
+
+    def term(p):
+        return losses_lib.grasp_terms(p, hand, obj.sdf, sched, config)["sphere_penetration"]
+
+    got = np.asarray(jax.vmap(term)(p0))
+    for i in range(2):
+        p = jax.tree.map(lambda x, i=i: x[i], p0)
+        xpos, xmat = H.geom_poses(hand, params_lib.qpos(hand, p))
+        c = np.asarray(sc.sphere_centres(hand, xpos, xmat), np.float64)
+        d = np.linalg.norm(c, axis=1) - radius  # icosphere faces lie <= 0.1 mm inside
+        want = np.sum(np.maximum(0.0, (np.asarray(hand.sphere_radius) - d) * 1e3) ** 2)
+        if i == 0:
+            assert want > 100.0 and got[i] == pytest.approx(want, rel=0.05)
+        else:
+            assert want == 0.0 and got[i] == 0.0
+    g = jax.grad(term)(jax.tree.map(lambda x: x[0], p0))
+    assert np.all(np.isfinite(np.asarray(g.wrist_pos)))
+    step = jax.tree.map(lambda x: x[0], p0)
+    step = dataclasses.replace(step, wrist_pos=step.wrist_pos - 1e-4 * g.wrist_pos
+                               / (jnp.linalg.norm(g.wrist_pos) + 1e-12))
+    assert float(term(step)) < float(got[0])
