@@ -67,9 +67,9 @@ class LossWeights:
     force_match: float = 1.0  # Grasp'D relaxation (1): actual normal forces match desired
     task: float = 10.0  # Grasp'D relaxation (2): desired forces balance each task wrench
     penetration: float = 0.3  # hand samples inside the object (true surface)
-    sphere_penetration: float = 0.0  # inscribed hand spheres inside the object (opt-in)
+    sphere_penetration: float = 0.3  # inscribed hand spheres inside the object
     object_in_hand: float = 0.3  # object surface samples inside hand geoms
-    self_collision: float = 0.3  # hand samples of one link inside another link
+    self_collision: float = 0.3  # overlap of links MuJoCo collides (hand.self_collision_model)
     joint_limits: float = 1.0  # joints near their limits (sigmoid saturation)
     joint_prior: float = 0.0  # joints away from mid-range (off: it fights the leaky pull)
     q1: float = 0.0  # 002: exp(-Q1 upper bound) on the labelled grasp points
