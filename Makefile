@@ -24,7 +24,7 @@ run: $(STAMP)
 	$(PY) -m graspd_jax.sweep --bundled --out results/bundled --grasps 8 --steps 300
 
 test: $(STAMP) lint
-	$(PY) -m pytest -q -n 2 --dist loadfile
+	$(PY) -m pytest -q -n 2 --dist loadfile --durations=25
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check graspd_jax tests benchmarks examples

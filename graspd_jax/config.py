@@ -137,6 +137,11 @@ class FinalConfig:
     Attributes:
       fraction: share of `optim.steps` spent in the final stage (0 switches it off).
       penetration_gain: factor on the penetration, object_in_hand and self_collision weights.
+      sphere_gain: factor on the sphere_penetration weight. The spheres are the geoms' true
+        depth, so they see an object edge between the samples that the samples miss; at the
+        samples' gain (30) they pushed whole fingers off: on a 5 x 6 x 8 cm box at 256
+        samples, links within 3 mm of the clearance went from 6-10 per grasp (term off in
+        this stage) to 1-2 (gain 30); at gain 1 4-8, every sphere clear of the box.
       clearance: target gap of the contact samples, m (the squeeze closes it).
       keep_band: samples with signed distance below this are contact samples, m.
       surface: weight of the `surface` term [mm^2].
@@ -144,6 +149,7 @@ class FinalConfig:
 
     fraction: float = 0.25
     penetration_gain: float = 30.0
+    sphere_gain: float = 1.0
     # 1.5 mm: hand samples lie ~7 mm apart (768 samples), and between samples a cylinder
     # link dips ~1.5 mm further into a convex object than its samples do (measured in MuJoCo
     # on the sphere at 16 cm: contact depth p50 1.55 mm at 0.5 mm clearance, 0.3 mm at 1.5 mm)
@@ -274,16 +280,16 @@ class Config:
     def final_stage(self) -> Config:
         """The Config of the final stage (see `FinalConfig`): true surface (no dilation, no
         leak), no actual-force match, penetration / object-in-hand / self-collision weights
-        times `final.penetration_gain` (floored at the Grasp'D preset's weights, so the Liu
-        preset gets the same stage), every sample tested for self-collision, contact samples
-        pulled to `final.clearance`."""
+        times `final.penetration_gain` (the sphere penetration's times `final.sphere_gain`;
+        floored at the Grasp'D preset's weights, so the Liu preset gets the same stage), every
+        sample tested for self-collision, contact samples pulled to `final.clearance`."""
         f, w, base = self.final, self.weights, LossWeights()
         gain = f.penetration_gain
         weights = dataclasses.replace(
             w,
             force_match=0.0,
             penetration=max(w.penetration, base.penetration) * gain,
-            sphere_penetration=max(w.sphere_penetration, base.sphere_penetration) * gain,
+            sphere_penetration=max(w.sphere_penetration, base.sphere_penetration) * f.sphere_gain,
             object_in_hand=max(w.object_in_hand, base.object_in_hand) * gain,
             self_collision=max(w.self_collision, base.self_collision) * gain,
             self_liu=0.0,

@@ -288,6 +288,16 @@ def _coupling(
     return coupling, tuple(name[h] for h in heads), lo, hi
 
 
+def _stack_planes(planes: list[np.ndarray]) -> np.ndarray:
+    """(H, F, 4) from H (F_h, 4) plane sets, each padded by repeating its first plane (a
+    repeated plane changes no max over planes); (0, 1, 4) when there are none."""
+    if not planes:
+        return np.zeros((0, 1, 4))
+    f = max(p.shape[0] for p in planes)
+    return np.stack([np.concatenate([p, np.repeat(p[:1], f - p.shape[0], axis=0)])
+                     for p in planes])
+
+
 def load_hand(
     path=None, *, num_points: int = 1024, seed: int = 0, hull_tolerance: float = HULL_TOLERANCE
 ) -> Hand:
@@ -376,12 +386,10 @@ def load_hand(
     meshes = sorted({int(m.geom_dataid[g]) for g, t in zip(geom_ids, geom_type)
                      if t == geometry.MESH})
     hulls = [_mesh_hull(m, k) for k in meshes]
-    planes = [geometry.reduce_planes(geometry.hull_planes(v, f), hull_tolerance)
-              for v, f in hulls]
-    num_planes = max((p.shape[0] for p in planes), default=1)
-    hull_planes = np.stack(
-        [np.concatenate([p, np.repeat(p[:1], num_planes - p.shape[0], axis=0)]) for p in planes]
-    ) if planes else np.zeros((0, 1, 4))
+    all_planes = [geometry.hull_planes(v, f) for v, f in hulls]
+    planes = [geometry.reduce_planes(p, hull_tolerance) for p in all_planes]
+    self_planes = [geometry.reduce_planes(p, max(hull_tolerance, self_collision.HULL_TOLERANCE))
+                   for p in all_planes]
     geom_hull = np.array(
         [meshes.index(int(m.geom_dataid[g])) if t == geometry.MESH else -1
          for g, t in zip(geom_ids, geom_type)], np.int32)
@@ -422,7 +430,7 @@ def load_hand(
         normals_local=jnp.asarray(np.concatenate(nrms), jnp.float32),
         point_area=jnp.asarray((areas / counts)[point_geom], jnp.float32),
         geom_size=jnp.asarray(geom_size, jnp.float32),
-        hull_planes=jnp.asarray(hull_planes, jnp.float32),
+        hull_planes=jnp.asarray(_stack_planes(planes), jnp.float32),
         palm_center_local=jnp.zeros(3, jnp.float32),  # set from the description below
         palm_normal_local=jnp.zeros(3, jnp.float32),
         open_joints=jnp.zeros(len(joint_ids), jnp.float32),
@@ -453,15 +461,9 @@ def load_hand(
         [(hulls[h][0], planes[h]) if h >= 0 else None for h in geom_hull])
     pair_sphere, pair_geom = self_collision.build_pairs(
         sphere_geom, geom_type, np.asarray(geom_link), exclusion)
-    self_planes = [geometry.reduce_planes(geometry.hull_planes(v, f),
-                                          max(hull_tolerance, self_collision.HULL_TOLERANCE))
-                   for v, f in hulls]
-    num_self = max((p.shape[0] for p in self_planes), default=1)
     hand = dataclasses.replace(
         hand, link_exclusion=exclusion,
-        self_hull_planes=jnp.asarray(np.stack(
-            [np.concatenate([p, np.repeat(p[:1], num_self - p.shape[0], axis=0)])
-             for p in self_planes]) if self_planes else np.zeros((0, 1, 4)), jnp.float32),
+        self_hull_planes=jnp.asarray(_stack_planes(self_planes), jnp.float32),
         sphere_local=jnp.asarray(sphere_local, jnp.float32),
         sphere_radius=jnp.asarray(sphere_radius, jnp.float32),
         sphere_geom=sphere_geom, self_pair_sphere=pair_sphere, self_pair_geom=pair_geom)

@@ -196,15 +196,16 @@ def _finalize(params, hand, obj, open_q, *, config: Config):
             squeeze = jnp.clip(2.0 * q - pre.joints, hand.lower, hand.upper)
         else:
             squeeze = execution.squeeze(hand, obj, p, config, pose)
-        feats = grasp_features(hand, p, pose, pre, terms)
+        feats = grasp_features(hand, obj, p, pose, pre, terms)
         return loss, terms, params_lib.wrist_quat(p), q, pre.wrist_pos, pre.joints, squeeze, feats
 
     return jax.vmap(one)(params)
 
 
-def grasp_features(hand, params, pose, pre, terms) -> dict[str, jax.Array]:
+def grasp_features(hand, obj, params, pose, pre, terms) -> dict[str, jax.Array]:
     """What predicts whether ONE grasp holds, each (): fingertips within 3 mm of the surface,
-    whether the thumb's is, deepest hand sample in the object (mm), deepest self-penetration
+    whether the thumb's is, deepest penetration in the object (mm: of a hand sample, or of a
+    sphere inscribed in a geom, which sees an edge between the samples), deepest self-penetration
     (mm: of a hand sample, or of a sphere inscribed in a geom (`self_collision`), in another
     link), the pregrasp path's clearance (mm), the task
     residual of the relaxation, the escape margin of the contacts (`execution.escape_margin`).
@@ -218,12 +219,17 @@ def grasp_features(hand, params, pose, pre, terms) -> dict[str, jax.Array]:
     link_d = hand_lib.link_sdf(hand, xpos, xmat, pose.points)
     excluded = jnp.asarray(liu_losses.link_exclusion_mask(hand))[hand.point_link]
     self_pen = jnp.max(jnp.where(excluded, 0.0, jnp.maximum(0.0, -link_d)))
+    obj_pen = jnp.maximum(0.0, -jnp.min(d))
     if hand.sphere_geom is not None and hand.self_pair_sphere.size:
         self_pen = jnp.maximum(self_pen, jnp.max(self_collision.pair_depths(hand, xpos, xmat)))
+    if hand.sphere_radius is not None and hand.sphere_radius.size:
+        centres = self_collision.sphere_centres(hand, xpos, xmat)
+        sphere_d = jax.vmap(lambda x: sdf_lib.sdf_value(obj, x))(centres) - hand.sphere_radius
+        obj_pen = jnp.maximum(obj_pen, -jnp.min(sphere_d))
     return {
         "fingertips_in_contact": jnp.sum(tips < execution.CONTACT_BAND_M).astype(jnp.float32),
         "thumb_in_contact": (tips[thumb] < execution.CONTACT_BAND_M).astype(jnp.float32),
-        "max_penetration_mm": jnp.maximum(0.0, -jnp.min(d)) * 1e3,
+        "max_penetration_mm": obj_pen * 1e3,
         "self_penetration_mm": self_pen * 1e3,
         "pregrasp_clearance_mm": pre.clearance * 1e3,
         "task": terms.get("task", jnp.zeros(())),

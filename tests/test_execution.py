@@ -158,6 +158,8 @@ def test_final_stage_config():
     assert f.weights.force_match == 0.0
     assert f.weights.penetration == pytest.approx(cfg.weights.penetration
                                                   * cfg.final.penetration_gain)
+    assert f.weights.sphere_penetration == pytest.approx(cfg.weights.sphere_penetration
+                                                         * cfg.final.sphere_gain)
     assert f.contact.dilation_start == 0 and f.contact.leak_end == 0 and f.contact.leak_start == 0
     assert f.hand.self_collision_stride == 1
     assert cfg.main_steps + cfg.final_steps == cfg.optim.steps
