@@ -44,7 +44,7 @@ from graspd_jax.config import Config
 from graspd_jax.evaluate import EvalConfig
 
 ABLATIONS = ("none", "no_final", "no_pregrasp", "mirror_squeeze", "no_press", "no_fingertips",
-             "mesh_sdf", "self_points", "legacy_eval", "enclosure")
+             "mesh_sdf", "self_points", "no_sphere_penetration", "legacy_eval", "enclosure")
 SD_CAP_CM = 5.0
 
 
@@ -66,6 +66,8 @@ def ablation_settings(name: str, base: Config) -> tuple[Config, EvalConfig, dict
         cfg = base.replace(weights={"enclosure": 30.0})
     elif name == "self_points":
         cfg = base.replace(hand={"self_collision_model": "points"})
+    elif name == "no_sphere_penetration":  # off in both stages (the final stage floors it)
+        cfg = base.replace(weights={"sphere_penetration": 0.0}, final={"sphere_gain": 0.0})
     elif name == "no_fingertips":
         cfg = base.replace(weights={"fingertips": 0.0})
     elif name == "mesh_sdf":
