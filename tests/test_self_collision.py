@@ -51,13 +51,19 @@ def mujoco_depths(hand, configs) -> list[dict[tuple[int, int], float]]:
 
 
 @pytest.fixture(scope="module")
-def our_depths(hand, configs) -> list[dict[tuple[int, int], float]]:
-    """Per config, the deepest sphere overlap per (link, link) pair, m."""
+def depths(hand):
+    """q (7 + J,) -> (K,) the pair depths, compiled once for the module."""
     @jax.jit
-    def depths(q):
+    def f(q):
         xpos, xmat = H.geom_poses(hand, q)
         return sc.pair_depths(hand, xpos, xmat)
 
+    return f
+
+
+@pytest.fixture(scope="module")
+def our_depths(hand, configs, depths) -> list[dict[tuple[int, int], float]]:
+    """Per config, the deepest sphere overlap per (link, link) pair, m."""
     link = np.asarray(hand.geom_link)
     a = link[hand.sphere_geom[hand.self_pair_sphere]]
     b = link[hand.self_pair_geom]
@@ -83,12 +89,12 @@ def test_spheres_are_inscribed_in_their_geoms(hand):
     """Every sphere lies inside its geom: the geom's SDF at the centre <= -radius."""
     xpos = jnp.zeros((len(hand.geom_ids), 3))
     xmat = jnp.tile(jnp.eye(3), (len(hand.geom_ids), 1, 1))
+    # every centre in every geom's frame at once: (S, G), one compiled call
+    sdf = np.asarray(jax.jit(H.geom_sdf)(hand, xpos, xmat, hand.sphere_local))
+    own = sdf[np.arange(sdf.shape[0]), hand.sphere_geom]
     for g in range(len(hand.geom_ids)):
-        k = hand.sphere_geom == g
-        assert k.any(), f"geom {g} has no sphere"
-        centres = hand.sphere_local[k]
-        sdf = np.asarray(H.geom_sdf(hand, xpos, xmat, centres))[:, g]
-        assert np.all(sdf <= -np.asarray(hand.sphere_radius[k]) + 2e-6)
+        assert np.any(hand.sphere_geom == g), f"geom {g} has no sphere"
+    assert np.all(own <= -np.asarray(hand.sphere_radius) + 2e-6)
 
 
 def test_capsules_are_covered_within_three_percent_of_their_radius(hand):
@@ -149,7 +155,7 @@ def test_depth_bounds_mujoco_on_every_pair(hand, mujoco_depths, our_depths):
             assert 0.8 * y - 2.5e-3 <= x <= y + 2.5e-3, (key, x, y)
 
 
-def test_no_overlap_where_mujoco_finds_the_links_apart(hand, configs):
+def test_no_overlap_where_mujoco_finds_the_links_apart(hand, configs, depths):
     """Geoms MuJoCo's distance query puts >= 3 mm apart show no overlap here."""
     m = mujoco.MjModel.from_xml_path(hand.path)
     d = mujoco.MjData(m)
@@ -159,8 +165,7 @@ def test_no_overlap_where_mujoco_finds_the_links_apart(hand, configs):
     for q in configs[:12]:
         d.qpos[:] = q
         mujoco.mj_forward(m, d)
-        xpos, xmat = H.geom_poses(hand, jnp.asarray(q, jnp.float32))
-        dep = np.asarray(sc.pair_depths(hand, xpos, xmat))
+        dep = np.asarray(depths(jnp.asarray(q, jnp.float32)))
         for ga, gb in {(int(a), int(b)) for a, b in zip(pa, hand.self_pair_geom)}:
             dist = mujoco.mj_geomDistance(m, d, int(hand.geom_ids[ga]), int(hand.geom_ids[gb]),
                                           0.01, fromto)
@@ -213,17 +218,19 @@ def test_sphere_penetration_term_is_the_spheres_depth_in_an_analytic_ball(hand, 
     p0 = opt.initial_params(hand, obj, key=jax.random.key(0), num_grasps=2, config=config)
     # the first grasp moved so its spheres' mean is 1 cm from the ball's centre: many inside
     first = jax.tree.map(lambda x: x[0], p0)
-    mean = sc.sphere_centres(hand, *H.geom_poses(hand, params_lib.qpos(hand, first))).mean(0)
+    poses = jax.jit(lambda p: H.geom_poses(hand, params_lib.qpos(hand, p)))
+    mean = sc.sphere_centres(hand, *poses(first)).mean(0)
     p0 = dataclasses.replace(
         p0, wrist_pos=p0.wrist_pos.at[0].add(jnp.array([0.01, 0.0, 0.0]) - mean))
 
+    @jax.jit
     def term(p):
         return losses_lib.grasp_terms(p, hand, obj.sdf, sched, config)["sphere_penetration"]
 
-    got = np.asarray(jax.vmap(term)(p0))
+    got = np.asarray(jax.jit(jax.vmap(term))(p0))
     for i in range(2):
         p = jax.tree.map(lambda x, i=i: x[i], p0)
-        xpos, xmat = H.geom_poses(hand, params_lib.qpos(hand, p))
+        xpos, xmat = poses(p)
         c = np.asarray(sc.sphere_centres(hand, xpos, xmat), np.float64)
         d = np.linalg.norm(c, axis=1) - radius  # icosphere faces lie <= 0.1 mm inside
         want = np.sum(np.maximum(0.0, (np.asarray(hand.sphere_radius) - d) * 1e3) ** 2)
@@ -231,7 +238,7 @@ def test_sphere_penetration_term_is_the_spheres_depth_in_an_analytic_ball(hand, 
             assert want > 100.0 and got[i] == pytest.approx(want, rel=0.05)
         else:
             assert want == 0.0 and got[i] == 0.0
-    g = jax.grad(term)(jax.tree.map(lambda x: x[0], p0))
+    g = jax.jit(jax.grad(term))(jax.tree.map(lambda x: x[0], p0))
     assert np.all(np.isfinite(np.asarray(g.wrist_pos)))
     step = jax.tree.map(lambda x: x[0], p0)
     step = dataclasses.replace(step, wrist_pos=step.wrist_pos - 1e-4 * g.wrist_pos
