@@ -171,9 +171,8 @@ def grasp_terms(
         terms["penetration"] = jnp.sum(jnp.maximum(0.0, (c.clearance - con.dist) / _MM) ** 2)
     if w.sphere_penetration > 0:
         with jax.named_scope("sphere_penetration"):
-            centres = self_collision.sphere_centres(hand, hs.geom_pos, hs.geom_mat)
-            d = jax.vmap(lambda x: sdf_lib.sdf_value(obj, x))(centres)
-            depth = c.clearance + hand.sphere_radius - d
+            depth = c.clearance + self_collision.object_depths(
+                hand, obj, hs.geom_pos, hs.geom_mat)
             terms["sphere_penetration"] = jnp.sum(jnp.maximum(0.0, depth / _MM) ** 2)
     if w.surface > 0:
         with jax.named_scope("surface"):

@@ -223,9 +223,7 @@ def grasp_features(hand, obj, params, pose, pre, terms) -> dict[str, jax.Array]:
     if hand.sphere_geom is not None and hand.self_pair_sphere.size:
         self_pen = jnp.maximum(self_pen, jnp.max(self_collision.pair_depths(hand, xpos, xmat)))
     if hand.sphere_radius is not None and hand.sphere_radius.size:
-        centres = self_collision.sphere_centres(hand, xpos, xmat)
-        sphere_d = jax.vmap(lambda x: sdf_lib.sdf_value(obj, x))(centres) - hand.sphere_radius
-        obj_pen = jnp.maximum(obj_pen, -jnp.min(sphere_d))
+        obj_pen = jnp.maximum(obj_pen, jnp.max(self_collision.object_depths(hand, obj, xpos, xmat)))
     return {
         "fingertips_in_contact": jnp.sum(tips < execution.CONTACT_BAND_M).astype(jnp.float32),
         "thumb_in_contact": (tips[thumb] < execution.CONTACT_BAND_M).astype(jnp.float32),

@@ -32,6 +32,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from graspd_jax import geometry
+from graspd_jax import sdf as sdf_lib
 
 SPACING = 0.5  # centre spacing along an axis, in sphere radii
 MESH_SPACING = 0.6  # between the balls inscribed in a mesh hull, in radii
@@ -202,6 +203,18 @@ def sphere_centres(hand, xpos: jax.Array, xmat: jax.Array) -> jax.Array:
     """
     sg = hand.sphere_geom
     return jnp.einsum("sij,sj->si", xmat[sg], hand.sphere_local) + xpos[sg]
+
+
+def object_depths(hand, obj: sdf_lib.ObjectSDF, xpos: jax.Array, xmat: jax.Array) -> jax.Array:
+    """(S,) how deep each inscribed sphere is in the object, r_s - sdf(c_s), m (negative:
+    clear of it by that much). The geoms' true depth, where the surface samples can miss an
+    edge between them.
+
+    Args:
+      hand: a `hand.Hand` with its spheres. obj: the object's SDF (its internal frame).
+      xpos: (G, 3) geom positions. xmat: (G, 3, 3) geom orientations.
+    """
+    return hand.sphere_radius - sdf_lib.sdf_values(obj, sphere_centres(hand, xpos, xmat))
 
 
 def pair_depths(hand, xpos: jax.Array, xmat: jax.Array) -> jax.Array:

@@ -92,8 +92,8 @@ def test_spheres_are_inscribed_in_their_geoms(hand):
     # every centre in every geom's frame at once: (S, G), one compiled call
     sdf = np.asarray(jax.jit(H.geom_sdf)(hand, xpos, xmat, hand.sphere_local))
     own = sdf[np.arange(sdf.shape[0]), hand.sphere_geom]
-    for g in range(len(hand.geom_ids)):
-        assert np.any(hand.sphere_geom == g), f"geom {g} has no sphere"
+    missing = set(range(len(hand.geom_ids))) - set(hand.sphere_geom.tolist())
+    assert not missing, f"geoms without a sphere: {sorted(missing)}"
     assert np.all(own <= -np.asarray(hand.sphere_radius) + 2e-6)
 
 
