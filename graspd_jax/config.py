@@ -41,6 +41,8 @@ class ContactConfig:
         sigmoid((band - d) / softness) (m, m).
       enclosure_by_finger: the `enclosure` term counts each finger (and the palm) as one
         contact, as a servo squeeze presses them, instead of each sample.
+      opposition_fingers: k, the non-thumb fingertips (the closest) the `opposition` term
+        opposes to the thumb.
     """
 
     stiffness: float = 1000.0
@@ -58,6 +60,7 @@ class ContactConfig:
     enclosure_band: float = 0.005
     enclosure_softness: float = 0.002
     enclosure_by_finger: bool = True
+    opposition_fingers: int = 2
 
 
 @dataclass(frozen=True)
@@ -79,6 +82,7 @@ class LossWeights:
     surface: float = 0.0  # contact samples (d < keep_band) pulled to the clearance [mm^2]
     fingertips: float = 0.3  # thumb tip + the 2 closest other fingertips to the surface [cm^2]
     enclosure: float = 0.0  # mean wrench of equal inward forces at the contacts [1]
+    opposition: float = 0.0  # net wrench of the thumb tip opposing the closest fingertips [1]
 
 
 @dataclass(frozen=True)

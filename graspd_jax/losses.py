@@ -21,6 +21,12 @@ Grasp'D (001) terms, with its problem relaxation:
                 (`self_collision`; or every k-th surface sample's, hand.self_collision_model)
                                                                                        [mm]
   fingertips    thumb tip and the 2 closest other fingertips pulled to the surface     [cm^2]
+  opposition    the same fingertips as force closure with fixed contacts (DexGraspNet's
+                E_fc): the thumb tip presses with unit force along the object's inward
+                normal at its closest sample, the others with 1/k each; the squared net
+                wrench of these forces. Unlike `enclosure` it does not need the fingertips
+                to touch, so its gradient (through the normals and lever arms) brings the
+                thumb round to the side opposite the fingers before they arrive         [1]
   enclosure     the mean wrench of unit inward forces, one per touching finger and the palm
                 (`contact.enclosure_by_finger`; else one per sample), DexGraspNet's E_fc
                 with equal forces: |mean f|^2 + |mean tau / L|^2. A position-servo
@@ -201,6 +207,11 @@ def grasp_terms(
             d = con.dist if need_contacts else jax.vmap(
                 lambda x: sdf_lib.sdf_value(obj, x))(hs.points)
             terms["fingertips"] = fingertip_opposition(hand, d)
+    if w.opposition > 0:
+        with jax.named_scope("opposition"):
+            length = jax.lax.stop_gradient(object_radius(obj))
+            terms["opposition"] = tip_closure(hand, obj, hs.points, length,
+                                              others=c.opposition_fingers)
     if w.enclosure > 0:
         with jax.named_scope("enclosure"):
             if need_contacts:
@@ -237,6 +248,61 @@ def fingertip_opposition(hand: hand_lib.Hand, dist: jax.Array, others: int = 2) 
     gap = jnp.maximum(execution.fingertip_distances(hand, dist), 0.0) / 0.01  # cm
     rest = jnp.sort(jnp.delete(gap, thumb))[:others] if len(tips) > 1 else gap[:0]
     return gap[thumb] ** 2 + jnp.sum(rest**2)
+
+
+def tip_closure(hand: hand_lib.Hand, obj: sdf_lib.ObjectSDF, points: jax.Array,
+                length: jax.Array, others: int = 2) -> jax.Array:
+    """() squared net wrench of the thumb tip opposing the `others` closest other fingertips.
+
+    Each fingertip's contact is its sample closest to the object (the choice carries no
+    gradient; the point does). It presses along the object's inward unit normal there
+    (the SDF gradient, so the contact need not touch yet): the thumb with force 1, each of
+    the others with 1/k, so a thumb opposite k fingers balances. With forces f_t and lever
+    arms p_t about the object frame's origin:
+
+        | sum f_t / 2 |^2 + | sum p_t x f_t / (2 L) |^2
+
+    0 for a balanced opposition, 1 when every tip presses the same way.
+
+    Args:
+      hand: the hand (fingertip links from `execution.fingertip_links`).
+      obj: the object SDF.
+      points: (P, 3) hand samples, object frame.
+      length: () torque length, m.
+      others: k, the number of non-thumb fingertips (the closest ones).
+    """
+    from graspd_jax import execution
+
+    tips, thumb = execution.fingertip_links(hand)
+    link = np.asarray(hand.point_link)
+    idx = [np.flatnonzero(link == t) for t in tips]
+    d_all = jax.lax.stop_gradient(jax.vmap(lambda x: sdf_lib.sdf_value(obj, x))(points))
+    best = jnp.stack([jnp.asarray(i)[jnp.argmin(d_all[i])] for i in idx])  # (T,)
+    p = points[best]  # (T, 3)
+    _, g = jax.vmap(lambda x: sdf_lib.sdf_value_and_grad(obj, x))(p)
+    return opposition_wrench(p, contact_lib.safe_normalize(g), d_all[best], thumb, others,
+                             length)
+
+
+def opposition_wrench(points: jax.Array, normals: jax.Array, dist: jax.Array, thumb: int,
+                      others: int, length: jax.Array) -> jax.Array:
+    """() the wrench of `tip_closure` from the fingertips' contacts.
+
+    Args:
+      points: (T, 3) contact point of each fingertip, object frame.
+      normals: (T, 3) object outward unit normals there.
+      dist: (T,) their signed distances (choose the `others` closest; no gradient).
+      thumb: index of the thumb's tip in 0..T-1. others: k. length: () torque length, m.
+    """
+    n_tips = points.shape[0]
+    k = min(others, n_tips - 1)
+    gap = jnp.where(jnp.arange(n_tips) == thumb, jnp.inf, jax.lax.stop_gradient(dist))
+    chosen = jnp.zeros(n_tips, points.dtype).at[jnp.argsort(gap)[:k]].set(1.0 / max(k, 1))
+    scale = chosen.at[thumb].set(1.0)  # (T,)
+    f = -normals
+    force = jnp.sum(scale[:, None] * f, axis=0) / 2.0
+    torque = jnp.sum(scale[:, None] * jnp.cross(points, f), axis=0) / (2.0 * length)
+    return jnp.sum(force**2) + jnp.sum(torque**2)
 
 
 def enclosure(points: jax.Array, normals: jax.Array, dist: jax.Array, length: jax.Array, *,

@@ -172,3 +172,59 @@ def test_enclosure_by_group_counts_each_finger_once():
     assert float(losses.enclosure(*args, **kw, groups=groups)) == pytest.approx(grouped,
                                                                                 rel=1e-4)
     assert grouped < per_sample
+
+
+def _ring(angles, radius=0.05, z=0.0):
+    return jnp.array([[radius * np.cos(a), radius * np.sin(a), z] for a in angles], jnp.float64)
+
+
+def test_opposition_wrench_closed_forms():
+    from graspd_jax import losses
+
+    with jax.enable_x64(True):
+        r = 0.05
+        near = jnp.array([0.0, 0.0, 0.0, 0.02], jnp.float64)  # tip 3 is the far one
+        # thumb at angle 0, the 2 closest fingers at pi +- 0.3 on a sphere (normals radial:
+        # no torque); the far finger at angle 1 does not count
+        p = _ring([0.0, np.pi - 0.3, np.pi + 0.3, 1.0])
+        e = losses.opposition_wrench(p, p / r, near, 0, 2, jnp.float64(r))
+        assert float(e) == pytest.approx(((1.0 - np.cos(0.3)) / 2) ** 2, rel=1e-9)
+        # every tip on one side: |(1 + 1/2 + 1/2) / 2|^2 = 1
+        p = _ring([0.0, 0.0, 0.0, 2.0])
+        assert float(losses.opposition_wrench(p, p / r, near, 0, 2, r)) == pytest.approx(1.0)
+        # the thumb may be any index; k = 1 opposes it to the single closest finger
+        p = _ring([np.pi, 0.0, 2.0, 1.0])
+        d = jnp.array([0.0, 0.01, 0.03, 0.02], jnp.float64)
+        assert float(losses.opposition_wrench(p, p / r, d, 1, 1, r)) == pytest.approx(0.0,
+                                                                                   abs=1e-20)
+        # balanced forces on parallel lines a distance 2 h apart (a couple): torque only,
+        # |2 h * 1| / (2 L) with the thumb pressing -y at x = h and the finger +y at x = -h
+        h = 0.02
+        p = jnp.array([[h, 0.0, 0.0], [-h, 0.0, 0.0]], jnp.float64)
+        n = jnp.array([[0.0, 1.0, 0.0], [0.0, -1.0, 0.0]], jnp.float64)
+        e = losses.opposition_wrench(p, n, jnp.zeros(2), 0, 1, jnp.float64(0.1))
+        assert float(e) == pytest.approx((2 * h / (2 * 0.1)) ** 2, rel=1e-9)
+
+
+def test_opposition_wrench_float64_gradient_and_finite_at_zero_normals():
+    from graspd_jax import losses
+
+    with jax.enable_x64(True):
+        r = 0.05
+        d = jnp.array([0.0, 0.001, 0.002, 0.02], jnp.float64)
+
+        def f(p):  # normals of a sphere at the points, as the SDF gradient gives them
+            n = p / jnp.linalg.norm(p, axis=1, keepdims=True)
+            return losses.opposition_wrench(p, n, d, 0, 2, jnp.float64(0.08))
+
+        p = _ring([0.3, 2.0, 2.9, 1.0]) + jnp.array([0.0, 0.0, 0.01])
+        g = np.asarray(jax.grad(f)(p))
+        assert np.abs(g).max() > 1.0  # the thumb is pulled round, not left where it is
+        for i in range(4):
+            for j in range(3):
+                e = jnp.zeros((4, 3), jnp.float64).at[i, j].set(1e-7)
+                assert g[i, j] == pytest.approx(float((f(p + e) - f(p - e)) / 2e-7),
+                                                rel=1e-5, abs=1e-8)
+        z = jnp.zeros((4, 3), jnp.float64)
+        g0 = jax.grad(lambda p: losses.opposition_wrench(p, z, d, 0, 2, 0.1))(z)
+        assert np.all(np.isfinite(np.asarray(g0)))
