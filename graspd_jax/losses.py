@@ -211,7 +211,8 @@ def grasp_terms(
         with jax.named_scope("opposition"):
             length = jax.lax.stop_gradient(object_radius(obj))
             terms["opposition"] = tip_closure(hand, obj, hs.points, length,
-                                              others=c.opposition_fingers)
+                                              others=c.opposition_fingers,
+                                              dist=con.dist if need_contacts else None)
     if w.enclosure > 0:
         with jax.named_scope("enclosure"):
             if need_contacts:
@@ -251,7 +252,8 @@ def fingertip_opposition(hand: hand_lib.Hand, dist: jax.Array, others: int = 2) 
 
 
 def tip_closure(hand: hand_lib.Hand, obj: sdf_lib.ObjectSDF, points: jax.Array,
-                length: jax.Array, others: int = 2) -> jax.Array:
+                length: jax.Array, others: int = 2, dist: jax.Array | None = None
+                ) -> jax.Array:
     """() squared net wrench of the thumb tip opposing the `others` closest other fingertips.
 
     Each fingertip's contact is its sample closest to the object (the choice carries no
@@ -270,13 +272,16 @@ def tip_closure(hand: hand_lib.Hand, obj: sdf_lib.ObjectSDF, points: jax.Array,
       points: (P, 3) hand samples, object frame.
       length: () torque length, m.
       others: k, the number of non-thumb fingertips (the closest ones).
+      dist: (P,) the samples' signed distances when already computed (else looked up).
     """
     from graspd_jax import execution
 
     tips, thumb = execution.fingertip_links(hand)
     link = np.asarray(hand.point_link)
     idx = [np.flatnonzero(link == t) for t in tips]
-    d_all = jax.lax.stop_gradient(jax.vmap(lambda x: sdf_lib.sdf_value(obj, x))(points))
+    if dist is None:
+        dist = jax.vmap(lambda x: sdf_lib.sdf_value(obj, x))(points)
+    d_all = jax.lax.stop_gradient(dist)
     best = jnp.stack([jnp.asarray(i)[jnp.argmin(d_all[i])] for i in idx])  # (T,)
     p = points[best]  # (T, 3)
     _, g = jax.vmap(lambda x: sdf_lib.sdf_value_and_grad(obj, x))(p)
