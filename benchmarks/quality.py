@@ -20,7 +20,7 @@ Ablations (`--ablations`): each switches one change off alone —
   no_press       the squeeze closes the gap only, presses nothing past the surface
                  (execution.press_depth = 0)
   enclosure      not an ablation: the enclosure term switched on (weights.enclosure = 30)
-  opposition     not an ablation: the opposition term switched on (weights.opposition = 3)
+  opposition     not an ablation: the opposition term switched on (weights.opposition = 30)
   no_fingertips  the fingertip-opposition term off
   mesh_sdf       optimise against the mesh SDF instead of mesh + simulated convex pieces
   self_points    self-collision on surface samples (every 4th; all in the final stage)
@@ -67,7 +67,7 @@ def ablation_settings(name: str, base: Config) -> tuple[Config, EvalConfig, dict
     elif name == "enclosure":
         cfg = base.replace(weights={"enclosure": 30.0})
     elif name == "opposition":
-        cfg = base.replace(weights={"opposition": 3.0})
+        cfg = base.replace(weights={"opposition": 30.0})
     elif name == "self_points":
         cfg = base.replace(hand={"self_collision_model": "points"})
     elif name == "no_sphere_penetration":  # off in both stages (the final stage floors it)
