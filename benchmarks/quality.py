@@ -20,7 +20,7 @@ Ablations (`--ablations`): each switches one change off alone —
   no_press       the squeeze closes the gap only, presses nothing past the surface
                  (execution.press_depth = 0)
   enclosure      not an ablation: the enclosure term switched on (weights.enclosure = 30)
-  opposition     not an ablation: the opposition term switched on (weights.opposition = 30)
+  no_opposition  the opposition term off (weights.opposition = 0)
   no_fingertips  the fingertip-opposition term off
   mesh_sdf       optimise against the mesh SDF instead of mesh + simulated convex pieces
   self_points    self-collision on surface samples (every 4th; all in the final stage)
@@ -46,7 +46,7 @@ from graspd_jax.evaluate import EvalConfig
 
 ABLATIONS = ("none", "no_final", "no_pregrasp", "mirror_squeeze", "no_press", "no_fingertips",
              "mesh_sdf", "self_points", "no_sphere_penetration", "legacy_eval", "enclosure",
-             "opposition")
+             "no_opposition")
 SD_CAP_CM = 5.0
 
 
@@ -66,8 +66,8 @@ def ablation_settings(name: str, base: Config) -> tuple[Config, EvalConfig, dict
         cfg = base.replace(execution={"press_depth": 0.0})
     elif name == "enclosure":
         cfg = base.replace(weights={"enclosure": 30.0})
-    elif name == "opposition":
-        cfg = base.replace(weights={"opposition": 30.0})
+    elif name == "no_opposition":
+        cfg = base.replace(weights={"opposition": 0.0})
     elif name == "self_points":
         cfg = base.replace(hand={"self_collision_model": "points"})
     elif name == "no_sphere_penetration":  # off in both stages (the final stage floors it)

@@ -82,7 +82,9 @@ class LossWeights:
     surface: float = 0.0  # contact samples (d < keep_band) pulled to the clearance [mm^2]
     fingertips: float = 0.3  # thumb tip + the 2 closest other fingertips to the surface [cm^2]
     enclosure: float = 0.0  # mean wrench of equal inward forces at the contacts [1]
-    opposition: float = 0.0  # net wrench of the thumb tip opposing the closest fingertips [1]
+    # net wrench of the thumb tip opposing the 2 closest fingertips [1]; at 30 (16 cm, 8
+    # grasps) sphere 0/8 -> 2/8, mug 0/8 -> 1/8, bottle 5/8 (benchmarks/results/opposition.md)
+    opposition: float = 30.0
 
 
 @dataclass(frozen=True)
@@ -278,6 +280,7 @@ class Config:
             self_liu=1.0,
             guide=0.1,
             fingertips=0.0,
+            opposition=0.0,
         )
         return Config(preset="liu2020", weights=w)
 

@@ -12,6 +12,9 @@ def test_presets_and_hash():
     assert liu.weights.q1 == 1.0 and liu.weights.coll == 1.0 and liu.weights.guide == 0.1
     assert liu.liu.alpha == 6.0 and liu.liu.beta == 8.0 and liu.liu.mu == 0.7
     assert liu.liu.num_directions == 64 and liu.weights.force_match == 0.0
+    # Liu's objective has no fingertip terms; the Grasp'D preset opposes the thumb
+    assert liu.weights.opposition == 0.0 and liu.weights.fingertips == 0.0
+    assert a.weights.opposition == 30.0
     with pytest.raises(ValueError, match="unknown preset"):
         Config.preset_named("nope")
 

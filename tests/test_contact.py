@@ -210,7 +210,6 @@ def test_opposition_wrench_float64_gradient_and_finite_at_zero_normals():
     from graspd_jax import losses
 
     with jax.enable_x64(True):
-        r = 0.05
         d = jnp.array([0.0, 0.001, 0.002, 0.02], jnp.float64)
 
         def f(p):  # normals of a sphere at the points, as the SDF gradient gives them
