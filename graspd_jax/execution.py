@@ -199,9 +199,21 @@ def fingertip_distances(hand: hand_lib.Hand, dist: jax.Array) -> jax.Array:
       hand: the hand.
       dist: (P,) object signed distance of every hand sample.
     """
+    return dist[fingertip_samples(hand, dist)]
+
+
+def fingertip_samples(hand: hand_lib.Hand, dist: jax.Array) -> jax.Array:
+    """(T,) index of the sample of each fingertip link closest to the object (no gradient).
+
+    Args:
+      hand: the hand.
+      dist: (P,) object signed distance of every hand sample.
+    """
     tips, _ = fingertip_links(hand)
     link = np.asarray(hand.point_link)
-    return jnp.stack([jnp.min(dist[np.flatnonzero(link == t)]) for t in tips])
+    d = jax.lax.stop_gradient(dist)
+    return jnp.stack([jnp.asarray(i)[jnp.argmin(d[i])]
+                      for i in (np.flatnonzero(link == t) for t in tips)])
 
 
 def _sample_dist(obj: sdf_lib.ObjectSDF, points: jax.Array) -> jax.Array:

@@ -276,16 +276,13 @@ def tip_closure(hand: hand_lib.Hand, obj: sdf_lib.ObjectSDF, points: jax.Array,
     """
     from graspd_jax import execution
 
-    tips, thumb = execution.fingertip_links(hand)
-    link = np.asarray(hand.point_link)
-    idx = [np.flatnonzero(link == t) for t in tips]
+    _, thumb = execution.fingertip_links(hand)
     if dist is None:
         dist = jax.vmap(lambda x: sdf_lib.sdf_value(obj, x))(points)
-    d_all = jax.lax.stop_gradient(dist)
-    best = jnp.stack([jnp.asarray(i)[jnp.argmin(d_all[i])] for i in idx])  # (T,)
+    best = execution.fingertip_samples(hand, dist)  # (T,)
     p = points[best]  # (T, 3)
     _, g = jax.vmap(lambda x: sdf_lib.sdf_value_and_grad(obj, x))(p)
-    return opposition_wrench(p, contact_lib.safe_normalize(g), d_all[best], thumb, others,
+    return opposition_wrench(p, contact_lib.safe_normalize(g), dist[best], thumb, others,
                              length)
 
 
