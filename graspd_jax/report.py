@@ -584,8 +584,8 @@ def build_report(out: str | os.PathLike, *, best: int = BEST, backend: str = "au
 · <a href="{rel_out}/run.json">run.json</a></div>
 <h2>Counts</h2>{_kv_table(counts)}
 <h2>Summary</h2>
-<div class="note">top-k: each object's k best grasps by optimiser loss; success rate and max
-penetration over all of its grasps; overall rows average the objects.</div>
+<div class="note">top-k: each object's k best grasps by the predicted-success score; success rate
+and max penetration over all of its grasps; overall rows average the objects.</div>
 {_summary_table(summ.get('rows') or [])}
 <div class="note">thresholds: {_esc(', '.join(f'{k}={v}' for k, v in thresholds.items()))}</div>
 <h2>Plots</h2><div class="plots">{plot_html}</div>

@@ -208,3 +208,59 @@ def test_sweep_writes_the_report(tmp_path):
     assert "broken" in text and str(out) not in text
     assert len(list((out / "report" / "img").glob("*.png"))) == 2 * 2 * 2
     assert "not simulated" in text
+
+
+_CHECK = """<script>
+window.addEventListener("load", () => {
+  const broken = [...document.images].filter(i => !i.complete || i.naturalWidth === 0)
+    .map(i => i.getAttribute("src"));
+  document.body.setAttribute("data-images", String(document.images.length));
+  document.body.setAttribute("data-broken", broken.join(" ") || "none");
+});
+</script>"""
+
+
+def _chromium():
+    import shutil
+
+    for name in ("chromium", "chromium-browser", "google-chrome", "chrome"):
+        if path := shutil.which(name):
+            return path
+    pytest.skip("no Chromium on PATH (apt-get install chromium)")
+
+
+@pytest.mark.browser
+def test_chromium_loads_the_page(folder, tmp_path):
+    """Headless Chromium opens index.html from disk: every image decodes, no console error,
+    and a screenshot of the page (kept under report/ for the closing note)."""
+    import os
+    import subprocess
+
+    from PIL import Image
+
+    out, index, text, page, _ = folder
+    exe = _chromium()
+    probe = index.with_name("browser_check.html")  # same folder, so the relative links hold
+    probe.write_text(text.replace("</body>", _CHECK + "</body>"))
+    flags = [exe, "--headless", "--no-sandbox", "--disable-gpu", "--allow-file-access-from-files",
+             f"--user-data-dir={tmp_path / 'profile'}", "--enable-logging=stderr", "--v=0",
+             "--virtual-time-budget=5000"]
+    dom = subprocess.run(flags + ["--dump-dom", probe.as_uri()], capture_output=True, text=True,
+                         timeout=120)
+    assert dom.returncode == 0, dom.stderr[-2000:]
+    body = re.search(r"<body[^>]*>", dom.stdout).group(0)
+    assert 'data-broken="none"' in body, body
+    assert f'data-images="{len(page.imgs)}"' in body, body
+    console = [ln for ln in dom.stderr.splitlines() if "CONSOLE" in ln and "ERROR" in ln.upper()]
+    assert not console, console
+    shot = index.with_name("screenshot.png")
+    run = subprocess.run(flags + [f"--screenshot={shot}", "--window-size=1280,2400",
+                                  "--hide-scrollbars", index.as_uri()],
+                         capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0 and shot.is_file(), run.stderr[-2000:]
+    img = np.asarray(Image.open(shot).convert("RGB"))
+    assert img.shape == (2400, 1280, 3)
+    assert len(np.unique(img.reshape(-1, 3), axis=0)) > 100  # the page drew, not a blank
+    probe.unlink()
+    if dest := os.environ.get("GRASPD_SCREENSHOT"):  # keep it for the note
+        Path(dest).write_bytes(shot.read_bytes())
