@@ -44,7 +44,7 @@ def main() -> None:
     a = ap.parse_args()
     cfg = Config().replace(optim={"steps": a.steps}, hand={"num_points": a.points})
     cfg = cfg.replace(**json.loads(a.set))
-    hand = gj.load_hand(num_points=cfg.hand.num_points)
+    hand = gj.load_hand(**gj.hand.hand_kwargs(cfg.hand))
     path = next(p for p in assets.bundled_paths() if p.stem == a.object)
     obj = load_sized(path, a.size, **objects.object_kwargs(cfg.object))
     t0 = time.perf_counter()

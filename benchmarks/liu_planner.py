@@ -23,6 +23,7 @@ from graspd_jax import contact as contact_lib
 from graspd_jax import losses as losses_lib
 from graspd_jax import optimizer as opt
 from graspd_jax import sdf as sdf_lib
+from graspd_jax.hand import hand_kwargs
 
 
 def q1_bounds(hand, obj, params, config: Config) -> tuple[np.ndarray, np.ndarray]:
@@ -70,7 +71,7 @@ def main(argv=None) -> None:
     args = ap.parse_args(argv)
     config = Config.preset_named(args.preset).replace(optim={"steps": args.steps})
     eval_config = EvalConfig()
-    hand = load_hand(num_points=config.hand.num_points)
+    hand = load_hand(**hand_kwargs(config.hand))
     paths = {p.stem: p for p in assets.bundled_paths()}
     rows = []
     for name in args.objects:

@@ -109,7 +109,7 @@ def _get(m, name, n):
 def run(names, sizes, grasps, steps, ablation, base, jsonl=None) -> list[dict]:
     cfg, ev, load = ablation_settings(ablation, base)
     load = {**objects.object_kwargs(cfg.object), **load}
-    hand = gj.load_hand(num_points=cfg.hand.num_points)
+    hand = gj.load_hand(**gj.hand.hand_kwargs(cfg.hand))
     rows = []
     paths = [p for p in assets.bundled_paths() if not names or p.stem in names]
     for path in paths:

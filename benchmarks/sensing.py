@@ -266,7 +266,7 @@ def format_row(r: dict) -> str:
 
 def run(names, size, views, noises, grasps, cfg, *, pixels, fov, distance, seed=0,
         jsonl=None) -> list[dict]:
-    hand = gj.load_hand(num_points=cfg.hand.num_points)
+    hand = gj.load_hand(**gj.hand.hand_kwargs(cfg.hand))
     load = objects.object_kwargs(cfg.object)
     known = {p.stem: p for p in assets.bundled_paths()}
     unknown = [n for n in names if n not in known]

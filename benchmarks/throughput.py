@@ -29,6 +29,7 @@ from graspd_jax import losses as losses_lib
 from graspd_jax import optimizer as opt
 from graspd_jax import sdf as sdf_lib
 from graspd_jax.config import Config
+from graspd_jax.hand import hand_kwargs
 
 
 def _time(fn, repeats=3):
@@ -133,7 +134,7 @@ def main(argv=None) -> None:
     if args.steps:
         config = config.replace(optim={"steps": args.steps})
     path = args.object or str(next(p for p in assets.bundled_paths() if "mug" in p.name))
-    hand = load_hand(num_points=config.hand.num_points)
+    hand = load_hand(**hand_kwargs(config.hand))
     obj = load_object(path, resolution=config.object.resolution)
     dev = jax.devices()[0]
     print(f"device: {dev.platform} {dev.device_kind} x{len(jax.devices())}; object {path}")

@@ -49,7 +49,7 @@ def main() -> None:
     ap.add_argument("--pulls", action="store_true", help="also trace the six pulls")
     a = ap.parse_args()
     cfg, ev = Config(), EvalConfig()
-    hand = gj.load_hand(num_points=cfg.hand.num_points)
+    hand = gj.load_hand(**gj.hand.hand_kwargs(cfg.hand))
     path = next(p for p in assets.bundled_paths() if p.stem == a.object)
     obj = load_sized(path, a.size, **objects.object_kwargs(cfg.object))
     with open(a.grasps, "rb") as f:

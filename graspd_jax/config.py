@@ -215,10 +215,16 @@ class HandConfig:
     ~5.9k sphere-geom distances, exact for its capsules); "points": every
     `self_collision_stride`-th surface sample against the other links (P / k x G distances;
     misses overlaps between samples: a 13 mm thumb-in-index overlap read 0 at 384 samples).
+
+    fingertip_density: samples per unit area on the fingertip links relative to the other
+    links, at the same P (`hand.load_hand`). At 1 the Shadow Hand's distal pads get 11-15 of
+    768 samples, ~10 mm apart: a pad's closest sample to a 9.2 cm sphere reads 1.66 mm (p50)
+    more than the pad's true gap; at 4 (36-49 samples, ~5.5 mm apart) 0.72 mm.
     """
 
     num_points: int = 768
     point_seed: int = 0
+    fingertip_density: float = 4.0
     self_collision_model: str = "spheres"
     self_collision_stride: int = 4
 
@@ -431,7 +437,8 @@ RULES: dict[str, dict[str, Rule]] = {
               "max_batch": _NONNEG},
     "object": {"resolution": (RESOLUTION_RANGE[0], RESOLUTION_RANGE[1], True),
                "num_surface": _AT_LEAST_1},
-    "hand": {"num_points": _AT_LEAST_1, "self_collision_stride": _AT_LEAST_1},
+    "hand": {"num_points": _AT_LEAST_1, "self_collision_stride": _AT_LEAST_1,
+             "fingertip_density": _POS},
     "contact": {"stiffness": _POS, "friction": _NONNEG, "dilation_start": _NONNEG,
                 "dilation_end_frac": _FRACTION, "leak_start": _FRACTION, "leak_end": _FRACTION,
                 "object_mass": _POS, "gravity": _NONNEG, "task_torque": _NONNEG},

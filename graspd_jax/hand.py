@@ -40,6 +40,8 @@ DEFAULT_HAND_PATH = (
 DESCRIPTION_NAME = "hand.toml"  # the hand description beside the MJCF
 
 MIN_POINTS_PER_GEOM = 4
+FINGERTIP_DENSITY = 4.0
+"""Default samples per unit area on the fingertip links relative to the others (`load_hand`)."""
 _OVERSAMPLE = 16  # candidates per kept point for farthest-point sampling
 _GENERIC_OPEN_FRACTION = 0.15  # no open pose given: this fraction from straight to upper
 HULL_TOLERANCE = 1e-4  # m, default outward tolerance of the reduced mesh-hull planes
@@ -298,8 +300,24 @@ def _stack_planes(planes: list[np.ndarray]) -> np.ndarray:
                      for p in planes])
 
 
+def hand_kwargs(config) -> dict:
+    """``load_hand`` keyword arguments of a :class:`graspd_jax.config.HandConfig`:
+    ``load_hand(path, **hand_kwargs(cfg.hand))``."""
+    return dict(num_points=config.num_points, seed=config.point_seed,
+                fingertip_density=config.fingertip_density)
+
+
+def saved_hand_kwargs(hand_config: dict) -> dict:
+    """``load_hand`` keyword arguments from a saved result's ``config["optimizer"]["hand"]``
+    (a dict; results written before a field existed get the value they were made with)."""
+    return dict(num_points=int(hand_config.get("num_points", 1024)),
+                seed=int(hand_config.get("point_seed", 0)),
+                fingertip_density=float(hand_config.get("fingertip_density", 1.0)))
+
+
 def load_hand(
-    path=None, *, num_points: int = 1024, seed: int = 0, hull_tolerance: float = HULL_TOLERANCE
+    path=None, *, num_points: int = 1024, seed: int = 0, hull_tolerance: float = HULL_TOLERANCE,
+    fingertip_density: float = FINGERTIP_DENSITY,
 ) -> Hand:
     """Load an MJCF hand, put it in MJX, read its description and sample its surfaces.
 
@@ -309,13 +327,19 @@ def load_hand(
         geoms (contype or conaffinity non-zero) must be spheres, capsules, cylinders, boxes or
         meshes. ``hand.toml`` beside it (optional) describes the hand; see
         ``models/shadow_hand/README.md``.
-      num_points: P, total surface samples, split over geoms in proportion to area.
+      num_points: P, total surface samples, split over geoms in proportion to area (the
+        fingertip links' area counted `fingertip_density` times).
       seed: seed of the (deterministic) surface sampling.
       hull_tolerance: m. The SDF of a mesh geom uses the subset of its hull's face planes
         (`geometry.reduce_planes`) whose polytope sticks out of the hull by at most this: the
         SDF is never above the exact hull's (penetration is never under-reported) and at most
         this below it. 0: every face plane (exact inside; Menagerie's distal pads have
         2126 / 2324 faces, ~10x the cost). Surface samples are always on the exact hull.
+      fingertip_density: samples per unit area on the fingertip links (``[fingers] tips`` of
+        ``hand.toml``, else the last link of each finger) relative to the other links, at the
+        same total P. The tips carry the grasp: at density 1 and P = 768 each Shadow Hand
+        distal pad gets 11-15 samples ~10 mm apart, and a pad touches an object between
+        them while its closest sample reads several mm.
 
     Returns:
       Hand.
@@ -405,7 +429,13 @@ def load_hand(
         return geometry.sample_primitive_surface(int(t), s, n, rng)
 
     areas = np.array([area(t, s, h) for t, s, h in zip(geom_type, geom_size, geom_hull)])
-    counts = _allocate_points(areas, num_points, MIN_POINTS_PER_GEOM)
+    doc = _read_description(path.parent / DESCRIPTION_NAME)
+    link_names = tuple(m.body(b).name for b in link_bodies)
+    finger_of_link = tuple(finger[b] for b in link_bodies)
+    tips = _tip_links(doc.get("fingers", {}), link_names, finger_of_link,
+                      path.parent / DESCRIPTION_NAME)
+    density = np.where(np.isin(geom_link, tips), float(fingertip_density), 1.0)
+    counts = _allocate_points(areas * density, num_points, MIN_POINTS_PER_GEOM)
     rng = np.random.default_rng(seed)
     pts, nrms = [], []
     for t, s, h, n in zip(geom_type, geom_size, geom_hull, counts):
@@ -445,8 +475,8 @@ def load_hand(
         joint_names=joint_names,
         coupling=coupling,
         dof_names=dof_names,
-        link_names=tuple(m.body(b).name for b in link_bodies),
-        finger_of_link=tuple(finger[b] for b in link_bodies),
+        link_names=link_names,
+        finger_of_link=finger_of_link,
         fingertip_links=(),
         thumb_link=-1,
         grasp_points_path="",
@@ -467,7 +497,7 @@ def load_hand(
         sphere_local=jnp.asarray(sphere_local, jnp.float32),
         sphere_radius=jnp.asarray(sphere_radius, jnp.float32),
         sphere_geom=sphere_geom, self_pair_sphere=pair_sphere, self_pair_geom=pair_geom)
-    return _describe(hand, m, path.parent / DESCRIPTION_NAME)
+    return _describe(hand, m, path.parent / DESCRIPTION_NAME, doc)
 
 
 def _link_exclusion(hand: Hand, m: mujoco.MjModel) -> np.ndarray:
@@ -512,14 +542,31 @@ def _link_exclusion(hand: Hand, m: mujoco.MjModel) -> np.ndarray:
 # ---------------------------------------------------------------- the hand description
 
 
-def _describe(hand: Hand, m: mujoco.MjModel, toml_path: Path) -> Hand:
-    """Fill the description fields from ``hand.toml`` (or generic fallbacks without it)."""
-    doc = {}
-    if toml_path.is_file():
-        try:
-            doc = tomllib.loads(toml_path.read_text())
-        except tomllib.TOMLDecodeError as e:
-            raise _fail(toml_path, f"not valid TOML ({e})") from None
+def _read_description(toml_path: Path) -> dict:
+    """``hand.toml`` parsed ({} when there is none)."""
+    if not toml_path.is_file():
+        return {}
+    try:
+        return tomllib.loads(toml_path.read_text())
+    except tomllib.TOMLDecodeError as e:
+        raise _fail(toml_path, f"not valid TOML ({e})") from None
+
+
+def _tip_links(fingers: dict, names: tuple[str, ...], finger_of_link: tuple[int, ...],
+               toml_path: Path) -> tuple[int, ...]:
+    """Link indices of the fingertips: ``[fingers] tips``, else the last link of each finger."""
+    if "tips" in fingers:
+        for b in fingers["tips"]:
+            if b not in names:
+                raise _fail(toml_path, f"body '{b}' is not a link (a body with collision geoms)")
+        return tuple(names.index(b) for b in fingers["tips"])
+    return tuple(max(i for i, f in enumerate(finger_of_link) if f == k)
+                 for k in sorted(set(finger_of_link) - {0}))
+
+
+def _describe(hand: Hand, m: mujoco.MjModel, toml_path: Path, doc: dict) -> Hand:
+    """Fill the description fields from ``hand.toml`` (``doc``, parsed; generic fallbacks
+    where it is silent)."""
     names = hand.link_names
 
     def link_index(body: str) -> int:
@@ -539,13 +586,7 @@ def _describe(hand: Hand, m: mujoco.MjModel, toml_path: Path) -> Hand:
     open_joints = np.clip(q, lower, upper)
 
     fingers = doc.get("fingers", {})
-    if "tips" in fingers:
-        tips = tuple(link_index(b) for b in fingers["tips"])
-    else:  # the last link of each finger chain
-        tips = tuple(
-            max(i for i, f in enumerate(hand.finger_of_link) if f == k)
-            for k in sorted(set(hand.finger_of_link) - {0})
-        )
+    tips = _tip_links(fingers, names, hand.finger_of_link, toml_path)
     if "thumb" in fingers:
         thumb = link_index(fingers["thumb"])
         if thumb not in tips:

@@ -167,8 +167,8 @@ class _Hands:
     def __init__(self):
         self.cache = {}
 
-    def get(self, path: str, num_points: int, seed: int):
-        key = (path, num_points, seed)
+    def get(self, path: str, kwargs: dict):
+        key = (path, tuple(sorted(kwargs.items())))
         if key not in self.cache:
             import mujoco
 
@@ -176,7 +176,7 @@ class _Hands:
             try:
                 from graspd_jax.hand import load_hand
 
-                h = load_hand(path, num_points=num_points, seed=seed)
+                h = load_hand(path, **kwargs)
                 samples = (np.asarray(h.geom_ids), np.asarray(h.point_geom),
                            np.asarray(h.points_local, np.float64))
             except Exception:  # no contact dots, the picture is still drawn
@@ -230,8 +230,9 @@ def render_object(result, indices, img_dir: Path, *, hands: _Hands, log: RenderL
         mesh, verts, faces, closed = None, None, None, False
         note = f"object mesh not drawn: {type(e).__name__}"
     cfg = result.config.get("optimizer", {}).get("hand", {})
-    model, samples = hands.get(result["hand_path"], int(cfg.get("num_points", 1024)),
-                               int(cfg.get("point_seed", 0)))
+    from graspd_jax.hand import saved_hand_kwargs
+
+    model, samples = hands.get(result["hand_path"], saved_hand_kwargs(cfg))
     threshold = float(result.thresholds.get("contact_threshold_m", 0.003))
     safe = _safe_name(result.object_id)
     files, gl_jobs = {}, []

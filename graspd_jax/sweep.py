@@ -1081,11 +1081,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         settings = settings_from_args(args)
     except SettingsError as e:
         raise _settings_error(str(e)) from None
-    from graspd_jax.hand import load_hand
+    from graspd_jax.hand import hand_kwargs, load_hand
 
     try:
-        hand = load_hand(settings.hand_path, num_points=settings.config.hand.num_points,
-                         seed=settings.config.hand.point_seed)
+        hand = load_hand(settings.hand_path, **hand_kwargs(settings.config.hand))
         check_hand(hand, settings.config)
     except SettingsError as e:
         raise _settings_error(str(e)) from None

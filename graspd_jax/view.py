@@ -39,7 +39,7 @@ def record_object(out: str | os.PathLike, object_id: str, path: str | os.PathLik
     from graspd_jax import viz
     from graspd_jax.config import Config
     from graspd_jax.evaluate import EvalConfig
-    from graspd_jax.hand import load_hand
+    from graspd_jax.hand import load_hand, saved_hand_kwargs
     from graspd_jax.objects import load_object
     from graspd_jax.optimizer import Grasps
 
@@ -51,8 +51,7 @@ def record_object(out: str | os.PathLike, object_id: str, path: str | os.PathLik
     r = results_lib.load_object_result(npz)
     cfg = r.config.get("optimizer", {})
     hand_cfg, obj_cfg = cfg.get("hand", {}), cfg.get("object", {})
-    hand = load_hand(r["hand_path"], num_points=int(hand_cfg.get("num_points", 1024)),
-                     seed=int(hand_cfg.get("point_seed", 0)))
+    hand = load_hand(r["hand_path"], **saved_hand_kwargs(hand_cfg))
     obj = load_object(r["object_path"], r["object_scale"],
                       resolution=int(obj_cfg.get("resolution", 64)),
                       num_surface=int(obj_cfg.get("num_surface", 512)))

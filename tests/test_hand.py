@@ -407,13 +407,18 @@ def _geom_area(hand, m, g):
 
 
 def test_surface_points_allocated_by_area(hand, mj_model):
-    """Points per geom follow area (at least MIN_POINTS_PER_GEOM); areas add up exactly."""
+    """Points per geom follow area, the fingertip links' counted FINGERTIP_DENSITY times (at
+    least MIN_POINTS_PER_GEOM); areas add up exactly; density 1 is plain area."""
     big = H.load_hand(num_points=2048, seed=3)
-    for h in (hand, big):
+    flat = H.load_hand(num_points=1024, seed=3, fingertip_density=1.0)
+    for h, density in ((hand, H.FINGERTIP_DENSITY), (big, H.FINGERTIP_DENSITY), (flat, 1.0)):
         areas = np.array([_geom_area(h, mj_model, g) for g in range(len(h.geom_type))])
         counts = np.bincount(np.asarray(h.point_geom), minlength=len(areas))
         assert counts.sum() == h.points_local.shape[0] and counts.min() >= H.MIN_POINTS_PER_GEOM
-        quota = counts.sum() * areas / areas.sum()
+        tip = np.isin(np.asarray(h.geom_link), h.fingertip_links)
+        assert tip.sum() == len(h.fingertip_links) == 5
+        weight = areas * np.where(tip, density, 1.0)
+        quota = counts.sum() * weight / weight.sum()
         free = quota > H.MIN_POINTS_PER_GEOM + 1  # geoms not held up by the floor
         # a few geoms at the floor take points from the rest: the excess is spread thinly
         assert np.all(np.abs(counts[free] - quota[free]) <= 2), (counts, quota)
@@ -422,6 +427,34 @@ def test_surface_points_allocated_by_area(hand, mj_model):
         assert np.array_equal(
             np.asarray(h.geom_point_start), np.concatenate([[0], np.cumsum(counts)])
         )
+
+
+def test_denser_fingertips_read_the_pad_gap_closer(hand):
+    """Oracle: the exact distance from a 9.2 cm sphere to a distal pad is the pad hull's SDF at
+    the sphere's centre minus the radius. The closest sample's reading is never below it, and
+    with FINGERTIP_DENSITY (same P) its median excess is under half that of density 1."""
+    radius = 0.046
+    rng = np.random.default_rng(5)
+    qpos = np.concatenate([[0, 0, 0, 1, 0, 0, 0], np.asarray(hand.open_joints)])
+    excess = {}
+    for density in (1.0, H.FINGERTIP_DENSITY):
+        h = H.load_hand(num_points=768, seed=0, hull_tolerance=0.0, fingertip_density=density)
+        xpos, xmat = H.geom_poses(h, jnp.asarray(qpos, jnp.float32))
+        pts = np.asarray(H.surface_points(h, jnp.asarray(qpos, jnp.float32))[0], np.float64)
+        out = []
+        for t in h.fingertip_links:
+            g = int(np.flatnonzero(np.asarray(h.geom_link) == t)[0])
+            own = pts[np.asarray(h.point_link) == t]
+            u = rng.normal(size=(200, 3))
+            centre = own.mean(axis=0) + (radius + 0.02) * u / np.linalg.norm(u, axis=1)[:, None]
+            exact = np.asarray(H.geom_sdf(h, xpos, xmat, jnp.asarray(centre, jnp.float32))[:, g],
+                               np.float64) - radius
+            read = np.min(np.linalg.norm(own[None] - centre[:, None], axis=-1), axis=1) - radius
+            assert np.all(read >= exact - 2e-5)  # a sample is on the pad: never closer
+            out.append(read - exact)
+        excess[density] = float(np.median(np.concatenate(out)))
+    assert excess[H.FINGERTIP_DENSITY] < 0.5 * excess[1.0], excess
+    assert excess[H.FINGERTIP_DENSITY] < 1e-3, excess
 
 
 def test_default_reduced_hull_planes_are_conservative_and_close(hand):
