@@ -8,9 +8,10 @@ For every saved grasp (a pickled `Grasps` from `diagnose.py --save`), the rollou
 and printed: the first hand body to touch the object (contact distance < 1 mm) and when, the
 object's displacement and speed at the end of the approach (pregrasp -> grasp) and of the
 squeeze, and the bodies touching it then. With `--pulls`, the displacement every check
-interval of each of the six pulls. The object is free and gravity is off, so any touch before
-the grasp is closed sets it drifting: the trace shows whether a grasp is lost on the approach,
-in the squeeze, or under the pull.
+interval of each of the six pulls. With `--every N`, a line every N steps of the approach and
+squeeze (displacement, speed, touching bodies); `--only 2,6` traces those grasps alone. The
+object is free and gravity is off, so any touch before the grasp is closed sets it drifting:
+the trace shows whether a grasp is lost on the approach, in the squeeze, or under the pull.
 """
 
 from __future__ import annotations
@@ -47,6 +48,8 @@ def main() -> None:
     ap.add_argument("--size", type=float, default=0.16, help="bounding-box diagonal, m")
     ap.add_argument("--grasps", required=True, help="pickled Grasps (diagnose.py --save)")
     ap.add_argument("--pulls", action="store_true", help="also trace the six pulls")
+    ap.add_argument("--every", type=int, default=0, help="print every N steps of the closing")
+    ap.add_argument("--only", default="", help="comma-separated grasp indices")
     a = ap.parse_args()
     cfg, ev = Config(), EvalConfig()
     hand = gj.load_hand(**gj.hand.hand_kwargs(cfg.hand))
@@ -67,7 +70,10 @@ def main() -> None:
     qa = scene.object_qposadr
     va = m.jnt_dofadr[m.body_jntadr[scene.object_body]]
     approach = sch.grasp_waypoints * sch.grasp_substeps
+    only = {int(s) for s in a.only.split(",") if s}
     for i in range(len(pos)):
+        if only and i not in only:
+            continue
         directions = range(len(simulate.DIRECTIONS)) if a.pulls else range(1)
         for k in directions:
             simulate._place(scene, d, pre_pos[i], pre_quat[i], pre[i])
@@ -80,6 +86,10 @@ def main() -> None:
                 disp = np.linalg.norm(d.qpos[qa:qa + 3] - x0) * 1e3
                 if first is None and (now := touching(scene, d, names)):
                     first = f"step {t + 1} {now}"
+                if a.every and k == 0 and t < sch.close_steps and (t + 1) % a.every == 0:
+                    speed = np.linalg.norm(d.qvel[va:va + 3]) * 1e3
+                    print(f"  g{i} step {t + 1}: {disp:.1f} mm, {speed:.1f} mm/s, touching "
+                          f"{touching(scene, d, names)}")
                 if t + 1 in (approach, sch.close_steps) and k == 0:
                     speed = np.linalg.norm(d.qvel[va:va + 3]) * 1e3
                     phases.append(f"{'approach' if t + 1 == approach else 'squeeze'} end: "

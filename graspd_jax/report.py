@@ -40,7 +40,7 @@ THUMB_SIZE = (320, 240)
 ELEVATION_DEG = 25.0
 VIEW_OFFSETS_DEG = (65.0, -65.0)
 """The two views: azimuth from the object-to-wrist direction (both see the hand side-on)."""
-DIRECTION_FIELD = "sim_displacement_cm_per_direction"
+DIRECTION_FIELD = results_lib.DIRECTION_FIELD
 """Per-grasp, per-pull-direction displacement (n, D), plotted when a result holds it."""
 LOSS_HISTORY_FIELD = "loss_history"
 """Per-grasp loss over the optimisation (n, T), plotted when a result holds it (with

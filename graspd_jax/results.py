@@ -34,7 +34,8 @@ Per-object npz fields (n grasps, J joints; the same names are used in JSONL/CSV 
   and evaluation settings), thresholds_json (the evaluation's thresholds), fingerprint (hash of
   the settings that determine results), versions_json (versions of the packages that made it),
   optimize_s, evaluate_s, schema_version; written by the sweep also ``written_by``
-  ("<host>:<pid>" of the process that wrote it; optional).
+  ("<host>:<pid>" of the process that wrote it; optional);
+  sim_displacement_cm_per_direction (n, 6) when simulated (optional).
 """
 
 from __future__ import annotations
@@ -57,6 +58,8 @@ from graspd_jax.evaluate.config import BOOL_METRIC_FIELDS, METRIC_FIELDS
 
 SCHEMA_VERSION = 3
 OBJECTS_DIR = "objects"
+DIRECTION_FIELD = "sim_displacement_cm_per_direction"
+"""Optional (n, 6) array: displacement per pull direction (when simulated)."""
 ERRORS_DIR = "errors"
 TMP_SUFFIX = ".tmp"
 _UMASK = os.umask(0o022)
@@ -324,6 +327,9 @@ def pack_object(
     for f in METRIC_FIELDS:
         dtype = bool if f in BOOL_METRIC_FIELDS else np.float64
         arrays[f] = np.asarray(getattr(metrics, f), dtype)
+    per_direction = getattr(metrics, DIRECTION_FIELD, None)
+    if per_direction is not None:  # (n, 6): the report plots which pull drops the object
+        arrays[DIRECTION_FIELD] = np.asarray(per_direction, np.float64).reshape(n, -1)
     return arrays
 
 

@@ -80,7 +80,9 @@ def folder(tmp_path_factory):
         grasps = _grasps(mesh, names, lo, hi, rng)
         fields = {f: rng.uniform(0.1, 3.0, N) for f in results.METRIC_FIELDS}
         fields["sim_success"] = np.arange(N) % 2 == 0
-        metrics = Metrics(**fields, thresholds={"contact_threshold_m": 0.003, "simulate": True})
+        per_direction = rng.uniform(0.0, 5.0, (N, 6)) if oid == "mug" else None  # banana: none
+        metrics = Metrics(**fields, thresholds={"contact_threshold_m": 0.003, "simulate": True},
+                          sim_displacement_cm_per_direction=per_direction)
         config = {"optimizer": {"hand": {"num_points": 256, "point_seed": 0}}}
         arrays = results.pack_object(
             object_id=oid, mesh=mesh, grasps=grasps, metrics=metrics, seed=1, sweep_seed=0,
@@ -121,6 +123,7 @@ def test_every_image_is_a_real_picture(folder):
     thumbs = [s for s in srcs if s.startswith("img/")]
     assert len(thumbs) == len(OBJECTS) * report.BEST * 2
     assert any(s.startswith("plots/") for s in srcs)
+    assert "plots/directions.png" in srcs  # the mug's per-direction displacement
     for src in srcs:
         path = index.parent / src
         assert path.is_file(), src

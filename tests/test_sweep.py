@@ -148,6 +148,7 @@ def test_output_schema(first):
             assert r[f].shape == (n,), f
         assert r.loss_terms and all(r[f"loss_{t}"].shape == (n,) for t in r.loss_terms)
         assert np.all(np.isnan(r["sim_displacement_cm_mean"]))  # --no-simulate
+        assert results.DIRECTION_FIELD not in r.arrays
         assert len(r["hand_sha256"]) == 64 and Path(r["hand_path"]).is_file()
         assert r.config["optimizer"]["optim"]["steps"] == 4
         assert r.config["evaluate"]["simulate"] is False
@@ -265,6 +266,10 @@ def test_simulation_on_a_tiny_count(corpus, first, tmp_path):
     r = results.load_object_result(results.object_path(out, "cube"))
     assert np.all(np.isfinite(r["sim_displacement_cm_mean"]))
     assert np.all(r["sim_displacement_cm_max"] >= r["sim_displacement_cm_mean"])
+    per_dir = r[results.DIRECTION_FIELD]  # (n, 6): the mean and max are over its rows
+    assert per_dir.shape == (len(r), 6)
+    np.testing.assert_allclose(per_dir.mean(axis=1), r["sim_displacement_cm_mean"])
+    np.testing.assert_allclose(per_dir.max(axis=1), r["sim_displacement_cm_max"])
     assert r.config["evaluate"]["simulate"] is True
     assert r["fingerprint"] != _arrays(first["out"], "cube")["fingerprint"]
     np.testing.assert_array_equal(r["joints"], _arrays(first["out"], "cube")["joints"])

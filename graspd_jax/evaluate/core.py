@@ -47,6 +47,9 @@ class Metrics:
         squeeze, before any pull.
       thresholds: every parameter used (EvalConfig fields plus derived values such as the
         interior spacing actually used, torque length and collision-part count).
+      sim_displacement_cm_per_direction: (n, 6) object displacement per pull direction
+        (``thresholds["sim_directions"]`` order), or None when not simulated (not a
+        per-grasp scalar: kept out of ``arrays()`` / ``to_rows()``).
     Sim fields (``sim_*`` and the MuJoCo penetrations / contact count) are NaN, and the
     booleans False, when ``simulate=False`` (not measured); nothing else is ever NaN.
     """
@@ -67,6 +70,7 @@ class Metrics:
     self_penetration_mm: np.ndarray
     fingertips_in_contact: np.ndarray
     thresholds: dict
+    sim_displacement_cm_per_direction: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.contact_area_cm2.shape[0])
@@ -279,6 +283,7 @@ def evaluate(hand, obj, grasps, *, config: EvalConfig | None = None) -> Metrics:
                       sim_directions_held=nan, sim_start_fail=np.zeros(n, bool),
                       pregrasp_penetration_mm=nan, sim_penetration_mm=nan,
                       self_penetration_mm=nan, fingertips_in_contact=nan)
+    per_direction = None
     if config.simulate:
         parts = getattr(obj, "collision_parts", None)
         if parts is None:  # an object built without parts: decompose with these parameters
@@ -301,7 +306,9 @@ def evaluate(hand, obj, grasps, *, config: EvalConfig | None = None) -> Metrics:
             sim_penetration_mm=sim.penetration_mm * zero,
             self_penetration_mm=sim.self_penetration_mm * zero,
             fingertips_in_contact=sim.fingertips_in_contact.astype(np.float64) * zero)
+        per_direction = np.asarray(disp, np.float64)
     sim_fields["sim_success"] = np.asarray(sim_fields["sim_success"], bool)
     sim_fields["sim_start_fail"] = np.asarray(sim_fields["sim_start_fail"], bool)
     return Metrics(contact_area_cm2=ca, penetration_volume_cm3=iv, max_penetration_mm=pen,
-                   epsilon=eps, volume=vol, **sim_fields, thresholds=thresholds)
+                   epsilon=eps, volume=vol, **sim_fields, thresholds=thresholds,
+                   sim_displacement_cm_per_direction=per_direction)
