@@ -219,12 +219,13 @@ class HandConfig:
     fingertip_density: samples per unit area on the fingertip links relative to the other
     links, at the same P (`hand.load_hand`). At 1 the Shadow Hand's distal pads get 11-15 of
     768 samples, ~10 mm apart: a pad's closest sample to a 9.2 cm sphere reads 1.66 mm (p50)
-    more than the pad's true gap; at 4 (36-49 samples, ~5.5 mm apart) 0.72 mm.
+    more than the pad's true gap; at 4 (36-49 samples, ~5.5 mm apart) 0.72 mm. Default 1:
+    at 4, `make run` held 18.3 % against 29.8 % at 1 (fresh clone, same 104 grasps).
     """
 
     num_points: int = 768
     point_seed: int = 0
-    fingertip_density: float = 4.0
+    fingertip_density: float = 1.0
     self_collision_model: str = "spheres"
     self_collision_stride: int = 4
 

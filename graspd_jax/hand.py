@@ -40,7 +40,7 @@ DEFAULT_HAND_PATH = (
 DESCRIPTION_NAME = "hand.toml"  # the hand description beside the MJCF
 
 MIN_POINTS_PER_GEOM = 4
-FINGERTIP_DENSITY = 4.0
+FINGERTIP_DENSITY = 1.0
 """Default samples per unit area on the fingertip links relative to the others (`load_hand`)."""
 _OVERSAMPLE = 16  # candidates per kept point for farthest-point sampling
 _GENERIC_OPEN_FRACTION = 0.15  # no open pose given: this fraction from straight to upper
@@ -339,7 +339,9 @@ def load_hand(
         ``hand.toml``, else the last link of each finger) relative to the other links, at the
         same total P. The tips carry the grasp: at density 1 and P = 768 each Shadow Hand
         distal pad gets 11-15 samples ~10 mm apart, and a pad touches an object between
-        them while its closest sample reads several mm.
+        them while its closest sample reads several mm; at 4 (36-49 samples) the median
+        over-read halves, but `make run` held fewer grasps (18.3 % vs 29.8 %), so 1 is the
+        default (`benchmarks/results/fingertip_density.md`).
 
     Returns:
       Hand.

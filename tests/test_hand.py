@@ -407,11 +407,11 @@ def _geom_area(hand, m, g):
 
 
 def test_surface_points_allocated_by_area(hand, mj_model):
-    """Points per geom follow area, the fingertip links' counted FINGERTIP_DENSITY times (at
-    least MIN_POINTS_PER_GEOM); areas add up exactly; density 1 is plain area."""
-    big = H.load_hand(num_points=2048, seed=3)
+    """Points per geom follow area, the fingertip links' counted `fingertip_density` times (at
+    least MIN_POINTS_PER_GEOM); areas add up exactly; density 1 (the default) is plain area."""
+    big = H.load_hand(num_points=2048, seed=3, fingertip_density=4.0)
     flat = H.load_hand(num_points=1024, seed=3, fingertip_density=1.0)
-    for h, density in ((hand, H.FINGERTIP_DENSITY), (big, H.FINGERTIP_DENSITY), (flat, 1.0)):
+    for h, density in ((hand, H.FINGERTIP_DENSITY), (big, 4.0), (flat, 1.0)):
         areas = np.array([_geom_area(h, mj_model, g) for g in range(len(h.geom_type))])
         counts = np.bincount(np.asarray(h.point_geom), minlength=len(areas))
         assert counts.sum() == h.points_local.shape[0] and counts.min() >= H.MIN_POINTS_PER_GEOM
@@ -432,12 +432,12 @@ def test_surface_points_allocated_by_area(hand, mj_model):
 def test_denser_fingertips_read_the_pad_gap_closer(hand):
     """Oracle: the exact distance from a 9.2 cm sphere to a distal pad is the pad hull's SDF at
     the sphere's centre minus the radius. The closest sample's reading is never below it, and
-    with FINGERTIP_DENSITY (same P) its median excess is under half that of density 1."""
+    with fingertip_density 4 (same P) its median excess is under half that of density 1."""
     radius = 0.046
     rng = np.random.default_rng(5)
     qpos = np.concatenate([[0, 0, 0, 1, 0, 0, 0], np.asarray(hand.open_joints)])
     excess = {}
-    for density in (1.0, H.FINGERTIP_DENSITY):
+    for density in (1.0, 4.0):
         h = H.load_hand(num_points=768, seed=0, hull_tolerance=0.0, fingertip_density=density)
         xpos, xmat = H.geom_poses(h, jnp.asarray(qpos, jnp.float32))
         pts = np.asarray(H.surface_points(h, jnp.asarray(qpos, jnp.float32))[0], np.float64)
@@ -453,8 +453,8 @@ def test_denser_fingertips_read_the_pad_gap_closer(hand):
             assert np.all(read >= exact - 2e-5)  # a sample is on the pad: never closer
             out.append(read - exact)
         excess[density] = float(np.median(np.concatenate(out)))
-    assert excess[H.FINGERTIP_DENSITY] < 0.5 * excess[1.0], excess
-    assert excess[H.FINGERTIP_DENSITY] < 1e-3, excess
+    assert excess[4.0] < 0.5 * excess[1.0], excess
+    assert excess[4.0] < 1e-3, excess
 
 
 def test_default_reduced_hull_planes_are_conservative_and_close(hand):
