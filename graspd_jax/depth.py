@@ -13,7 +13,9 @@ Fusion is the point route of :mod:`graspd_jax.pointcloud`: every view's pixels a
 back-projected to world points, the union is thinned on a voxel grid (``voxel_m``), normals
 are estimated by PCA and turned towards the camera that saw each point, and the object is
 built from the oriented points. The world frame of the extrinsics is the object's input
-frame: grasps come back in it, and a ground-truth mesh given for evaluation must be in it too.
+frame: grasps come back in it, and a ground-truth mesh given for evaluation must be in it too
+(checked: under half the fused points within 5 mm of its surface is a one-line error,
+:data:`graspd_jax.pointcloud.TRUTH_MIN_ON`).
 
 Folder layout read by :func:`load_depth_folder` (and the sweep: a folder holding
 ``views.json`` is one object)::

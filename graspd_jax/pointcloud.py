@@ -65,6 +65,13 @@ MIN_POINTS = 32
 """Fewest points accepted."""
 INSIDE_WINDING = 0.5
 """Inside where the point-cloud winding number exceeds this."""
+TRUTH_NEAR_M = 0.005
+"""A sensed point is on the ground truth when within this of its surface, metres."""
+TRUTH_MIN_ON = 0.5
+"""Least fraction of the sensed points on the ground truth's surface: below it the two are not
+in one frame. Measured on a ray-cast 6 x 8 x 10 cm box, 4 views: 100 % (depth noise sigma 1
+mm), 99 % (3 mm); its truth shifted 4 cm along a face 17 % (what stays coplanar), 2 cm along
+each axis 10 %."""
 
 
 class PointCloudError(_objects.MeshError):
@@ -346,6 +353,22 @@ class SensedObject(_objects.GraspObject):
     ground_truth: _objects.GraspObject | None = None
 
 
+def points_on_truth_fraction(points: np.ndarray, truth: _objects.GraspObject,
+                              near: float = TRUTH_NEAR_M) -> float:
+    """Fraction of the sensed points within ``near`` of the true mesh's surface.
+
+    Args:
+      points: (N,3) sensed points, input frame, metres.
+      truth: the ground-truth object (``mesh.vertices`` internal frame, plus ``mesh.offset``
+        in the input frame).
+      near: metres.
+    """
+    verts = np.asarray(truth.mesh.vertices, np.float64) + np.asarray(truth.mesh.offset)
+    faces = np.asarray(truth.mesh.faces, np.int64)
+    sq, _, _ = igl.point_mesh_squared_distance(np.asarray(points, np.float64), verts, faces)
+    return float(np.mean(np.sqrt(np.maximum(sq, 0.0)) <= near))
+
+
 def object_from_points(
     points: np.ndarray,
     normals: np.ndarray | None = None,
@@ -377,7 +400,10 @@ def object_from_points(
       decomposition: convex-decomposition parameters of the reconstructed surface.
       cache_dir: as :func:`graspd_jax.objects.load_object` (decompositions only; the point
         grid is recomputed: one fast-winding and one k-d tree query per node).
-      ground_truth: the true object to evaluate on, kept on the result.
+      ground_truth: the true object to evaluate on, kept on the result. It must be where the
+        points are: under :data:`TRUTH_MIN_ON` of the points within :data:`TRUTH_NEAR_M` of
+        its surface is an error (frames or units differ); the fraction is reported as
+        ``geometry_report["points_on_truth_fraction"]``.
       digest: ``mesh.sha256`` (default: sha256 of the points and normals).
       scale: recorded as ``mesh.scale`` (the factor already applied to the points).
 
@@ -395,6 +421,14 @@ def object_from_points(
         raise _fail(path, f"bounding-box diagonal {diagonal:.4g} m outside "
                           f"[{_objects.MIN_DIAGONAL_M:g}, {_objects.MAX_DIAGONAL_M:g}] m "
                           "(wrong scale?)")
+    on_truth = None
+    if ground_truth is not None:
+        on_truth = points_on_truth_fraction(points, ground_truth)
+        if on_truth < TRUTH_MIN_ON:
+            raise _fail(path, f"the ground-truth mesh {ground_truth.mesh.path} is not where the "
+                              f"points are: {on_truth:.0%} of the points within "
+                              f"{TRUTH_NEAR_M * 1e3:g} mm of its surface (at least "
+                              f"{TRUTH_MIN_ON:.0%} expected); different frames or units?")
     if normals is None:
         normals = estimate_normals(points, viewpoints=viewpoints)
     cloud = OrientedCloud.build(points, normals)
@@ -434,6 +468,8 @@ def object_from_points(
     report = solid.report()
     report.update(source="points", num_points=int(len(points)),
                   splat_radius_median_mm=float(np.median(cloud.radius) * 1e3))
+    if on_truth is not None:
+        report.update(points_on_truth_fraction=on_truth)
     return SensedObject(mesh=mesh, sdf=sdf, geometry=geometry,
                         collision_parts=solid.pieces.parts, geometry_report=report, solid=solid,
                         cloud=cloud, ground_truth=ground_truth)

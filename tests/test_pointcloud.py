@@ -164,11 +164,12 @@ def test_fused_box_render_matches_box():
     assert (np.einsum("ij,ij->i", normals, points - CENTRE) > 0).mean() > 0.99
 
 
-def _write_depth_folder(folder, convention="opencv"):
+def _write_depth_folder(folder, convention="opencv", truth_shift=(0.0, 0.0, 0.0), views=None):
     folder.mkdir()
     from PIL import Image
 
-    views, names = [_look_at(CENTRE + e) for e in EYES], []
+    eyes = EYES if views is None else EYES[:views]
+    views, names = [_look_at(CENTRE + e) for e in eyes], []
     for i, t in enumerate(views):
         mm = np.round(_render_box(t) * 1e4).astype(np.uint16)  # 0.1 mm units
         Image.fromarray(mm).save(folder / f"{i}.png")
@@ -176,7 +177,7 @@ def _write_depth_folder(folder, convention="opencv"):
     if convention == "opengl":
         views = [t @ np.diag([1.0, -1, -1, 1]) for t in views]
     box = trimesh.creation.box(extents=2 * HALF)
-    box.apply_translation(CENTRE)
+    box.apply_translation(CENTRE + np.asarray(truth_shift))
     box.export(folder / "gt.obj")
     (folder / "views.json").write_text(json.dumps(dict(
         intrinsics=K.tolist(), extrinsics=[t.tolist() for t in views], convention=convention,
@@ -197,6 +198,23 @@ def test_depth_folder_loads_with_ground_truth(tmp_path, convention):
     ext = np.ptp(obj.mesh.vertices, axis=0)
     np.testing.assert_allclose(ext, 2 * HALF, atol=spacing)
     assert obj.mesh.watertight and obj.geometry_report["source"] == "points"
+    assert obj.geometry_report["points_on_truth_fraction"] > 0.99
+
+
+def test_ground_truth_off_the_points_is_refused(tmp_path):
+    """Oracle: the fused points against the true box. Seen from one side they are all on it;
+    the same truth 4 cm off along a face (frames differ; 17 % of the points stay on its
+    coplanar faces) is refused with one line naming the folder and the mesh."""
+    kw = dict(resolution=24, num_surface=64, cache_dir=tmp_path / "cache", decomposition=HULL)
+    _write_depth_folder(tmp_path / "one", views=1)
+    obj = load_object(tmp_path / "one", **kw)
+    assert obj.geometry_report["points_on_truth_fraction"] > 0.99
+    _write_depth_folder(tmp_path / "off", truth_shift=(0.04, 0.0, 0.0))
+    with pytest.raises(MeshError) as e:
+        load_object(tmp_path / "off", **kw)
+    msg = str(e.value)
+    assert "\n" not in msg and msg.startswith(str((tmp_path / "off").absolute()))
+    assert "gt.obj" in msg and "different frames or units" in msg
 
 
 def test_sweep_discovers_depth_folders(tmp_path):
