@@ -1,12 +1,17 @@
 """The convex pieces an object is simulated with: its convex hull if convex, else CoACD parts.
 
 MuJoCo collides each piece as the convex hull of its vertices. Decompositions are cached on
-disk (:mod:`graspd_jax.cache`; key: mesh content, parameters, coacd / numpy versions), so
-CoACD (seconds to a minute per object) runs once per mesh.
+disk (:mod:`graspd_jax.cache`; key: mesh content at unit bounding-box diagonal, parameters,
+coacd / numpy versions), so CoACD (seconds to two minutes per object) runs once per mesh, not
+once per size: CoACD normalises its input, so the pieces of a mesh scaled by s are s times the
+pieces of the mesh (measured on the bundled mug and bowl at 0.5x and 1.7x: the same 24 / 32
+pieces, vertices equal to 1e-17 of the diagonal), and a sweep over ``--size D1,D2,...``
+decomposes each object once.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import os
 from dataclasses import dataclass
@@ -66,8 +71,27 @@ def is_convex(mesh: Mesh, tolerance: float) -> bool:
     return bool(hull_volume > 0 and abs(tm.volume) >= (1.0 - tolerance) * hull_volume)
 
 
+def _diagonal(mesh: Mesh) -> float:
+    """The bounding-box diagonal of the mesh (1 for a degenerate, zero-extent mesh)."""
+    d = float(np.linalg.norm(np.ptp(np.asarray(mesh.vertices, np.float64), axis=0)))
+    return d if np.isfinite(d) and d > 0 else 1.0
+
+
+_UNIT_DECIMALS = 9
+"""Unit-mesh coordinates are rounded to 1e-9 of the diagonal, so the same shape at another
+scale (whose division differs in the last bits) has the same bytes, hence the same key."""
+
+
+def unit_mesh(mesh: Mesh) -> Mesh:
+    """The mesh scaled to a bounding-box diagonal of 1, coordinates rounded to
+    :data:`_UNIT_DECIMALS` decimals (what is decomposed and cached)."""
+    unit = np.asarray(mesh.vertices, np.float64) / _diagonal(mesh)
+    return dataclasses.replace(mesh, vertices=np.round(unit, _UNIT_DECIMALS))
+
+
 def cache_key(mesh: Mesh, config: DecompositionConfig) -> str:
-    """sha256 of the mesh content, the CoACD parameters and the library versions."""
+    """sha256 of the mesh content (as given; :func:`collision_parts` keys :func:`unit_mesh`),
+    the CoACD parameters and the library versions."""
     h = hashlib.sha256()
     h.update(np.ascontiguousarray(mesh.vertices, dtype=np.float64).tobytes())
     h.update(np.ascontiguousarray(mesh.faces, dtype=np.int64).tobytes())
@@ -137,11 +161,13 @@ def collision_parts(mesh: Mesh, config: DecompositionConfig | None = None, *,
         tm = trimesh.Trimesh(mesh.vertices, mesh.faces, process=False)
         return [np.asarray(tm.convex_hull.vertices, np.float64)]
     folder = Path(cache_dir).expanduser() if cache_dir is not None else default_cache_dir()
-    path = folder / f"{cache_key(mesh, config)}{cache_lib.SUFFIX}"
+    unit = unit_mesh(mesh)  # one entry for every size of the mesh (CoACD is scale-free)
+    path = folder / f"{cache_key(unit, config)}{cache_lib.SUFFIX}"
     parts = _read_cache(path)
     if parts is None:
-        parts = _coacd(mesh, config)
+        parts = _coacd(unit, config)
         if not parts:
             raise ValueError(f"{mesh.path}: convex decomposition produced no parts")
         _write_cache(path, parts)
-    return parts
+    scale = _diagonal(mesh)
+    return [p * scale for p in parts]

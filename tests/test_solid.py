@@ -3,6 +3,7 @@ geometry report; caches that heal."""
 
 from __future__ import annotations
 
+import dataclasses
 import re
 
 import igl
@@ -250,6 +251,23 @@ def test_damaged_decomposition_cache_rebuilt_with_warning(files, tmp_path, damag
     assert len(calls) == 2 and all(np.array_equal(a, b) for a, b in zip(parts, again))
     decomposition.collision_parts(mesh, cache_dir=tmp_path)
     assert len(calls) == 2  # healed entry is read back
+
+
+def test_decomposition_is_cached_once_for_every_size(files, tmp_path, monkeypatch):
+    """Oracle: CoACD itself on the scaled mesh. The mesh at 2.5x reuses the entry of the mesh
+    at 1x (CoACD runs once) and its pieces equal CoACD's own on the scaled mesh."""
+    mesh = load_mesh(files / "ell.obj")
+    big = dataclasses.replace(mesh, vertices=mesh.vertices * 2.5)
+    calls, real = [], decomposition._coacd
+    monkeypatch.setattr(decomposition, "_coacd", lambda m, c: calls.append(1) or real(m, c))
+    parts = decomposition.collision_parts(mesh, cache_dir=tmp_path)
+    big_parts = decomposition.collision_parts(big, cache_dir=tmp_path)
+    assert len(calls) == 1 and len(list(tmp_path.glob("*.npz"))) == 1
+    direct = real(big, decomposition.DecompositionConfig())
+    assert len(big_parts) == len(direct) == len(parts) > 1
+    for got, want, small in zip(big_parts, direct, parts):
+        np.testing.assert_allclose(np.sort(got, 0), np.sort(want, 0), atol=1e-9)
+        np.testing.assert_allclose(got, 2.5 * small, rtol=1e-12, atol=1e-15)
 
 
 def test_cache_keys_carry_library_versions(files, monkeypatch):
