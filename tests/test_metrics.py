@@ -72,6 +72,16 @@ def scene(tmp_path_factory):
 ANALYTIC = EvalConfig(simulate=False)
 
 
+@pytest.mark.parametrize("names", [("j1",), ("f1", "f2")])
+def test_grasps_of_another_hand_are_refused_in_one_line(scene, names):
+    with pytest.raises(ValueError) as e:
+        evaluate(scene.sphere_hand, scene.sphere, _grasps([0.0, 0.0, 0.1], names),
+                 config=ANALYTIC)
+    msg = str(e.value)
+    assert "\n" not in msg and msg.startswith(str(scene.sphere_hand.path))
+    assert "grasps are for another hand" in msg and f"name {len(names)} joints" in msg
+
+
 def test_contact_area_box_pressed_on_face(scene):
     """A 4 x 2 x 1 cm box pressed 1 mm into a large flat face: the bottom face (8 cm^2) plus the
     side strips within the threshold, perimeter x (depth + threshold) = 12 cm x 0.4 cm."""

@@ -170,7 +170,15 @@ def _internal_poses(grasps, hand, offset):
       grasps' ``pregrasp_wrist_pos`` / ``pregrasp_wrist_quat`` when present, else the grasp
       wrist pose), [pregrasp, grasp, squeeze] joints (n,J) in the hand's joint order.
     """
-    order = [list(grasps.joint_names).index(n) for n in hand.joint_names]
+    names = list(grasps.joint_names)
+    missing = [n for n in hand.joint_names if n not in names]
+    if missing or len(names) != len(hand.joint_names):
+        raise ValueError(
+            f"{hand.path}: the grasps are for another hand: they name {len(names)} joints "
+            f"({', '.join(names[:3])}{', ...' if len(names) > 3 else ''}), this hand has "
+            f"{len(hand.joint_names)} ({len(missing)} of them not in the grasps, e.g. "
+            f"{missing[0] if missing else '-'})")
+    order = [names.index(n) for n in hand.joint_names]
     joints = [np.asarray(getattr(grasps, f), np.float64)[:, order]
               for f in ("pregrasp_joints", "joints", "squeeze_joints")]
     pre_pos = getattr(grasps, "pregrasp_wrist_pos", None)
