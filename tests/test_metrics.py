@@ -72,6 +72,25 @@ def scene(tmp_path_factory):
 ANALYTIC = EvalConfig(simulate=False)
 
 
+def test_interior_in_hand_in_chunks_matches_the_sphere(scene, monkeypatch):
+    """Oracle: the sphere hand (radius HAND_R at the root). Counted in chunks of 1000 (4500
+    points: the last chunk padded), the inside count and the least SDF are the analytic ones."""
+    import jax.numpy as jnp
+
+    from graspd_jax import hand as hand_lib
+    from graspd_jax.evaluate import core
+
+    monkeypatch.setattr(core, "_INTERIOR_CHUNK", 1000)
+    hand = scene.sphere_hand
+    qpos = jnp.concatenate([jnp.array([0.0, 0, 0, 1, 0, 0, 0]), jnp.zeros(len(hand.joint_names))])
+    xpos, xmat = hand_lib.geom_poses(hand, qpos)
+    x = np.random.default_rng(0).uniform(-0.03, 0.03, size=(4500, 3))
+    count, least = core._interior_in_hand(hand, xpos, xmat, jnp.asarray(x, jnp.float32))
+    r = np.linalg.norm(x, axis=1)
+    assert int(count) == int(np.sum(r < HAND_R)) > 100
+    np.testing.assert_allclose(float(least), r.min() - HAND_R, atol=1e-6)
+
+
 @pytest.mark.parametrize("names", [("j1",), ("f1", "f2")])
 def test_grasps_of_another_hand_are_refused_in_one_line(scene, names):
     with pytest.raises(ValueError) as e:

@@ -93,6 +93,28 @@ class Metrics:
                 for i in range(len(self))]
 
 
+_INTERIOR_CHUNK = 4096
+"""Interior points per hand-SDF evaluation: memory O(chunk x geoms x hull planes) per grasp
+instead of O(M x ...) (M up to 2^19: 8 grasps of a 24 cm box peaked at 22.5 GB at once)."""
+
+
+def _interior_in_hand(hand, xpos, xmat, interior):
+    """Interior points inside the hand (count) and the least hand SDF over them (),
+    evaluated :data:`_INTERIOR_CHUNK` points at a time."""
+    m = interior.shape[0]
+    k = max(1, min(_INTERIOR_CHUNK, m))
+    pad = (-m) % k
+    if pad:
+        interior = jnp.concatenate([interior, jnp.full((pad, 3), 10.0 * _FAR, interior.dtype)])
+
+    def chunk(x):
+        s = hand_lib.hand_sdf(hand, xpos, xmat, x)
+        return jnp.sum(s < 0.0), jnp.min(s)
+
+    counts, mins = jax.lax.map(chunk, interior.reshape(-1, k, 3))
+    return jnp.sum(counts), jnp.min(mins)
+
+
 def _analytic_one(hand, sdf, interior, qpos):
     """Distance terms of one grasp (JAX).
 
@@ -105,10 +127,9 @@ def _analytic_one(hand, sdf, interior, qpos):
         d, g = jax.vmap(sdf_lib.sdf_value_and_grad, in_axes=(None, 0))(sdf, pts)
         n = g / jnp.sqrt(jnp.sum(g * g, axis=-1, keepdims=True) + 1e-18)
         xpos, xmat = hand_lib.geom_poses(hand, qpos)
-        in_hand = hand_lib.hand_sdf(hand, xpos, xmat, interior)
+        count, in_hand_min = _interior_in_hand(hand, xpos, xmat, interior)
         on_surface = hand_lib.hand_sdf(hand, xpos, xmat, sdf.surface)
-        count = jnp.sum(in_hand < 0.0)
-        depth = jnp.maximum(0.0, -jnp.minimum(jnp.min(in_hand), jnp.min(on_surface)))
+        depth = jnp.maximum(0.0, -jnp.minimum(in_hand_min, jnp.min(on_surface)))
         return pts, d, n, count, depth
 
 
