@@ -216,12 +216,19 @@ def discover(inputs: Sequence[str | os.PathLike], *, bundled: bool = False,
 
 
 def file_sha256(path: str | os.PathLike) -> str | None:
-    """sha256 of a file's bytes (None when it cannot be read: loading reports why)."""
+    """sha256 of a file's bytes, or of a folder's files (a depth folder: each file's path
+    relative to the folder and its bytes, in sorted order); None when it cannot be read
+    (loading reports why)."""
     h = hashlib.sha256()
+    path = Path(path)
     try:
-        with open(path, "rb") as f:
-            for block in iter(lambda: f.read(1 << 20), b""):
-                h.update(block)
+        files = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
+        for file in files:
+            if file != path:
+                h.update(f"{file.relative_to(path).as_posix()}\0".encode())
+            with open(file, "rb") as f:
+                for block in iter(lambda: f.read(1 << 20), b""):
+                    h.update(block)
     except OSError:
         return None
     return h.hexdigest()

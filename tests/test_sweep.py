@@ -132,6 +132,30 @@ def test_good_and_bad_meshes(first, corpus):
     assert run["stats"]["succeeded"] == 3 and run["stats"]["failed"] == len(BAD)
 
 
+def test_depth_folder_and_point_cloud_are_swept_like_meshes(first, tmp_path):
+    """A depth folder (views.json + depth PNGs + its true mesh) and a point cloud go through
+    the sweep: readable results (no pickled fields), in the summary, scored on the truth; the
+    folder's content hash changes when one of its images does."""
+    from test_pointcloud import _box_points, _write_depth_folder
+
+    data = tmp_path / "data"
+    data.mkdir()
+    _write_depth_folder(data / "scan")
+    pts, normals = _box_points(n=1500)
+    np.savetxt(data / "cloud.xyz", np.concatenate([pts, normals], axis=1))
+    out = tmp_path / "out"
+    code, _, stderr = _sweep([data, "--out", out, *FAST, "--no-simulate", "--no-report"])
+    assert code == 0, stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert {"scan", "cloud"} <= {r["object"] for r in summary["rows"]}, summary
+    for name in ("scan", "cloud"):
+        r = results.load_object_result(results.object_path(out, name))  # allow_pickle=False
+        assert len(r["mesh_sha256"]) == 64 and r["object_sha256"]
+    before = sweep.file_sha256(data / "scan")
+    (data / "scan" / "0.png").write_bytes((data / "scan" / "1.png").read_bytes())
+    assert sweep.file_sha256(data / "scan") != before
+
+
 def test_output_schema(first):
     out = first["out"]
     n = 2
