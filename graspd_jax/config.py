@@ -169,8 +169,10 @@ class ExecConfig:
     """The pregrasp and squeeze that execute a grasp with position-controlled fingers.
 
     Pregrasp: the wrist backed off along the palm normal by one of `backoff` (m) and the finger
-    dofs opened a fraction `open` of the way to the hand's open pose (plus the contact-normal
-    opening direction), the smallest motion whose straight path to the grasp keeps every hand
+    dofs opened a fraction `open` of the way that backs every sample within 4 mm of the
+    surface `open_distance` (m) off along its normal (`pregrasp_mode = "normals"`; or of the
+    way to the hand's open pose plus the contact-normal opening direction, "open_pose"), the
+    smallest motion whose straight path to the grasp keeps every hand
     sample at least `path_clearance` outside the object at `path_samples` points of the path
     before the last `path_contact_frac` (where contact is made).
     Squeeze: dof targets = grasp + K_p^-1 J^T f (the hand's actuator gains from its MJCF), f the
@@ -190,6 +192,12 @@ class ExecConfig:
     path_contact_frac: float = 0.1
     squeeze_force: float = 10.0
     squeeze_mode: str = "planned"
+    # "normals": every near-contact sample backed off `open_distance` along its normal (least
+    # squares over the finger dofs), so on the straight way back they touch together; on the
+    # same optimised grasps (16 cm, 8 each) it held sphere 2/8 and bottle 4/8, the open-pose
+    # rule 0/8 and 2/8 (one fingertip arrived first and kicked the free object away)
+    pregrasp_mode: str = "normals"
+    open_distance: float = 0.02
     close_gap: bool = True
     # 5 mm: on MuJoCo's geometry, closing every contact 5 mm (or 10) past the surface held 3 of
     # 8 bottle grasps (16 cm) against 2 of 8 for the gap alone, 1 of 8 for 20 mm or more
@@ -453,7 +461,8 @@ RULES: dict[str, dict[str, Rule]] = {
 type; loss weights: >= 0)."""
 CHOICES: dict[str, dict[str, tuple[str, ...]]] = {
     "hand": {"self_collision_model": ("spheres", "points")},
-    "execution": {"squeeze_mode": ("planned", "mirror")},
+    "execution": {"squeeze_mode": ("planned", "mirror"),
+                  "pregrasp_mode": ("open_pose", "normals")},
     "object": {"geometry": ("union", "mesh", "parts")},
 }
 """Per section, per string field: the accepted values."""

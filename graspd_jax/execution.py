@@ -4,11 +4,14 @@ A grasp is executed as the field's rollout protocol does it (DESIGN.md): the wri
 body) and the finger targets move by straight interpolation pregrasp -> grasp -> squeeze.
 
 * **Pregrasp** (`pregrasp`): the wrist backed off along the palm's outward normal and the
-  finger dofs opened towards the hand's open pose and along the direction that takes the
-  contact samples off the surface. Candidates (backoff distance x opening fraction, smallest
-  motion first) are checked by sampling the straight path to the grasp; the first whose path
-  keeps every hand sample outside the object (before the last stretch, where contact is made)
-  is taken, else the one with the most clearance.
+  finger dofs opened so that every sample near the surface backs off along its normal by the
+  same distance (least squares; `execution.pregrasp_mode = "normals"`), so that on the
+  straight way back they all touch together; or ("open_pose") towards the hand's open pose
+  and along the direction that takes the contact samples off the surface. Candidates
+  (backoff distance x opening fraction, smallest motion first) are checked by sampling the
+  straight path to the grasp; the first whose path keeps every hand sample outside the object
+  (before the last stretch, where contact is made) is taken, else the one with the most
+  clearance.
 * **Squeeze** (`squeeze`): position targets past the grasp chosen so the servos exert the
   planned contact forces: dof targets = grasp + closing + K_p^-1 J^T f (closing: the
   least-squares dof motion that closes the final stage's clearance gap and presses the
@@ -324,9 +327,18 @@ def pregrasp(hand: hand_lib.Hand, obj: sdf_lib.ObjectSDF, params: params_lib.Gra
     order = jnp.argsort(motion)
     bb, oo = bb[order], oo[order]
 
+    if e.pregrasp_mode == "normals":
+        # every near-contact sample backed off its surface normal by the same distance, so
+        # that on the straight path back they all arrive together (one early fingertip kicks
+        # the free object out of the hand before the others touch it)
+        full = _normal_motion(hand, params, pose, pose.dist < CLOSING_BAND_M,
+                              jnp.full_like(pose.dist, e.open_distance), _MAX_OPENING)
+    else:
+        full = target - dofs + 0.3 * pose.away
+
     def candidate(b, o):
         pos = params.wrist_pos - b * approach
-        d = jnp.clip(dofs + o * (target - dofs) + 0.3 * o * pose.away, lower, upper)
+        d = jnp.clip(dofs + o * full, lower, upper)
         qc = _joints(hand, d)
         return pos, qc, path_clearance(hand, obj, rot, pos, qc, params.wrist_pos, q, config)
 
@@ -394,29 +406,36 @@ CLOSING_BAND_M = 0.004
 """Samples within this distance of the surface are closed and pressed by the squeeze."""
 _CLOSING_LAMBDA = 1e-5  # m^2: a dof moving no contact (|a| << 3 mm/rad) stays put
 _MAX_CLOSING = 0.3  # rad
+_MAX_OPENING = 1.0  # rad
 
 
-def _gap_closing(hand: hand_lib.Hand, params: params_lib.GraspParams, pose: GraspPose,
-                 f: jax.Array, depth: float = 0.0) -> jax.Array:
-    """(D,) argmin_x sum_c (a_c . x + d_c + depth)^2 + _CLOSING_LAMBDA |x|^2 over the samples
-    c carrying planned force or within `CLOSING_BAND_M` of the surface, a_c = J_c^T n_c (how
-    the dofs move sample c along its outward normal, m/rad), d_c its gap and `depth` (m) how
-    far past the surface it is pressed;
-    clipped to +-_MAX_CLOSING rad."""
+def _normal_motion(hand: hand_lib.Hand, params: params_lib.GraspParams, pose: GraspPose,
+                   mask: jax.Array, target: jax.Array, limit: float) -> jax.Array:
+    """(D,) argmin_x sum_c (a_c . x - t_c)^2 + _CLOSING_LAMBDA |x|^2 over the samples c in
+    `mask` (P,), a_c = J_c^T n_c (how the dofs move sample c along its outward normal,
+    m/rad), t_c = `target` (P,) the wanted outward motion, m; clipped to +-`limit` rad."""
     jac = jax.jacfwd(functools.partial(_points_at, hand, params.wrist_pos, pose.rot))(
         pose.dofs)  # (P, 3, D)
     n = contact_lib.safe_normalize(pose.grad)
     a = jnp.einsum("pk,pkd->pd", n, jac)
+    w = mask.astype(a.dtype)
+    lhs = (a * w[:, None]).T @ a + _CLOSING_LAMBDA * jnp.eye(a.shape[1], dtype=a.dtype)
+    rhs = (a * w[:, None]).T @ target
+    x = jnp.linalg.solve(lhs, rhs)
+    return jnp.clip(jnp.where(jnp.isfinite(x), x, 0.0), -limit, limit)
+
+
+def _gap_closing(hand: hand_lib.Hand, params: params_lib.GraspParams, pose: GraspPose,
+                 f: jax.Array, depth: float = 0.0) -> jax.Array:
+    """(D,) the `_normal_motion` that brings every sample carrying planned force or within
+    `CLOSING_BAND_M` of the surface `depth` (m) past it (t_c = -(gap_c + depth)), clipped to
+    +-_MAX_CLOSING rad."""
     # every sample near the surface, not only those the plan loads: a link that touches
     # without planned force would otherwise stay put while the others press (on MuJoCo's
     # geometry, pressing all links within 4 mm held 3 of 8 bottle grasps, the loaded ones 2)
-    w = ((jnp.sum(jnp.abs(f), axis=-1) > 0) | (pose.dist < CLOSING_BAND_M)).astype(a.dtype)
+    mask = (jnp.sum(jnp.abs(f), axis=-1) > 0) | (pose.dist < CLOSING_BAND_M)
     gap = jnp.maximum(pose.dist, 0.0) + depth
-    lhs = (a * w[:, None]).T @ a + _CLOSING_LAMBDA * jnp.eye(a.shape[1], dtype=a.dtype)
-    rhs = -(a * w[:, None]).T @ gap
-    x = jnp.linalg.solve(lhs, rhs)
-    return jnp.clip(jnp.where(jnp.isfinite(x), x, 0.0), -_MAX_CLOSING, _MAX_CLOSING)
-
+    return _normal_motion(hand, params, pose, mask, -gap, _MAX_CLOSING)
 
 
 def squeeze(hand: hand_lib.Hand, obj: sdf_lib.ObjectSDF, params: params_lib.GraspParams,

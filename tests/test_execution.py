@@ -193,3 +193,38 @@ def test_grasps_take_keeps_new_fields(setup):
     np.testing.assert_array_equal(sub.score, grasps.score[[2, 0]])
     assert set(sub.features) == set(grasps.features)
     assert dataclasses.replace(sub).score is sub.score
+
+
+def test_normals_pregrasp_backs_every_contact_off_together(setup):
+    """`pregrasp_mode = "normals"`: the near-contact samples of the fingers are all backed off
+    their surface by about `open_distance` (so on the way back they touch together), where
+    the open-pose pregrasp moves them by very different amounts."""
+    hand, obj, cfg, params, grasps = setup
+    open_q = execution.open_joints(hand)
+    finger = np.asarray(hand.finger_of_link)[np.asarray(hand.point_link)] > 0  # 0: palm
+
+    def gaps(mode):
+        c = cfg.replace(execution={"pregrasp_mode": mode, "backoff": (0.0,), "open": (1.0,),
+                                   "open_distance": 0.01})
+
+        @jax.jit
+        def one(p):
+            pre = execution.pregrasp(hand, obj.sdf, p, c, open_q)
+            rot = params_lib.wrist_matrix(p)
+            at = [losses_lib.hand_state_at(hand, p.wrist_pos, rot, q).points
+                  for q in (params_lib.joints(hand, p), pre.joints)]
+            return [jax.vmap(lambda x: sdf_lib.sdf_value(obj.sdf, x))(x) for x in at]
+        return [one(_one(params, i)) for i in range(len(grasps))]
+
+    spread = {}
+    for mode in ("normals", "open_pose"):
+        moved = []
+        for d0, d1 in gaps(mode):
+            near = (np.asarray(d0) < execution.CLOSING_BAND_M) & finger
+            moved.append(np.asarray(d1 - d0)[near])
+        moved = np.concatenate(moved)
+        assert moved.size > 10
+        spread[mode] = np.percentile(moved, 90) - np.percentile(moved, 10)
+        if mode == "normals":
+            assert 0.007 < np.median(moved) < 0.013, np.median(moved)
+    assert spread["normals"] < 0.5 * spread["open_pose"], spread
