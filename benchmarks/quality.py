@@ -16,6 +16,8 @@ capped at the 5 cm success threshold, median beside mean).
 Ablations (`--ablations`): each switches one change off alone —
   no_final       final zero-penetration stage off (final.fraction = 0)
   no_pregrasp    pregrasp wrist kept at the grasp pose, fingers only opened
+  open_pose_pregrasp  fingers opened towards the open pose (the old rule) instead of every
+                 contact backed off its normal by the same distance
   mirror_squeeze squeeze = 2 grasp - pregrasp (the old rule) instead of planned forces
   no_press       the squeeze closes the gap only, presses nothing past the surface
                  (execution.press_depth = 0)
@@ -44,9 +46,9 @@ from graspd_jax import assets, objects
 from graspd_jax.config import Config
 from graspd_jax.evaluate import EvalConfig
 
-ABLATIONS = ("none", "no_final", "no_pregrasp", "mirror_squeeze", "no_press", "no_fingertips",
-             "mesh_sdf", "self_points", "no_sphere_penetration", "legacy_eval", "enclosure",
-             "no_opposition")
+ABLATIONS = ("none", "no_final", "no_pregrasp", "open_pose_pregrasp", "mirror_squeeze",
+             "no_press", "no_fingertips", "mesh_sdf", "self_points", "no_sphere_penetration",
+             "legacy_eval", "enclosure", "no_opposition")
 SD_CAP_CM = 5.0
 
 
@@ -60,6 +62,8 @@ def ablation_settings(name: str, base: Config) -> tuple[Config, EvalConfig, dict
         cfg = base.replace(final={"fraction": 0.0})
     elif name == "no_pregrasp":
         cfg = base.replace(execution={"backoff": (0.0,)})
+    elif name == "open_pose_pregrasp":
+        cfg = base.replace(execution={"pregrasp_mode": "open_pose"})
     elif name == "mirror_squeeze":
         cfg = base.replace(execution={"squeeze_mode": "mirror"})
     elif name == "no_press":
