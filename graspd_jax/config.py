@@ -83,8 +83,10 @@ class LossWeights:
     fingertips: float = 0.3  # thumb tip + the 2 closest other fingertips to the surface [cm^2]
     enclosure: float = 0.0  # mean wrench of equal inward forces at the contacts [1]
     # net wrench of the thumb tip opposing the 2 closest fingertips [1]; at 30 (16 cm, 8
-    # grasps) sphere 0/8 -> 2/8, mug 0/8 -> 1/8, bottle 5/8 (benchmarks/results/opposition.md)
-    opposition: float = 30.0
+    # grasps) sphere 0/8 -> 2/8, mug 0/8 -> 1/8, bottle 5/8 (benchmarks/results/opposition.md);
+    # 300 with the normals pregrasp: sphere, box, mug, bottle x 16/24 cm x 8, 10/64 -> 15/64
+    # (benchmarks/results/pregrasp_normals.md)
+    opposition: float = 300.0
 
 
 @dataclass(frozen=True)

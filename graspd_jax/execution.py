@@ -240,6 +240,9 @@ class GraspPose(NamedTuple):
       away: (D,) unit-max dof direction taking the near-contact samples off the surface (the
         gradient of their summed signed distance), zero when nothing is near.
       jt: callable (P, 3) forces -> (D,) generalized forces J^T f at the samples.
+      normal_jac: (P, D) a_p = J_p^T n_p: how the dofs move each sample along the object's
+        outward normal there, m/rad (one forward-mode Jacobian shared by the pregrasp and
+        the squeeze).
     """
 
     rot: jax.Array
@@ -250,6 +253,7 @@ class GraspPose(NamedTuple):
     grad: jax.Array
     away: jax.Array
     jt: object
+    normal_jac: jax.Array
 
 
 def grasp_pose(hand: hand_lib.Hand, obj: sdf_lib.ObjectSDF,
@@ -266,7 +270,9 @@ def grasp_pose(hand: hand_lib.Hand, obj: sdf_lib.ObjectSDF,
     g = jnp.where(jnp.isfinite(g), g, 0.0)
     gmax = jnp.max(jnp.abs(g))
     away = jnp.where(gmax > 1e-9, g / jnp.maximum(gmax, 1e-9), 0.0)
-    return GraspPose(rot, q, dofs, points, dist, grad, away, lambda f: vjp(f)[0])
+    jac = jax.jacfwd(functools.partial(_points_at, hand, params.wrist_pos, rot))(dofs)
+    normal_jac = jnp.einsum("pk,pkd->pd", contact_lib.safe_normalize(grad), jac)
+    return GraspPose(rot, q, dofs, points, dist, grad, away, lambda f: vjp(f)[0], normal_jac)
 
 
 class Pregrasp(NamedTuple):
@@ -331,7 +337,7 @@ def pregrasp(hand: hand_lib.Hand, obj: sdf_lib.ObjectSDF, params: params_lib.Gra
         # every near-contact sample backed off its surface normal by the same distance, so
         # that on the straight path back they all arrive together (one early fingertip kicks
         # the free object out of the hand before the others touch it)
-        full = _normal_motion(hand, params, pose, pose.dist < CLOSING_BAND_M,
+        full = _normal_motion(pose, pose.dist < CLOSING_BAND_M,
                               jnp.full_like(pose.dist, e.open_distance), _MAX_OPENING)
     else:
         full = target - dofs + 0.3 * pose.away
@@ -397,7 +403,7 @@ def squeeze_deltas(hand: hand_lib.Hand, obj: sdf_lib.ObjectSDF, params: params_l
     pressing = jnp.where(has_force, pressing, -0.05 * pose.away)
     closing = jnp.zeros_like(pressing)
     if config.execution.close_gap:
-        closing = jnp.where(has_force, _gap_closing(hand, params, pose, f,
+        closing = jnp.where(has_force, _gap_closing(pose, f,
                                                     config.execution.press_depth), 0.0)
     return SqueezeDeltas(closing=jax.lax.stop_gradient(closing), pressing=pressing)
 
@@ -409,15 +415,13 @@ _MAX_CLOSING = 0.3  # rad
 _MAX_OPENING = 1.0  # rad
 
 
-def _normal_motion(hand: hand_lib.Hand, params: params_lib.GraspParams, pose: GraspPose,
-                   mask: jax.Array, target: jax.Array, limit: float) -> jax.Array:
+def _normal_motion(pose: GraspPose, mask: jax.Array, target: jax.Array,
+                   limit: float) -> jax.Array:
     """(D,) argmin_x sum_c (a_c . x - t_c)^2 + _CLOSING_LAMBDA |x|^2 over the samples c in
-    `mask` (P,), a_c = J_c^T n_c (how the dofs move sample c along its outward normal,
-    m/rad), t_c = `target` (P,) the wanted outward motion, m; clipped to +-`limit` rad."""
-    jac = jax.jacfwd(functools.partial(_points_at, hand, params.wrist_pos, pose.rot))(
-        pose.dofs)  # (P, 3, D)
-    n = contact_lib.safe_normalize(pose.grad)
-    a = jnp.einsum("pk,pkd->pd", n, jac)
+    `mask` (P,), a_c = J_c^T n_c (`pose.normal_jac`: how the dofs move sample c along its
+    outward normal, m/rad), t_c = `target` (P,) the wanted outward motion, m; clipped to
+    +-`limit` rad."""
+    a = pose.normal_jac
     w = mask.astype(a.dtype)
     lhs = (a * w[:, None]).T @ a + _CLOSING_LAMBDA * jnp.eye(a.shape[1], dtype=a.dtype)
     rhs = (a * w[:, None]).T @ target
@@ -425,8 +429,7 @@ def _normal_motion(hand: hand_lib.Hand, params: params_lib.GraspParams, pose: Gr
     return jnp.clip(jnp.where(jnp.isfinite(x), x, 0.0), -limit, limit)
 
 
-def _gap_closing(hand: hand_lib.Hand, params: params_lib.GraspParams, pose: GraspPose,
-                 f: jax.Array, depth: float = 0.0) -> jax.Array:
+def _gap_closing(pose: GraspPose, f: jax.Array, depth: float = 0.0) -> jax.Array:
     """(D,) the `_normal_motion` that brings every sample carrying planned force or within
     `CLOSING_BAND_M` of the surface `depth` (m) past it (t_c = -(gap_c + depth)), clipped to
     +-_MAX_CLOSING rad."""
@@ -435,7 +438,7 @@ def _gap_closing(hand: hand_lib.Hand, params: params_lib.GraspParams, pose: Gras
     # geometry, pressing all links within 4 mm held 3 of 8 bottle grasps, the loaded ones 2)
     mask = (jnp.sum(jnp.abs(f), axis=-1) > 0) | (pose.dist < CLOSING_BAND_M)
     gap = jnp.maximum(pose.dist, 0.0) + depth
-    return _normal_motion(hand, params, pose, mask, -gap, _MAX_CLOSING)
+    return _normal_motion(pose, mask, -gap, _MAX_CLOSING)
 
 
 def squeeze(hand: hand_lib.Hand, obj: sdf_lib.ObjectSDF, params: params_lib.GraspParams,
