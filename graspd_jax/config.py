@@ -85,8 +85,9 @@ class LossWeights:
     # net wrench of the thumb tip opposing the 2 closest fingertips [1]; at 30 (16 cm, 8
     # grasps) sphere 0/8 -> 2/8, mug 0/8 -> 1/8, bottle 5/8 (benchmarks/results/opposition.md);
     # 300 with the normals pregrasp: sphere, box, mug, bottle x 16/24 cm x 8, 10/64 -> 15/64
-    # (benchmarks/results/pregrasp_normals.md)
-    opposition: float = 300.0
+    # held, but fewer links touch (test_optimize: >= 3 links on 2 of 4 grasps) and self p95
+    # 0.54 -> 0.95 mm, so it stays 30 (benchmarks/results/pregrasp_normals.md)
+    opposition: float = 30.0
 
 
 @dataclass(frozen=True)
