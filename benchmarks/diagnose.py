@@ -81,6 +81,18 @@ def main() -> None:
           f"{np.percentile(m.sim_penetration_mm, 95):.2f} mm, self p50/p95 "
           f"{np.percentile(m.self_penetration_mm, 50):.2f}/"
           f"{np.percentile(m.self_penetration_mm, 95):.2f} mm")
+    # where the relaxation puts its desired forces: share of the desired normal force (mean
+    # over the task wrenches) carried by samples within 5 mm of the surface, and how many
+    # samples carry 90 % of it
+    fn = np.asarray(jax.nn.softplus(last["params"].force_normal)).mean(axis=1)  # (n, P)
+    for i in range(len(g)):
+        share = fn[i][d[i] < 5e-3].sum() / max(fn[i].sum(), 1e-12)
+        top = np.sort(fn[i])[::-1]
+        k90 = int(np.searchsorted(np.cumsum(top), 0.9 * top.sum()) + 1)
+        far = np.round(np.percentile(d[i][np.argsort(fn[i])[::-1][:k90]], [50, 90]) * 1e3, 1)
+        print(f"g{i} desired force {fn[i].sum():.2f} N, {share:.0%} within 5 mm; 90 % on "
+              f"{k90} samples, their distance p50/p90 {far.tolist()} mm; task "
+              f"{g.terms['task'][i]:.3f}")
     for v in json.loads(a.variants):
         gv = optimizer.grasps_from_params(hand, obj, last["params"], config=cfg.replace(**v))
         mv = gj.evaluate(hand, obj, gv, config=EvalConfig())

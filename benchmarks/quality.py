@@ -28,6 +28,9 @@ Ablations (`--ablations`): each switches one change off alone —
   self_points    self-collision on surface samples (every 4th; all in the final stage)
                  instead of the spheres inscribed in the geoms
   legacy_eval    the old evaluator settings (EvalConfig.legacy()), same grasps as "none"
+  unlimited_task_forces  every hand sample's desired force counts in the task term wherever
+                 it is (contact.task_band = 0, the original relaxation) instead of only
+                 those within ~5 mm of the surface
 """
 
 from __future__ import annotations
@@ -48,7 +51,7 @@ from graspd_jax.evaluate import EvalConfig
 
 ABLATIONS = ("none", "no_final", "no_pregrasp", "open_pose_pregrasp", "mirror_squeeze",
              "no_press", "no_fingertips", "mesh_sdf", "self_points", "no_sphere_penetration",
-             "legacy_eval", "enclosure", "no_opposition")
+             "legacy_eval", "enclosure", "no_opposition", "unlimited_task_forces")
 SD_CAP_CM = 5.0
 
 
@@ -80,6 +83,8 @@ def ablation_settings(name: str, base: Config) -> tuple[Config, EvalConfig, dict
         cfg = base.replace(weights={"fingertips": 0.0})
     elif name == "mesh_sdf":
         cfg = base.replace(object={"geometry": "mesh"})
+    elif name == "unlimited_task_forces":
+        cfg = base.replace(contact={"task_band": 0.0})
     elif name == "legacy_eval":
         cfg = base
         ev = EvalConfig.legacy()
@@ -110,7 +115,24 @@ def _get(m, name, n):
     return np.full(n, np.nan) if v is None else np.asarray(v, np.float64)
 
 
-def run(names, sizes, grasps, steps, ablation, base, jsonl=None) -> list[dict]:
+def grasp_rows(obj_name, size, ablation, g, m) -> list[dict]:
+    """One dict per grasp: its predicted-success score and features next to the rollout's
+    verdict (to check, or fit, the score against MuJoCo)."""
+    n = len(g)
+    out = []
+    for i in range(n):
+        out.append(dict(
+            object=obj_name, size=size, ablation=ablation, index=i,
+            success=bool(m.sim_success[i]), directions_held=float(m.sim_directions_held[i]),
+            tips_after_squeeze=float(_get(m, "fingertips_in_contact", n)[i]),
+            start_fail=bool(_get(m, "sim_start_fail", n)[i]), epsilon=float(m.epsilon[i]),
+            score=float(g.score[i]),
+            **{f"feature_{k}": float(v[i]) for k, v in (g.features or {}).items()}))
+    return out
+
+
+def run(names, sizes, grasps, steps, ablation, base, jsonl=None, grasps_jsonl=None
+        ) -> list[dict]:
     cfg, ev, load = ablation_settings(ablation, base)
     load = {**objects.object_kwargs(cfg.object), **load}
     hand = gj.load_hand(**gj.hand.hand_kwargs(cfg.hand))
@@ -148,6 +170,10 @@ def run(names, sizes, grasps, steps, ablation, base, jsonl=None) -> list[dict]:
                 load_s=t1 - t0, optimize_s=t2 - t1, evaluate_s=t3 - t2,
             ))
             r = rows[-1]
+            if grasps_jsonl:
+                with open(grasps_jsonl, "a") as f:
+                    for row in grasp_rows(path.stem, size, ablation, g, m):
+                        f.write(json.dumps(row, default=float) + "\n")
             if jsonl:  # one line per (object, size) as it finishes: a cut-off run keeps them
                 with open(jsonl, "a") as f:
                     f.write(json.dumps(r, default=float) + "\n")
@@ -189,6 +215,8 @@ def main() -> None:
                     'sections, e.g. \'{"execution": {"squeeze_force": 30}}\'')
     ap.add_argument("--json", default=None)
     ap.add_argument("--jsonl", default=None, help="append each (object, size) row here")
+    ap.add_argument("--grasps-jsonl", default=None,
+                    help="append one row per grasp here (score, features, verdict)")
     a = ap.parse_args()
     sizes = [float(s) for s in a.sizes.split(",") if s]
     names = [s for s in a.objects.split(",") if s]
@@ -200,7 +228,7 @@ def main() -> None:
     result = {"settings": vars(a), "devices": str(jax.devices()), "runs": {}}
     for ab in ablations:
         print(f"--- ablation: {ab}", flush=True)
-        rows = run(names, sizes, a.grasps, a.steps, ab, base, a.jsonl)
+        rows = run(names, sizes, a.grasps, a.steps, ab, base, a.jsonl, a.grasps_jsonl)
         o = overall(rows)
         result["runs"][ab] = {"rows": rows, "overall": o}
         print(f"overall [{ab}] pairs {o['pairs']}  success {o['success']:.3f}  top5 "

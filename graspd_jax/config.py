@@ -43,6 +43,12 @@ class ContactConfig:
         contact, as a servo squeeze presses them, instead of each sample.
       opposition_fingers: k, the non-thumb fingertips (the closest) the `opposition` term
         opposes to the thumb.
+      task_band, task_softness: in the `task` term a sample's desired force acts with weight
+        sigmoid((band - (d - r)) / softness) (m, m; d - r its dilated distance): a force can
+        only hold the object where the hand touches it. 0 turns the weight off (every
+        sample's desired force counts whatever its distance: the relaxation then balanced
+        the pulls with small forces spread over samples centimetres away, so grasps with the
+        fingers on one face and the thumb on the next passed the task term).
     """
 
     stiffness: float = 1000.0
@@ -61,6 +67,8 @@ class ContactConfig:
     enclosure_softness: float = 0.002
     enclosure_by_finger: bool = True
     opposition_fingers: int = 2
+    task_band: float = 0.005
+    task_softness: float = 0.002
 
 
 @dataclass(frozen=True)

@@ -4,7 +4,9 @@ Grasp'D (001) terms, with its problem relaxation:
   force_match   (1) the hand pose must produce the desired contact forces:
                 mean over task wrenches w of sum_i (f_n,i(pose) - fhat_n,w,i)^2      [N^2]
   task          (2) the desired forces (inside the friction cone by construction) must balance
-                each task wrench: mean_w |sum_i fhat_w,i + f_ext,w|^2 + |tau/L|^2     [N^2]
+                each task wrench: mean_w |sum_i a_i fhat_w,i + f_ext,w|^2 + |tau/L|^2 [N^2]
+                with a_i = sigmoid((task_band - (d_i - r)) / task_softness): only samples
+                near the surface hold the object (`ContactConfig.task_band`)
                 (staying close to the actual forces is the force_match term, which both the
                 pose and the desired forces see)
   penetration   hand samples inside the true object surface: sum_i max(0, c - d_i)^2    [mm^2]
@@ -153,6 +155,7 @@ def grasp_terms(
             # lever arms they are expressed in are constants for it (no gradient to the pose).
             frame_normals = jax.lax.stop_gradient(con.normals)
             lever_points = jax.lax.stop_gradient(con.points)
+            frame_dist = jax.lax.stop_gradient(con.dist)
             fhat, fhat_n = contact_lib.desired_forces(
                 frame_normals, params.force_normal, params.force_tangent, mu=c.friction
             )
@@ -168,11 +171,10 @@ def grasp_terms(
                     torque=c.task_torque,
                     dtype=fhat.dtype,
                 )
-                center = jnp.zeros(3, fhat.dtype)
-                resid = contact_lib.net_wrench(lever_points, fhat, center) + ext
                 length = jax.lax.stop_gradient(object_radius(obj))
-                scale = jnp.concatenate([jnp.ones(3), jnp.full(3, 1.0) / length])
-                terms["task"] = jnp.mean(jnp.sum((resid * scale) ** 2, axis=-1))
+                terms["task"] = task_residual(lever_points, fhat, frame_dist - sched.dilation,
+                                              ext, length, band=c.task_band,
+                                              softness=c.task_softness)
     if w.penetration > 0:
         terms["penetration"] = jnp.sum(jnp.maximum(0.0, (c.clearance - con.dist) / _MM) ** 2)
     if w.sphere_penetration > 0:
@@ -233,6 +235,26 @@ def grasp_terms(
     if w.q1 > 0 or w.coll > 0 or w.self_liu > 0 or w.guide > 0:
         terms.update(_liu_terms(hand, obj, hs, config))
     return terms
+
+
+def task_residual(points: jax.Array, forces: jax.Array, dist: jax.Array, ext: jax.Array,
+                  length: jax.Array, *, band: float, softness: float) -> jax.Array:
+    """() the `task` term: mean over the task wrenches of the squared residual wrench
+    |sum_i a_i f_w,i + f_ext,w|^2 + |(sum_i a_i p_i x f_w,i + tau_ext,w) / L|^2 about the
+    object frame's origin, with a_i = sigmoid((band - d_i) / softness) (1 for every sample when
+    band is 0): a desired force holds the object only where the hand touches it.
+
+    Args:
+      points: (P, 3) sample positions (lever arms), object frame. forces: (W, P, 3) desired
+        forces on the object. dist: (P,) the samples' (dilated) signed distances, m.
+      ext: (W, 6) external task wrenches. length: () torque length, m.
+      band, softness: the reach of a desired force, m (band 0: unlimited).
+    """
+    if band > 0:
+        forces = forces * jax.nn.sigmoid((band - dist) / softness)[None, :, None]
+    resid = contact_lib.net_wrench(points, forces, jnp.zeros(3, forces.dtype)) + ext
+    scale = jnp.concatenate([jnp.ones(3, forces.dtype), jnp.ones(3, forces.dtype) / length])
+    return jnp.mean(jnp.sum((resid * scale) ** 2, axis=-1))
 
 
 def fingertip_opposition(hand: hand_lib.Hand, dist: jax.Array, others: int = 2) -> jax.Array:

@@ -236,21 +236,28 @@ def grasp_features(hand, obj, params, pose, pre, terms) -> dict[str, jax.Array]:
     }
 
 
+ESCAPE_MARGIN_LIMIT = 0.05
+"""Above this escape margin the contacts lie in one hemisphere (to within the ~0.04 the 2048
+directions of `execution.escape_margin` can miss) and a squeeze pushes the object out."""
+
+
 def grasp_score(features: dict[str, np.ndarray]) -> np.ndarray:
     """(n,) predicted success in [0, 1] from `grasp_features` (numpy).
 
-    A product of soft requirements, each ~1 when met: the thumb and >= 2 other fingertips in
-    contact, no penetration beyond 1 mm (object and self), a collision-free approach, a
-    small relaxation task residual (the desired forces balance the pulls). The escape margin
-    is a feature but not a factor: on the bottle at 16 cm a grasp with margin 0.46 held.
+    A product of soft requirements, each ~1 when met: contacts that surround the object
+    (escape margin below `ESCAPE_MARGIN_LIMIT`), no penetration beyond 1 mm (object and
+    self), a collision-free approach. Fitted against MuJoCo rollouts
+    (benchmarks/results/score_escape.md): on 64 grasps of the sphere, box, mug and bottle at
+    16 and 24 cm (9 held) every grasp that held had a margin <= 0.05, against 36 of the 55
+    that failed above it; the margin ranked them with AUC 0.85, the earlier product of
+    fingertip and thumb contact and the task residual with 0.49 (chance). The fingertip count,
+    thumb contact and task residual stay features.
     """
     sig = lambda x: 1.0 / (1.0 + np.exp(-x))  # noqa: E731
     f = {k: np.asarray(v, np.float64) for k, v in features.items()}
-    s = sig(4.0 * (f["fingertips_in_contact"] - 2.5))
-    s = s * (0.25 + 0.75 * f["thumb_in_contact"])
+    s = sig(-(f["escape_margin"] - ESCAPE_MARGIN_LIMIT) / 0.03)
     s = s * sig(4.0 * (1.0 - f["max_penetration_mm"])) * sig(4.0 * (1.0 - f["self_penetration_mm"]))
     s = s * sig(2.0 * (f["pregrasp_clearance_mm"] + 1.0))
-    s = s * sig(-(np.log10(np.maximum(f["task"], 1e-12)) + 1.0))
     return np.where(np.isfinite(s), s, 0.0)
 
 

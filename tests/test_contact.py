@@ -89,6 +89,34 @@ def test_net_wrench_and_tasks():
     np.testing.assert_allclose(jnp.linalg.norm(tasks[:6, :3], axis=1), 0.981, rtol=1e-6)
 
 
+def test_task_residual_counts_only_forces_where_the_hand_touches():
+    from graspd_jax.losses import task_residual
+
+    # two samples on the x axis either side of the object; one task: a 1 N pull along +x
+    # (ext is the external wrench, the forces must cancel it)
+    pts = jnp.array([[0.05, 0.0, 0.0], [-0.05, 0.0, 0.0]])
+    ext = jnp.array([[1.0, 0.0, 0.0, 0.0, 0.0, 0.0]])
+    forces = jnp.array([[[-1.0, 0.0, 0.0], [0.0, 0.0, 0.0]]])  # the +x sample pushes -x
+    length = jnp.asarray(0.05)
+    args = dict(band=0.005, softness=0.002)
+    touching = task_residual(pts, forces, jnp.array([0.0, 0.0]), ext, length, **args)
+    a = 1.0 / (1.0 + np.exp(-2.5))  # sigmoid((5 mm - 0) / 2 mm)
+    np.testing.assert_allclose(touching, (1.0 - a) ** 2, rtol=1e-5)
+    # the same force from a sample 3 cm off the surface holds (almost) nothing
+    far = task_residual(pts, forces, jnp.array([0.03, 0.0]), ext, length, **args)
+    np.testing.assert_allclose(far, (1.0 - 1.0 / (1.0 + np.exp(12.5))) ** 2, rtol=1e-5)
+    # band 0: every sample's force counts wherever it is (the original relaxation)
+    np.testing.assert_allclose(
+        task_residual(pts, forces, jnp.array([0.03, 0.0]), ext, length, band=0.0,
+                      softness=0.002), 0.0, atol=1e-12)
+    # a force off the axis leaves a torque, scaled by 1 / length
+    off = jnp.array([[[0.0, -1.0, 0.0], [0.0, 0.0, 0.0]]])
+    ext_y = jnp.array([[0.0, 1.0, 0.0, 0.0, 0.0, 0.0]])
+    np.testing.assert_allclose(
+        task_residual(pts, off, jnp.zeros(2), ext_y, length, band=0.0, softness=0.002),
+        (0.05 / 0.05) ** 2, rtol=1e-5)
+
+
 def _sphere_samples(n=4000, radius=0.05):
     v = np.random.default_rng(0).normal(size=(n, 3))
     v /= np.linalg.norm(v, axis=1, keepdims=True)

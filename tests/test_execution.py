@@ -177,13 +177,15 @@ def test_final_stage_clears_penetration(setup):
 
 
 def test_score_orders_by_requirements():
-    feats = dict(fingertips_in_contact=np.array([4.0, 1.0, 4.0]),
-                 thumb_in_contact=np.array([1.0, 1.0, 1.0]),
-                 max_penetration_mm=np.array([0.1, 0.1, 3.0]),
-                 self_penetration_mm=np.zeros(3), pregrasp_clearance_mm=np.ones(3),
-                 task=np.full(3, 1e-3))
+    # surrounding contacts, clean; one-sided contacts (margin 0.3); surrounding but 3 mm deep;
+    # surrounding, clean, but the approach runs 3 mm through the object
+    feats = dict(escape_margin=np.array([-0.2, 0.3, -0.2, -0.2]),
+                 max_penetration_mm=np.array([0.1, 0.1, 3.0, 0.1]),
+                 self_penetration_mm=np.zeros(4), pregrasp_clearance_mm=np.array([1, 1, 1, -3.0]),
+                 fingertips_in_contact=np.full(4, 4.0), thumb_in_contact=np.ones(4),
+                 task=np.full(4, 1e-3))
     s = opt.grasp_score(feats)
-    assert s[0] > 0.8 and s[1] < 0.2 and s[2] < 0.2
+    assert s[0] > 0.9 and s[1] < 1e-3 and s[2] < 1e-3 and s[3] < 0.05, s
 
 
 def test_grasps_take_keeps_new_fields(setup):

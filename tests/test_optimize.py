@@ -101,8 +101,11 @@ def test_loss_falls_and_grasps_touch(hand, objects, runs, name):
     # < 3 mm.
     assert np.mean(links >= 3) >= 0.75, links
     assert np.all(pen_mm < 3.0), pen_mm
-    # The Grasp'D task term (balance of the 6 object-weight wrenches) is mostly satisfied.
-    assert np.median(g.terms["task"]) < 0.2, g.terms["task"]
+    # The Grasp'D task term (balance of the 6 object-weight wrenches by desired forces at the
+    # samples within ~5 mm, `contact.task_band`) is well below a pull nothing resists,
+    # (0.1 kg * 9.81)^2 = 0.96 N^2. Before the band, forces centimetres away counted and the
+    # term read < 0.2 on grasps whose contacts held nothing (the box at 12 cm: 0.001-0.13).
+    assert np.median(g.terms["task"]) < 0.5 * (0.1 * 9.81) ** 2, g.terms["task"]
 
 
 def test_one_compilation_for_all_objects(runs):

@@ -1,0 +1,67 @@
+"""How well the predicted-success score ranks grasps, against MuJoCo's verdicts.
+
+    python benchmarks/quality.py --objects sphere,box,mug,bottle --sizes 0.16,0.24 \\
+        --grasps-jsonl g.jsonl
+    python benchmarks/score_check.py g.jsonl [more.jsonl ...]
+
+Reads the per-grasp rows of `quality.py --grasps-jsonl` (score, features, rollout verdict)
+and prints, for the score stored with each grasp, for `optimizer.grasp_score` recomputed from
+the stored features (the current code's score), and for every feature alone: the AUC (the
+chance that a grasp that held ranks above one that failed; 0.5 is chance, below 0.5 the
+feature ranks the wrong way round) and the success of the top-2 and top-5 of each
+(object, size, ablation) group.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections import defaultdict
+
+import numpy as np
+
+from graspd_jax import optimizer
+
+
+def auc(x: np.ndarray, held: np.ndarray) -> float:
+    """P(x of a held grasp > x of a failed one), ties counting half."""
+    pos, neg = x[held], x[~held]
+    if not len(pos) or not len(neg):
+        return float("nan")
+    diff = pos[:, None] - neg[None, :]
+    return float(np.mean((diff > 0) + 0.5 * (diff == 0)))
+
+
+def top_k(x: np.ndarray, held: np.ndarray, groups: list[np.ndarray], k: int) -> float:
+    """Mean over groups of the success of the k grasps with the highest x."""
+    return float(np.mean([held[g[np.argsort(-x[g], kind="stable")[:k]]].mean()
+                          for g in groups]))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("files", nargs="+", help="quality.py --grasps-jsonl files")
+    a = ap.parse_args()
+    rows = [json.loads(line) for f in a.files for line in open(f) if line.strip()]
+    held = np.array([r["success"] for r in rows], bool)
+    index = defaultdict(list)
+    for i, r in enumerate(rows):
+        index[(r["object"], r["size"], r["ablation"])].append(i)
+    groups = [np.array(g) for g in index.values()]
+    feats = {k.removeprefix("feature_"): np.array([r[k] for r in rows], np.float64)
+             for k in rows[0] if k.startswith("feature_")}
+    rankers = {"stored score": np.array([r["score"] for r in rows], np.float64),
+               "grasp_score (now)": optimizer.grasp_score(feats)}
+    rankers.update({f"feature {k}": v for k, v in feats.items()})
+    rankers["epsilon (analytic Q1)"] = np.array([r["epsilon"] for r in rows], np.float64)
+    print(f"{len(rows)} grasps in {len(groups)} groups, {held.sum()} held "
+          f"({held.mean():.3f})")
+    print(f"{'ranked by':34s}   AUC  top-2  top-5")
+    for name, x in rankers.items():
+        x = np.where(np.isfinite(x), x, -np.inf)
+        print(f"{name:34s} {auc(x, held):5.2f}  {top_k(x, held, groups, 2):5.3f}  "
+              f"{top_k(x, held, groups, 5):5.3f}")
+
+
+if __name__ == "__main__":
+    main()
