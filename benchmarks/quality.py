@@ -119,16 +119,13 @@ def grasp_rows(obj_name, size, ablation, g, m) -> list[dict]:
     """One dict per grasp: its predicted-success score and features next to the rollout's
     verdict (to check, or fit, the score against MuJoCo)."""
     n = len(g)
-    out = []
-    for i in range(n):
-        out.append(dict(
-            object=obj_name, size=size, ablation=ablation, index=i,
-            success=bool(m.sim_success[i]), directions_held=float(m.sim_directions_held[i]),
-            tips_after_squeeze=float(_get(m, "fingertips_in_contact", n)[i]),
-            start_fail=bool(_get(m, "sim_start_fail", n)[i]), epsilon=float(m.epsilon[i]),
-            score=float(g.score[i]),
-            **{f"feature_{k}": float(v[i]) for k, v in (g.features or {}).items()}))
-    return out
+    tips, start_fail = _get(m, "fingertips_in_contact", n), _get(m, "sim_start_fail", n)
+    return [dict(object=obj_name, size=size, ablation=ablation, index=i,
+                 success=bool(m.sim_success[i]), directions_held=float(m.sim_directions_held[i]),
+                 tips_after_squeeze=float(tips[i]), start_fail=bool(start_fail[i]),
+                 epsilon=float(m.epsilon[i]), score=float(g.score[i]),
+                 **{f"feature_{k}": float(v[i]) for k, v in (g.features or {}).items()})
+            for i in range(n)]
 
 
 def run(names, sizes, grasps, steps, ablation, base, jsonl=None, grasps_jsonl=None
