@@ -5,7 +5,8 @@
     python benchmarks/quality.py --ablations all --sizes 0.16 --grasps 32           # ablations
 
 For every (object, size) — the object rescaled so its bounding-box diagonal is the size — the
-grasps are optimised (seed 0, default settings unless an ablation changes one) and evaluated
+grasps are optimised (seed 0, default settings unless an ablation changes one; with
+`--candidates K`, K times as many and the best by predicted success kept) and evaluated
 with the rollout protocol of DESIGN.md (MuJoCo C). Printed per (object, size): success of all
 grasps and of the top-5 by the predicted-success score, p50/p95 of max penetration (our
 metric and MuJoCo's contact depth on the simulated geometry), self-penetration, the share of
@@ -128,8 +129,8 @@ def grasp_rows(obj_name, size, ablation, g, m) -> list[dict]:
             for i in range(n)]
 
 
-def run(names, sizes, grasps, steps, ablation, base, jsonl=None, grasps_jsonl=None
-        ) -> list[dict]:
+def run(names, sizes, grasps, steps, ablation, base, jsonl=None, grasps_jsonl=None,
+        candidates=1) -> list[dict]:
     cfg, ev, load = ablation_settings(ablation, base)
     load = {**objects.object_kwargs(cfg.object), **load}
     hand = gj.load_hand(**gj.hand.hand_kwargs(cfg.hand))
@@ -140,7 +141,8 @@ def run(names, sizes, grasps, steps, ablation, base, jsonl=None, grasps_jsonl=No
             t0 = time.perf_counter()
             obj = load_sized(path, size, **load)
             t1 = time.perf_counter()
-            g = gj.optimize(hand, obj, key=0, num_grasps=grasps, config=cfg)
+            g = gj.optimize(hand, obj, key=0, num_grasps=grasps, config=cfg,
+                            candidates=candidates)
             t2 = time.perf_counter()
             m = gj.evaluate(hand, obj, g, config=ev)
             t3 = time.perf_counter()
@@ -204,6 +206,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--sizes", default="0.16", help="bounding-box diagonals, m, comma-separated")
     ap.add_argument("--grasps", type=int, default=8)
+    ap.add_argument("--candidates", type=int, default=1,
+                    help="optimise this many times --grasps and keep the best by score")
     ap.add_argument("--steps", type=int, default=400)
     ap.add_argument("--objects", default="", help="comma-separated bundled object names")
     ap.add_argument("--preset", default="graspd")
@@ -225,7 +229,8 @@ def main() -> None:
     result = {"settings": vars(a), "devices": str(jax.devices()), "runs": {}}
     for ab in ablations:
         print(f"--- ablation: {ab}", flush=True)
-        rows = run(names, sizes, a.grasps, a.steps, ab, base, a.jsonl, a.grasps_jsonl)
+        rows = run(names, sizes, a.grasps, a.steps, ab, base, a.jsonl, a.grasps_jsonl,
+                   a.candidates)
         o = overall(rows)
         result["runs"][ab] = {"rows": rows, "overall": o}
         print(f"overall [{ab}] pairs {o['pairs']}  success {o['success']:.3f}  top5 "

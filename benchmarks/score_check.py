@@ -8,8 +8,9 @@ Reads the per-grasp rows of `quality.py --grasps-jsonl` (score, features, rollou
 and prints, for the score stored with each grasp, for `optimizer.grasp_score` recomputed from
 the stored features (the current code's score), and for every feature alone: the AUC (the
 chance that a grasp that held ranks above one that failed; 0.5 is chance, below 0.5 the
-feature ranks the wrong way round) and the success of the top-2 and top-5 of each
-(object, size, ablation) group.
+feature ranks the wrong way round) and the success of the top-k of each
+(object, size, ablation) group (`--top`, default 2,5). The top quarter of each group is what
+`optimize(candidates=4)` keeps: its candidates are these same grasps (the same keys).
 """
 
 from __future__ import annotations
@@ -41,7 +42,9 @@ def top_k(x: np.ndarray, held: np.ndarray, groups: list[np.ndarray], k: int) -> 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("files", nargs="+", help="quality.py --grasps-jsonl files")
+    ap.add_argument("--top", default="2,5", help="comma-separated k of the top-k columns")
     a = ap.parse_args()
+    ks = [int(k) for k in a.top.split(",") if k]
     rows = [json.loads(line) for f in a.files for line in open(f) if line.strip()]
     held = np.array([r["success"] for r in rows], bool)
     index = defaultdict(list)
@@ -56,11 +59,20 @@ def main() -> None:
     rankers["epsilon (analytic Q1)"] = np.array([r["epsilon"] for r in rows], np.float64)
     print(f"{len(rows)} grasps in {len(groups)} groups, {held.sum()} held "
           f"({held.mean():.3f})")
-    print(f"{'ranked by':34s}   AUC  top-2  top-5")
+    print(f"{'ranked by':34s}   AUC" + "".join(f"  top-{k:<2d}" for k in ks))
     for name, x in rankers.items():
         x = np.where(np.isfinite(x), x, -np.inf)
-        print(f"{name:34s} {auc(x, held):5.2f}  {top_k(x, held, groups, 2):5.3f}  "
-              f"{top_k(x, held, groups, 5):5.3f}")
+        print(f"{name:34s} {auc(x, held):5.2f}"
+              + "".join(f"  {top_k(x, held, groups, k):6.3f}" for k in ks))
+    score = rankers["grasp_score (now)"]
+    print(f"\n{'object':>10} {'size':>5} {'n':>3} {'held':>5}"
+          + "".join(f"  top-{k:<2d}" for k in ks))
+    for (name, size, ablation), g in index.items():
+        g = np.array(g)
+        order = g[np.argsort(-score[g], kind="stable")]
+        print(f"{name:>10} {size:5.2f} {len(g):3d} {held[g].sum():5d}"
+              + "".join(f"  {held[order[:k]].mean():6.3f}" for k in ks)
+              + ("" if ablation == "none" else f"  ({ablation})"))
 
 
 if __name__ == "__main__":

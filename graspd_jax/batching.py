@@ -205,32 +205,42 @@ def optimize_in_batches(
     config: Config | None = None,
     plan: BatchPlan | None = None,
     on_chunk: Callable[[int, int, object, np.ndarray], None] | None = None,
+    candidates: int = 1,
 ) -> optimizer.Grasps:
     """`graspd_jax.optimizer.optimize` in batches that fit the memory (same grasps).
 
     Args:
-      hand, obj, key, num_grasps, config: as for `optimize` (grasp i uses the i-th key of
-        ``jax.random.split(key, num_grasps)`` whatever the batches).
-      plan: from :func:`plan_batches` (default: planned here).
+      hand, obj, key, num_grasps, config, candidates: as for `optimize` (candidate i uses
+        the i-th key of ``jax.random.split(key, candidates * num_grasps)`` whatever the
+        batches; the best n of all candidates are kept).
+      plan: from :func:`plan_batches` for ``candidates * num_grasps`` grasps (default:
+        planned here).
       on_chunk: optional ``(batch_index, steps_done, params, losses)`` after every chunk of
         every batch (params and losses of that batch only).
 
     Returns:
-      Grasps of all n grasps, in key order.
+      Grasps of all n grasps, in key order (candidates = 1), or the n best, best first.
     """
     config = config or Config()
-    plan = plan or plan_batches(hand, obj, num_grasps, config)
+    if int(candidates) < 1:
+        raise ValueError(f"candidates must be >= 1, got {candidates}")
+    total = int(num_grasps) * int(candidates)
+    plan = plan or plan_batches(hand, obj, total, config)
+    if plan.num_grasps != total:
+        raise ValueError(f"the plan is for {plan.num_grasps} grasps, not the {total} "
+                         f"candidates ({candidates} x {num_grasps})")
     seed = int(key) if isinstance(key, int) else 0
     if isinstance(key, int):
         key = jax.random.key(key)
-    keys = jax.random.split(key, num_grasps)
+    keys = jax.random.split(key, total)
     inner = config.replace(optim={"max_batch": 0})  # one compilation whatever max_batch is
     parts = []
     for b in range(plan.batches):
-        lo, hi = b * plan.batch, min((b + 1) * plan.batch, num_grasps)
+        lo, hi = b * plan.batch, min((b + 1) * plan.batch, total)
         callback = None
         if on_chunk is not None:
             callback = lambda s, p, loss, b=b: on_chunk(b, s, p, loss)  # noqa: E731
         parts.append(optimizer.optimize(hand, obj, key=keys[lo:hi], num_grasps=hi - lo,
                                         config=inner, on_chunk=callback))
-    return dataclasses.replace(_concat(parts), seed=seed)
+    grasps = dataclasses.replace(_concat(parts), seed=seed)
+    return grasps if candidates == 1 else grasps.best(num_grasps)

@@ -97,6 +97,12 @@ class Grasps:
             valid=self.valid[idx],
         )
 
+    def best(self, n: int) -> Grasps:
+        """The n grasps with the highest `score`, best first (ties keep seed order; invalid
+        grasps score 0, so they come last)."""
+        order = np.argsort(-np.asarray(self.score, np.float64), kind="stable")
+        return self.take(order[: int(n)])
+
 
 def num_tasks(config: Config) -> int:
     """W: 6 force tasks (+6 torque tasks when `config.contact.torque_tasks`)."""
@@ -287,35 +293,45 @@ def optimize(
     num_grasps: int,
     config: Config | None = None,
     on_chunk: Callable[[int, params_lib.GraspParams, np.ndarray], None] | None = None,
+    candidates: int = 1,
 ) -> Grasps:
     """Optimises `num_grasps` grasps of `hand` on `obj`.
 
     Args:
       hand: from `load_hand`.
       obj: from `load_object`.
-      key: a PRNG key or an int seed (grasp i uses `jax.random.split(key, num_grasps)[i]`),
-        or the (num_grasps,) per-grasp keys themselves. Same seed, same device -> same grasps.
-      num_grasps: n, the batch size.
+      key: a PRNG key or an int seed (candidate i uses `jax.random.split(key, m)[i]`, m =
+        candidates * num_grasps), or the (m,) per-candidate keys themselves. Same seed, same
+        device -> same grasps.
+      num_grasps: n, the grasps returned.
       config: the run's Config (default `Config.graspd()`).
-      on_chunk: optional callback `(steps_done, params, losses (n,))` after every chunk.
+      on_chunk: optional callback `(steps_done, params, losses (m,))` after every chunk.
+      candidates: k; optimise k * n grasps at once and return the n with the highest
+        predicted-success score (`Grasps.best`: best first). 1 returns every grasp in seed
+        order. The score ranks MuJoCo's verdicts with AUC 0.90 (held out), so the best
+        quarter holds about twice as often as all of them (benchmarks/results/candidates.md).
 
     Returns:
       Grasps with poses in the input mesh frame.
     """
     config = config or Config()
+    if int(candidates) < 1:
+        raise ValueError(f"candidates must be >= 1, got {candidates}")
+    total = int(num_grasps) * int(candidates)
     seed = int(key) if isinstance(key, int) else None
     if isinstance(key, int):
         key = jax.random.key(key)
-    keys = grasp_keys(key, num_grasps)
+    keys = grasp_keys(key, total)
     sdf = obj.sdf
     open_joints = jnp.asarray(hand_lib.default_open_joints(hand))
     params, state = _initial(keys, hand, sdf, open_joints, config=config)
-    valid = jnp.ones((num_grasps,), bool)
-    sharding = _batch_sharding(num_grasps)
+    valid = jnp.ones((total,), bool)
+    sharding = _batch_sharding(total)
     if sharding is not None:
         params, state, valid = jax.device_put((params, state, valid), sharding)
     params, state, valid = run_steps(params, state, valid, hand, sdf, config, on_chunk)
-    return grasps_from_params(hand, obj, params, config=config, valid=valid, seed=seed)
+    grasps = grasps_from_params(hand, obj, params, config=config, valid=valid, seed=seed)
+    return grasps if candidates == 1 else grasps.best(num_grasps)
 
 
 def run_steps(params, state, valid, hand, sdf, config: Config, on_chunk=None):

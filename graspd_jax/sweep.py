@@ -47,6 +47,9 @@ import numpy as np
 from graspd_jax import results as results_lib
 
 DEFAULT_GRASPS = 32
+DEFAULT_CANDIDATES = 4
+"""Candidates optimised per grasp kept: on held-out grasps the best quarter by the score held
+about twice as often as all of them (benchmarks/results/candidates.md)."""
 MAX_TABLE_OBJECTS = 40
 """With more objects than this, only the overall rows of the table are printed."""
 _EXCLUDED_FROM_FINGERPRINT = ("num_workers", "backend", "cache_dir")
@@ -92,8 +95,8 @@ optimiser or the evaluation (e.g. every grasp non-finite), 130 when interrupted.
 contribute files ending in .obj .stl .ply .off .glb (any case); a file named explicitly is
 always attempted. Settings file (--config): TOML or YAML with the sections of
 graspd_jax.Config (optim, contact, weights, init, object, hand, liu), plus [evaluate]
-(graspd_jax.EvalConfig fields) and [sweep] (grasps, seed, scale, hand, size); flags override
-it.
+(graspd_jax.EvalConfig fields) and [sweep] (grasps, candidates, seed, scale, hand, size);
+flags override it.
 
 environment: GRASPD_JAX_CACHE=DIR keeps SDF grids (default ~/.cache/graspd_jax);
 JAX_COMPILATION_CACHE_DIR=DIR keeps compiled steps between runs (JAX's persistent cache).
@@ -280,16 +283,20 @@ class SweepOptions:
     Attributes:
       grasps: grasps per object. seed: sweep seed. scale: mesh file units -> metres.
       hand: hand MJCF (None: the bundled Shadow Hand). size: bounding-box diagonals, m.
+      candidates: k; k * grasps are optimised per object and the grasps with the highest
+        predicted-success score kept (`graspd_jax.optimize(candidates=)`).
     """
 
     grasps: int = DEFAULT_GRASPS
+    candidates: int = DEFAULT_CANDIDATES
     seed: int = 0
     scale: float = 1.0
     hand: str | None = None
     size: tuple[float, ...] = ()
 
 
-SWEEP_RULES = {"grasps": (1, None, True), "scale": (0.0, None, False)}
+SWEEP_RULES = {"grasps": (1, None, True), "candidates": (1, None, True),
+               "scale": (0.0, None, False)}
 
 
 @dataclass(frozen=True)
@@ -302,6 +309,7 @@ class Settings:
       grasps: grasps per object. seed: the sweep seed. scale: mesh units → metres.
       hand_path: the hand MJCF (None: the bundled Shadow Hand).
       sizes: bounding-box diagonals each mesh is swept at, m (empty: at ``scale`` only).
+      candidates: grasps optimised per grasp kept (the best by predicted success).
     """
 
     config: object
@@ -311,6 +319,7 @@ class Settings:
     scale: float
     hand_path: str | None
     sizes: tuple[float, ...] = ()
+    candidates: int = 1
 
 
 def _shard(text: str) -> tuple[int, int]:
@@ -369,6 +378,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--hand", metavar="MJCF", help="hand model (default: bundled Shadow Hand)")
     p.add_argument("--grasps", type=_positive_int, metavar="N",
                    help=f"grasps per object (default {DEFAULT_GRASPS})")
+    p.add_argument("--candidates", type=_positive_int, metavar="K",
+                   help="optimise K x N grasps per object and keep the N with the highest "
+                        f"predicted-success score (default {DEFAULT_CANDIDATES}; 1 keeps all)")
     p.add_argument("--steps", type=_positive_int, metavar="S",
                    help="optimisation steps per grasp (default: the preset's, 400)")
     p.add_argument("--seed", type=int, metavar="K", help="random seed (default 0)")
@@ -479,7 +491,8 @@ def settings_from_args(args: argparse.Namespace) -> Settings:
                     grasps=args.grasps or options.grasps,
                     seed=args.seed if args.seed is not None else options.seed,
                     scale=args.scale or options.scale, hand_path=args.hand or options.hand,
-                    sizes=tuple(args.size or options.size))
+                    sizes=tuple(args.size or options.size),
+                    candidates=args.candidates or options.candidates)
 
 
 def check_hand(hand, config) -> None:
@@ -508,7 +521,8 @@ def settings_dict(settings: Settings, hand) -> dict:
     return {
         "optimizer": settings.config.to_dict(),
         "evaluate": settings.eval_config.as_dict(),
-        "sweep": {"grasps": settings.grasps, "seed": settings.seed, "scale": settings.scale,
+        "sweep": {"grasps": settings.grasps, "candidates": settings.candidates,
+                  "seed": settings.seed, "scale": settings.scale,
                   "sizes": list(settings.sizes),
                   "hand_path": str(hand.path), "hand_sha256": hand.sha256},
     }
@@ -706,7 +720,8 @@ def _optimize_one(hand, obj, entry, settings, console, recorder, stats):
 
     steps = settings.config.optim.steps
     history = recorder.history() if recorder is not None else None
-    plan = batching.plan_batches(hand, obj, settings.grasps, settings.config)
+    plan = batching.plan_batches(hand, obj, settings.grasps * settings.candidates,
+                                 settings.config)
     if stats.batch_plan is None:
         stats.batch_plan = plan.describe()
         console.message(f"optimiser: {stats.batch_plan}")
@@ -720,7 +735,7 @@ def _optimize_one(hand, obj, entry, settings, console, recorder, stats):
     t0 = time.perf_counter()
     grasps = batching.optimize_in_batches(
         hand, obj, key=object_seed(settings.seed, entry.object_id), num_grasps=settings.grasps,
-        config=settings.config, plan=plan, on_chunk=on_chunk)
+        config=settings.config, plan=plan, on_chunk=on_chunk, candidates=settings.candidates)
     return grasps, time.perf_counter() - t0, history
 
 
@@ -1150,13 +1165,14 @@ def run(args: argparse.Namespace, settings: Settings, hand, argv: Sequence[str] 
     note(f"{len(all_entries)} objects found"
          + (f", shard {shard_i}/{shard_n}: {len(entries)}" if shard_n > 1 else "")
          + f"; {stats.already_done} already done, {len(entries) - stats.already_done} to do; "
-         f"{settings.grasps} grasps x {settings.config.optim.steps} steps each on "
-         f"{ndev} {jax.default_backend()} device(s)")
+         f"{settings.grasps} grasps (best of {settings.grasps * settings.candidates}) x "
+         f"{settings.config.optim.steps} steps each on {ndev} {jax.default_backend()} device(s)")
     if skipped:
         note("ignored non-mesh files in folders: "
              + ", ".join(f"{k} x{v}" for k, v in sorted(skipped.items())))
-    if ndev > 1 and settings.grasps % ndev:
-        note(f"note: --grasps {settings.grasps} is not a multiple of the {ndev} devices; "
+    if ndev > 1 and (settings.grasps * settings.candidates) % ndev:
+        note(f"note: {settings.grasps * settings.candidates} candidates (--grasps x "
+             f"--candidates) is not a multiple of the {ndev} devices; "
              "the batch runs on one device")
 
     run_info = {

@@ -197,6 +197,18 @@ def test_grasps_take_keeps_new_fields(setup):
     assert dataclasses.replace(sub).score is sub.score
 
 
+def test_best_keeps_the_highest_scores_best_first(setup):
+    *_, grasps = setup
+    score = np.array([0.2, 0.9, 0.0, 0.9, 0.5])[: len(grasps)]
+    g = dataclasses.replace(grasps, score=score)
+    best = g.best(3)
+    expected = np.argsort(-score, kind="stable")[:3]  # ties keep seed order
+    np.testing.assert_array_equal(best.score, score[expected])
+    np.testing.assert_array_equal(best.wrist_pos, g.wrist_pos[expected])
+    np.testing.assert_array_equal(best.joints, g.joints[expected])
+    assert len(g.best(100)) == len(g)
+
+
 def test_normals_pregrasp_backs_every_contact_off_together(setup):
     """`pregrasp_mode = "normals"`: the near-contact samples of the fingers are all backed off
     their surface by about `open_distance` (so on the way back they touch together), where

@@ -204,8 +204,8 @@ def test_sweep_writes_the_report(tmp_path):
             (src / p.name).write_bytes(p.read_bytes())
     (src / "broken.obj").write_text("v 0 0 0\nf 1 1 1\n")
     out = tmp_path / "out"
-    assert sweep.main([str(src), "--out", str(out), "--grasps", "2", "--steps", "5",
-                       "--resolution", "16", "--no-simulate", "--quiet"]) == 0
+    assert sweep.main([str(src), "--out", str(out), "--grasps", "2", "--candidates", "1",
+                       "--steps", "5", "--resolution", "16", "--no-simulate", "--quiet"]) == 0
     index = out / "report" / "index.html"
     text = index.read_text()
     assert "broken" in text and str(out) not in text

@@ -17,6 +17,7 @@ import signal
 import subprocess
 import sys
 import time
+import types
 from collections import Counter
 from pathlib import Path
 
@@ -28,7 +29,7 @@ from graspd_jax import optimizer as optimize_module
 from graspd_jax import results, sweep
 
 REPO = Path(__file__).resolve().parents[1]
-FAST = ["--grasps", "2", "--steps", "4", "--resolution", "24"]
+FAST = ["--grasps", "2", "--candidates", "1", "--steps", "4", "--resolution", "24"]
 GOOD = ("cube", "open_box", "sub__ball")
 BAD = ("empty", "junk", "junk_text", "nan", "triangle", "flat", "huge", "notes", "loop")
 TIMING_FIELDS = ("optimize_s", "evaluate_s", "written_by")
@@ -325,19 +326,27 @@ def test_help_explains_usage():
 def test_settings_file_and_flag_precedence(tmp_path):
     toml = tmp_path / "s.toml"
     toml.write_text('preset = "liu2020"\n[optim]\nsteps = 7\nlr_joints = 0.1\n'
-                    "[evaluate]\ncontact_threshold_m = 0.004\n[sweep]\ngrasps = 3\nseed = 5\n")
+                    "[evaluate]\ncontact_threshold_m = 0.004\n[sweep]\ngrasps = 3\nseed = 5\n"
+                    "candidates = 2\n")
     parser = sweep.build_parser()
     s = sweep.settings_from_args(parser.parse_args(["x", "--out", "o", "--config", str(toml)]))
     assert s.config.preset == "liu2020" and s.config.weights.q1 == 1.0
     assert s.config.optim.steps == 7 and s.config.optim.lr_joints == 0.1
     assert s.eval_config.contact_threshold_m == 0.004 and s.grasps == 3 and s.seed == 5
+    assert s.candidates == 2
+    default = sweep.settings_from_args(parser.parse_args(["x", "--out", "o"]))
+    assert default.candidates == sweep.DEFAULT_CANDIDATES
     s = sweep.settings_from_args(parser.parse_args(
         ["x", "--out", "o", "--config", str(toml), "--steps", "5", "--grasps", "4",
-         "--preset", "graspd", "--resolution", "32", "--no-simulate", "--seed", "1"]))
+         "--preset", "graspd", "--resolution", "32", "--no-simulate", "--seed", "1",
+         "--candidates", "3"]))
     assert s.config.preset == "graspd" and s.config.optim.steps == 5
     assert s.config.optim.lr_joints == 0.1  # file values stay where no flag overrides
     assert s.config.object.resolution == 32 and s.grasps == 4 and s.seed == 1
-    assert s.eval_config.simulate is False
+    assert s.eval_config.simulate is False and s.candidates == 3
+    hand = types.SimpleNamespace(path="h.xml", sha256="0")
+    assert sweep.fingerprint(s, hand) != sweep.fingerprint(
+        dataclasses.replace(s, candidates=1), hand)  # results depend on it
     yaml_file = tmp_path / "s.yaml"
     yaml_file.write_text("evaluate:\n  no_such_setting: 1\n")
     with pytest.raises(ValueError, match="no_such_setting"):
@@ -461,6 +470,16 @@ def test_batches_give_the_same_grasps(first, corpus):
             np.testing.assert_allclose(getattr(g, name), reference[name], rtol=1e-5,
                                        atol=1e-6, err_msg=name)
         assert g.seed == seed
+    # candidates: the same 2 grasps optimised (in 2 batches), the 1 with the higher score kept
+    best = batching.optimize_in_batches(hand, obj, key=seed, num_grasps=1, config=config,
+                                        plan=by_budget, candidates=2)
+    i = int(np.argmax(reference["score"]))
+    np.testing.assert_allclose(best.wrist_pos[0], reference["wrist_pos"][i], rtol=1e-5,
+                               atol=1e-6)
+    assert len(best) == 1 and best.score[0] == pytest.approx(np.max(reference["score"]))
+    with pytest.raises(ValueError, match="not the 4 candidates"):
+        batching.optimize_in_batches(hand, obj, key=seed, num_grasps=2, config=config,
+                                     plan=by_budget, candidates=2)
 
 
 def test_stale_mesh_other_folder_copies_and_mixed_settings(first, corpus, tmp_path):

@@ -56,6 +56,8 @@ CASES = [
     ("s.toml", "[sweep]\nsize = [0.1, -0.2]\n", [],
      "s.toml: [sweep] size must be positive diagonals, got [0.1, -0.2]"),
     ("s.toml", "[sweep]\ngraps = 3\n", [], "s.toml: [sweep] unknown setting 'graps'"),
+    ("s.toml", "[sweep]\ncandidates = 0\n", [],
+     "s.toml: [sweep] candidates must be >= 1, got 0"),
     ("s.toml", "[optim]\nsteps = 5\nsteps 6\n", [], "s.toml:3: TOML syntax error: Expected '='"),
     ("s.yaml", "optim:\n  steps: [1, 2\n", [], "s.yaml:3: YAML syntax error: expected ','"),
     ("s.yaml", "optim:\n  steps: 0\n", [], "s.yaml: [optim] steps must be >= 1, got 0"),
