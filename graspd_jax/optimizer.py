@@ -399,8 +399,9 @@ def grasps_from_params(
 def grasp_keys(key: jax.Array, num_grasps: int) -> jax.Array:
     """The (num_grasps,) per-grasp PRNG keys: ``split(key)``, or ``key`` itself when it already
     is a batch of num_grasps keys (`graspd_jax.batching` passes each batch its slice)."""
-    if jnp.ndim(key) == 1 and key.shape[0] == num_grasps and jax.dtypes.issubdtype(
-        key.dtype, jax.dtypes.prng_key
-    ):
+    if jnp.ndim(key) == 1 and jax.dtypes.issubdtype(key.dtype, jax.dtypes.prng_key):
+        if key.shape[0] != num_grasps:
+            raise ValueError(f"got {key.shape[0]} per-grasp keys for {num_grasps} grasps "
+                             "(with candidates k, pass k * num_grasps keys, or one key)")
         return key
     return jax.random.split(key, num_grasps)

@@ -209,6 +209,14 @@ def test_best_keeps_the_highest_scores_best_first(setup):
     assert len(g.best(100)) == len(g)
 
 
+def test_per_grasp_keys_must_match_the_candidates():
+    keys = jax.random.split(jax.random.key(0), 4)
+    assert opt.grasp_keys(keys, 4) is keys
+    assert opt.grasp_keys(jax.random.key(0), 4).shape == (4,)
+    with pytest.raises(ValueError, match="got 4 per-grasp keys for 8 grasps"):
+        opt.grasp_keys(keys, 8)
+
+
 def test_normals_pregrasp_backs_every_contact_off_together(setup):
     """`pregrasp_mode = "normals"`: the near-contact samples of the fingers are all backed off
     their surface by about `open_distance` (so on the way back they touch together), where
