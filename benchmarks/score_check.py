@@ -67,11 +67,9 @@ def main() -> None:
     score = rankers["grasp_score (now)"]
     print(f"\n{'object':>10} {'size':>5} {'n':>3} {'held':>5}"
           + "".join(f"  top-{k:<2d}" for k in ks))
-    for (name, size, ablation), g in index.items():
-        g = np.array(g)
-        order = g[np.argsort(-score[g], kind="stable")]
+    for (name, size, ablation), g in zip(index, groups):
         print(f"{name:>10} {size:5.2f} {len(g):3d} {held[g].sum():5d}"
-              + "".join(f"  {held[order[:k]].mean():6.3f}" for k in ks)
+              + "".join(f"  {top_k(score, held, [g], k):6.3f}" for k in ks)
               + ("" if ablation == "none" else f"  ({ablation})"))
 
 

@@ -222,9 +222,7 @@ def optimize_in_batches(
       Grasps of all n grasps, in key order (candidates = 1), or the n best, best first.
     """
     config = config or Config()
-    if int(candidates) < 1:
-        raise ValueError(f"candidates must be >= 1, got {candidates}")
-    total = int(num_grasps) * int(candidates)
+    total = optimizer.num_candidates(num_grasps, candidates)
     plan = plan or plan_batches(hand, obj, total, config)
     if plan.num_grasps != total:
         raise ValueError(f"the plan is for {plan.num_grasps} grasps, not the {total} "
@@ -243,4 +241,4 @@ def optimize_in_batches(
         parts.append(optimizer.optimize(hand, obj, key=keys[lo:hi], num_grasps=hi - lo,
                                         config=inner, on_chunk=callback))
     grasps = dataclasses.replace(_concat(parts), seed=seed)
-    return grasps if candidates == 1 else grasps.best(num_grasps)
+    return optimizer.keep_best(grasps, num_grasps, candidates)

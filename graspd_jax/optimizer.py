@@ -315,9 +315,7 @@ def optimize(
       Grasps with poses in the input mesh frame.
     """
     config = config or Config()
-    if int(candidates) < 1:
-        raise ValueError(f"candidates must be >= 1, got {candidates}")
-    total = int(num_grasps) * int(candidates)
+    total = num_candidates(num_grasps, candidates)
     seed = int(key) if isinstance(key, int) else None
     if isinstance(key, int):
         key = jax.random.key(key)
@@ -331,6 +329,19 @@ def optimize(
         params, state, valid = jax.device_put((params, state, valid), sharding)
     params, state, valid = run_steps(params, state, valid, hand, sdf, config, on_chunk)
     grasps = grasps_from_params(hand, obj, params, config=config, valid=valid, seed=seed)
+    return keep_best(grasps, num_grasps, candidates)
+
+
+def num_candidates(num_grasps: int, candidates: int) -> int:
+    """k * n, the grasps optimised for n kept (raises ValueError when k < 1)."""
+    if int(candidates) < 1:
+        raise ValueError(f"candidates must be >= 1, got {candidates}")
+    return int(num_grasps) * int(candidates)
+
+
+def keep_best(grasps: Grasps, num_grasps: int, candidates: int) -> Grasps:
+    """What `optimize` returns of its k * n candidates: all of them in seed order (k = 1), else
+    `grasps.best(n)`."""
     return grasps if candidates == 1 else grasps.best(num_grasps)
 
 

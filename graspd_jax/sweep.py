@@ -321,6 +321,11 @@ class Settings:
     sizes: tuple[float, ...] = ()
     candidates: int = 1
 
+    @property
+    def optimised(self) -> int:
+        """Grasps optimised per object: grasps x candidates."""
+        return self.grasps * self.candidates
+
 
 def _shard(text: str) -> tuple[int, int]:
     try:
@@ -720,8 +725,7 @@ def _optimize_one(hand, obj, entry, settings, console, recorder, stats):
 
     steps = settings.config.optim.steps
     history = recorder.history() if recorder is not None else None
-    plan = batching.plan_batches(hand, obj, settings.grasps * settings.candidates,
-                                 settings.config)
+    plan = batching.plan_batches(hand, obj, settings.optimised, settings.config)
     if stats.batch_plan is None:
         stats.batch_plan = plan.describe()
         console.message(f"optimiser: {stats.batch_plan}")
@@ -1165,13 +1169,13 @@ def run(args: argparse.Namespace, settings: Settings, hand, argv: Sequence[str] 
     note(f"{len(all_entries)} objects found"
          + (f", shard {shard_i}/{shard_n}: {len(entries)}" if shard_n > 1 else "")
          + f"; {stats.already_done} already done, {len(entries) - stats.already_done} to do; "
-         f"{settings.grasps} grasps (best of {settings.grasps * settings.candidates}) x "
+         f"{settings.grasps} grasps (best of {settings.optimised}) x "
          f"{settings.config.optim.steps} steps each on {ndev} {jax.default_backend()} device(s)")
     if skipped:
         note("ignored non-mesh files in folders: "
              + ", ".join(f"{k} x{v}" for k, v in sorted(skipped.items())))
-    if ndev > 1 and (settings.grasps * settings.candidates) % ndev:
-        note(f"note: {settings.grasps * settings.candidates} candidates (--grasps x "
+    if ndev > 1 and settings.optimised % ndev:
+        note(f"note: {settings.optimised} candidates (--grasps x "
              f"--candidates) is not a multiple of the {ndev} devices; "
              "the batch runs on one device")
 
