@@ -96,6 +96,9 @@ class LossWeights:
     # held, but fewer links touch (test_optimize: >= 3 links on 2 of 4 grasps) and self p95
     # 0.54 -> 0.95 mm, so it stays 30 (benchmarks/results/pregrasp_normals.md)
     opposition: float = 30.0
+    # thumb tip facing the 2 closest fingertips across the object (the depth of each pair's
+    # midpoint over their half distance; `losses.tip_antipodality`) [1]
+    antipodal: float = 0.0
 
 
 @dataclass(frozen=True)

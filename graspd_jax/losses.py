@@ -215,6 +215,12 @@ def grasp_terms(
             terms["opposition"] = tip_closure(hand, obj, hs.points, length,
                                               others=c.opposition_fingers,
                                               dist=con.dist if need_contacts else None)
+    if w.antipodal > 0:
+        with jax.named_scope("antipodal"):
+            d = con.dist if need_contacts else jax.vmap(
+                lambda x: sdf_lib.sdf_value(obj, x))(hs.points)
+            terms["antipodal"] = tip_antipodality(hand, obj, hs.points, d,
+                                                  others=c.opposition_fingers)
     if w.enclosure > 0:
         with jax.named_scope("enclosure"):
             if need_contacts:
@@ -327,6 +333,60 @@ def opposition_wrench(points: jax.Array, normals: jax.Array, dist: jax.Array, th
     force = jnp.sum(scale[:, None] * f, axis=0) / 2.0
     torque = jnp.sum(scale[:, None] * jnp.cross(points, f), axis=0) / (2.0 * length)
     return jnp.sum(force**2) + jnp.sum(torque**2)
+
+
+def tip_antipodality(hand: hand_lib.Hand, obj: sdf_lib.ObjectSDF, points: jax.Array,
+                     dist: jax.Array, others: int = 2) -> jax.Array:
+    """() the `antipodality` of the thumb tip and the `others` closest other fingertips, each
+    fingertip's contact being its link's sample closest to the object (the choice carries no
+    gradient; the points do).
+
+    Args:
+      hand: the hand (fingertip links from `execution.fingertip_links`).
+      obj: the object SDF.
+      points: (P, 3) hand samples, object frame. dist: (P,) their signed distances, m.
+      others: k, the number of non-thumb fingertips (the closest ones).
+    """
+    from graspd_jax import execution
+
+    _, thumb = execution.fingertip_links(hand)
+    best = execution.fingertip_samples(hand, dist)  # (T,)
+    return antipodality(points[best], dist[best], thumb, others,
+                        lambda x: sdf_lib.sdf_value(obj, x))
+
+
+def antipodality(points: jax.Array, dist: jax.Array, thumb: int, others: int,
+                 sdf) -> jax.Array:
+    """() how far the thumb contact is from facing each of the `others` closest other
+    contacts across the object: mean over those contacts f of (1 - min(rho, 1))^2, with
+
+        rho = -sdf((t + f) / 2) / (|t - f| / 2)
+
+    the depth of the midpoint of the thumb contact t and f, relative to their half distance.
+    0 when the segment t-f crosses the object through its middle, as antipodal contacts do (a
+    sphere's diameter, a box's opposite faces); (2 - sqrt 2)^2 = 0.34 for contacts a quarter
+    turn apart on a sphere, but only (1 - 1/sqrt 2)^2 = 0.09 for contacts on two adjacent
+    faces of a box near their edge; >= 1 when the midpoint is outside (both on one face).
+    Unlike `opposition_wrench`, whose force part is the contact normals and so has no
+    gradient on a flat face, the midpoint's depth varies wherever the contacts are.
+
+    Args:
+      points: (T, 3) contact point of each fingertip, object frame.
+      dist: (T,) their signed distances (choose the `others` closest; no gradient).
+      thumb: index of the thumb's tip in 0..T-1. others: k.
+      sdf: callable (3,) -> () the object's signed distance, m.
+    """
+    n_tips = points.shape[0]
+    k = min(others, n_tips - 1)
+    if k < 1:
+        return jnp.zeros((), points.dtype)
+    gap = jnp.where(jnp.arange(n_tips) == thumb, jnp.inf, jax.lax.stop_gradient(dist))
+    f = points[jnp.argsort(gap)[:k]]  # (k, 3)
+    t = points[thumb]
+    depth = -jax.vmap(sdf)(0.5 * (t[None, :] + f))
+    half = 0.5 * jnp.sqrt(jnp.sum((t[None, :] - f) ** 2, axis=-1) + 1e-12)
+    rho = depth / jnp.maximum(half, 1e-3)
+    return jnp.mean((1.0 - jnp.minimum(rho, 1.0)) ** 2)
 
 
 def enclosure(points: jax.Array, normals: jax.Array, dist: jax.Array, length: jax.Array, *,

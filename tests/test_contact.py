@@ -255,3 +255,66 @@ def test_opposition_wrench_float64_gradient_and_finite_at_zero_normals():
         z = jnp.zeros((4, 3), jnp.float64)
         g0 = jax.grad(lambda p: losses.opposition_wrench(p, z, d, 0, 2, 0.1))(z)
         assert np.all(np.isfinite(np.asarray(g0)))
+
+
+def test_antipodality_closed_forms_on_a_sphere_and_a_box():
+    from graspd_jax import losses
+
+    with jax.enable_x64(True):
+        r = 0.05
+        sphere = lambda x: jnp.linalg.norm(x) - r  # noqa: E731
+        near = jnp.array([0.0, 0.0, 0.0, 0.02], jnp.float64)  # tip 3 is the far one
+        # the thumb opposite both fingers (a diameter each): 0; the far finger does not count
+        p = _ring([0.0, np.pi, np.pi, 1.0])
+        assert float(losses.antipodality(p, near, 0, 2, sphere)) == pytest.approx(0.0,
+                                                                                 abs=1e-12)
+        # a quarter turn apart: midpoint r / sqrt 2 from the centre, half distance r / sqrt 2
+        p = _ring([0.0, np.pi / 2, np.pi / 2, 1.0])
+        rho = (r - r / np.sqrt(2)) / (r / np.sqrt(2))
+        assert float(losses.antipodality(p, near, 0, 2, sphere)) == pytest.approx(
+            (1 - rho) ** 2, rel=1e-9)
+        # the thumb may be any index; k = 1 takes the closest finger (index 3 here)
+        p = _ring([1.0, 0.3, 2.0, 0.3 + np.pi])
+        d = jnp.array([0.02, 0.0, 0.03, 0.005], jnp.float64)
+        assert float(losses.antipodality(p, d, 1, 1, sphere)) == pytest.approx(0.0, abs=1e-12)
+        # a 4 cm cube: opposite faces 0; adjacent faces 5 mm from their shared edge: midpoint
+        # 2.5 mm deep, half distance 2.5 sqrt 2 mm, rho = 1 / sqrt 2; two points of one face
+        # (midpoint on the surface): 1
+        h = 0.02
+
+        def box(x):
+            q = jnp.abs(x) - h
+            return (jnp.linalg.norm(jnp.maximum(q, 0.0))
+                    + jnp.minimum(jnp.max(q), 0.0))
+
+        t = jnp.array([[-h, 0.0, 0.0], [h, 0.0, 0.0]], jnp.float64)
+        assert float(losses.antipodality(t, jnp.zeros(2), 0, 1, box)) == pytest.approx(0.0,
+                                                                                   abs=1e-12)
+        t = jnp.array([[-h, -h + 0.005, 0.0], [-h + 0.005, -h, 0.0]], jnp.float64)
+        e = float(losses.antipodality(t, jnp.zeros(2), 0, 1, box))
+        assert e == pytest.approx((1 - 1 / np.sqrt(2)) ** 2, rel=1e-6)
+        t = jnp.array([[-h, 0.0, 0.0], [-h, 0.01, 0.0]], jnp.float64)
+        assert float(losses.antipodality(t, jnp.zeros(2), 0, 1, box)) == pytest.approx(1.0)
+
+
+def test_antipodality_float64_gradient_and_finite_at_coincident_contacts():
+    from graspd_jax import losses
+
+    with jax.enable_x64(True):
+        d = jnp.array([0.0, 0.001, 0.002, 0.02], jnp.float64)
+        sphere = lambda x: jnp.linalg.norm(x) - 0.05  # noqa: E731
+
+        def f(p):
+            return losses.antipodality(p, d, 0, 2, sphere)
+
+        p = _ring([0.3, 2.0, 2.9, 1.0]) + jnp.array([0.0, 0.0, 0.01])
+        g = np.asarray(jax.grad(f)(p))
+        assert np.abs(g[0]).max() > 1.0  # the thumb is pulled round
+        for i in range(4):
+            for j in range(3):
+                e = jnp.zeros((4, 3), jnp.float64).at[i, j].set(1e-7)
+                assert g[i, j] == pytest.approx(float((f(p + e) - f(p - e)) / 2e-7),
+                                                rel=1e-5, abs=1e-8)
+        same = _ring([0.5, 0.5, 0.5, 0.5])
+        g0 = jax.grad(lambda p: losses.antipodality(p, d, 0, 2, sphere))(same)
+        assert np.all(np.isfinite(np.asarray(g0)))
