@@ -34,9 +34,15 @@ from scipy.spatial import ConvexHull
 
 from graspd_jax import geometry, self_collision
 
-DEFAULT_HAND_PATH = (
-    Path(__file__).resolve().parent / "models" / "shadow_hand" / "shadow_hand.xml"
-)
+_MODELS = Path(__file__).resolve().parent / "models"
+BUNDLED_HANDS = {
+    "shadow": _MODELS / "shadow_hand" / "shadow_hand.xml",
+    "allegro": _MODELS / "allegro_hand" / "allegro_hand.xml",
+    "leap": _MODELS / "leap_hand" / "leap_hand.xml",
+}
+"""The bundled hands by name (`load_hand("allegro")`); each folder holds the MJCF, its
+``hand.toml`` and a README with provenance and licence."""
+DEFAULT_HAND_PATH = BUNDLED_HANDS["shadow"]
 DESCRIPTION_NAME = "hand.toml"  # the hand description beside the MJCF
 
 MIN_POINTS_PER_GEOM = 4
@@ -315,6 +321,39 @@ def saved_hand_kwargs(hand_config: dict) -> dict:
                 fingertip_density=float(hand_config.get("fingertip_density", 1.0)))
 
 
+def resolve_hand_path(path=None) -> Path:
+    """The MJCF of a hand given by name, file or folder.
+
+    Args:
+      path: None (the bundled Shadow Hand), a ``BUNDLED_HANDS`` name, an MJCF file, or a
+        folder holding ``hand.toml`` and the MJCF (``[model] mjcf`` in ``hand.toml`` names
+        it; else the folder's only ``*.xml``).
+
+    Returns:
+      the absolute MJCF path.
+
+    Raises:
+      ValueError: one line naming the path and the reason.
+    """
+    if path is None:
+        return DEFAULT_HAND_PATH
+    if isinstance(path, str) and path in BUNDLED_HANDS:
+        return BUNDLED_HANDS[path]
+    p = Path(path).expanduser().resolve()
+    if p.is_dir():
+        doc = _read_description(p / DESCRIPTION_NAME)
+        name = doc.get("model", {}).get("mjcf")
+        xmls = [p / name] if name else sorted(p.glob("*.xml"))
+        if len(xmls) != 1 or not xmls[0].is_file():
+            raise _fail(p, "a hand folder needs hand.toml with [model] mjcf, or exactly one "
+                           f"*.xml (found {len(xmls)})")
+        return xmls[0].resolve()
+    if not p.is_file():
+        known = ", ".join(BUNDLED_HANDS)
+        raise _fail(p, f"no such MJCF file (bundled hands: {known})")
+    return p
+
+
 def load_hand(
     path=None, *, num_points: int = 1024, seed: int = 0, hull_tolerance: float = HULL_TOLERANCE,
     fingertip_density: float = FINGERTIP_DENSITY,
@@ -322,11 +361,13 @@ def load_hand(
     """Load an MJCF hand, put it in MJX, read its description and sample its surfaces.
 
     Args:
-      path: MJCF file; default DEFAULT_HAND_PATH (the bundled Shadow Hand). The first joint
-        must be a free joint on the root body; every other joint a limited hinge. Collision
-        geoms (contype or conaffinity non-zero) must be spheres, capsules, cylinders, boxes or
-        meshes. ``hand.toml`` beside it (optional) describes the hand; see
-        ``models/shadow_hand/README.md``.
+      path: a bundled hand's name (``BUNDLED_HANDS``: "shadow", "allegro", "leap"), an MJCF
+        file, or a folder holding ``hand.toml`` and one MJCF (`resolve_hand_path`); default
+        the bundled Shadow Hand. The first joint must be a free joint on the root body; every
+        other joint a limited hinge, at least one; the root body (the palm) must own a
+        collision geom and so must some finger body. Collision geoms (contype or conaffinity
+        non-zero) must be spheres, capsules, cylinders, boxes or meshes. ``hand.toml`` beside
+        it (optional) describes the hand; see ``docs/CONTRACTS.md``.
       num_points: P, total surface samples, split over geoms in proportion to area (the
         fingertip links' area counted `fingertip_density` times).
       seed: seed of the (deterministic) surface sampling.
@@ -349,9 +390,7 @@ def load_hand(
     Raises:
       ValueError: "<path>: <reason>" when a file is missing or the model does not fit.
     """
-    path = Path(DEFAULT_HAND_PATH if path is None else path).resolve()
-    if not path.is_file():
-        raise _fail(path, "no such MJCF file")
+    path = resolve_hand_path(path)
     try:
         m = mujoco.MjModel.from_xml_path(str(path))
     except Exception as e:  # mujoco raises ValueError with a multi-line message
@@ -370,6 +409,8 @@ def load_hand(
         if not m.jnt_limited[j]:
             raise _fail(path, f"hinge joint '{name}' has no range")
     joint_ids.sort(key=lambda j: int(m.jnt_qposadr[j]))
+    if not joint_ids:
+        raise _fail(path, "not a hand: no finger joints (hinges after the free joint)")
     if m.nq != 7 + len(joint_ids):
         raise _fail(path, f"nq = {m.nq}, expected 7 + {len(joint_ids)} hinge joints")
 
@@ -404,6 +445,12 @@ def load_hand(
         return link_of_body.get(b, -1)
 
     finger = _finger_roots(m, root)
+    owners = {finger[int(m.geom_bodyid[g])] for g in geom_ids}
+    if 0 not in owners:
+        raise _fail(path, f"not a hand: no palm (the root body '{m.body(root).name}' and the "
+                          "bodies welded to it own no collision geom)")
+    if owners == {0}:
+        raise _fail(path, "not a hand: no finger body owns a collision geom")
     geom_type = m.geom_type[geom_ids].astype(np.int64)
     geom_size = m.geom_size[geom_ids].astype(np.float64)
     geom_link = np.array([link_of_body[int(m.geom_bodyid[g])] for g in geom_ids], np.int32)
@@ -610,6 +657,14 @@ def _describe(hand: Hand, m: mujoco.MjModel, toml_path: Path, doc: dict) -> Hand
     gp_path = str((toml_path.parent / gp).resolve()) if gp else ""
     if gp_path and not Path(gp_path).is_file():
         raise _fail(toml_path, f"[grasp_points] file '{gp}' does not exist")
+    if gp_path:
+        from graspd_jax.liu_losses import read_grasp_points
+
+        labels, bodies, _, _ = read_grasp_points(Path(gp_path))  # one-line ValueError
+        for label, b in zip(labels, bodies):
+            if b not in names:
+                raise _fail(Path(gp_path), f"grasp point '{label}': body '{b}' is not a link "
+                                           f"of {hand.path} (a body with collision geoms)")
 
     export = doc.get("export", {})
     order = tuple(export.get("joint_order", hand.joint_names))

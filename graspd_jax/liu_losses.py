@@ -34,11 +34,6 @@ import numpy as np
 
 from graspd_jax import hand as hand_lib
 
-DEFAULT_GRASP_POINTS_PATH = (
-    Path(__file__).resolve().parent / "models" / "shadow_hand" / "grasp_points.json"
-)
-
-
 # --------------------------------------------------------------------------------------------
 # Loss terms
 # --------------------------------------------------------------------------------------------
@@ -125,8 +120,14 @@ def l_guide(
 # --------------------------------------------------------------------------------------------
 
 
-def _read_grasp_points(path: Path) -> tuple[list[str], list[str], np.ndarray, np.ndarray]:
-    doc = json.loads(path.read_text())
+def read_grasp_points(path: Path) -> tuple[list[str], list[str], np.ndarray, np.ndarray]:
+    """(labels, bodies, pos (N,3), normals (N,3)) of a grasp point JSON; ValueError "<path>:
+    <reason>" (one line) when it is malformed."""
+    try:
+        doc = json.loads(path.read_text())
+    except (OSError, ValueError) as e:
+        raise ValueError(f"{path}: cannot read the grasp point file ({str(e).splitlines()[0]})"
+                         ) from None
     try:
         entries = doc["points"]
         labels = [str(e["label"]) for e in entries]
@@ -150,8 +151,8 @@ def load_grasp_points(
 
     Args:
       hand: the hand (its MJCF `hand.path` resolves the body names).
-      path: JSON file; default the hand's `grasp_points_path` (hand.toml), else
-        DEFAULT_GRASP_POINTS_PATH (the Shadow Hand's 47 points).
+      path: JSON file; default the hand's `grasp_points_path` (``hand.toml``
+        [grasp_points]; a hand without one has no grasp points: ValueError).
 
     Returns:
       body_index (N,) int32 MuJoCo body ids (index `mjx.Data.xpos` / `xmat`), local_pos (N, 3)
@@ -161,7 +162,7 @@ def load_grasp_points(
       ValueError: "<path>: <reason>" for a malformed file or a body the hand does not have.
     """
     path = Path(_default_points(hand) if path is None else path)
-    labels, bodies, pos, nrm = _read_grasp_points(path)
+    labels, bodies, pos, nrm = read_grasp_points(path)
     m = _mj_model(hand.path)
     ids = []
     for b in bodies:
@@ -172,9 +173,17 @@ def load_grasp_points(
     return np.asarray(ids, np.int32), pos, nrm, tuple(labels)
 
 
+def has_grasp_points(hand: hand_lib.Hand) -> bool:
+    """Whether the hand's description names a grasp point file (``[grasp_points] file``)."""
+    return bool(hand.grasp_points_path)
+
+
 def _default_points(hand: hand_lib.Hand) -> Path:
-    """The hand's grasp points (``hand.toml`` [grasp_points]); else the Shadow Hand's."""
-    return Path(hand.grasp_points_path or DEFAULT_GRASP_POINTS_PATH)
+    """The hand's grasp points (``hand.toml`` [grasp_points]); no fallback to another hand's."""
+    if not hand.grasp_points_path:
+        raise ValueError(f"{hand.path}: the hand has no grasp points (hand.toml [grasp_points] "
+                         "file)")
+    return Path(hand.grasp_points_path)
 
 
 @functools.lru_cache(maxsize=8)
@@ -190,7 +199,7 @@ def _geom_frame_points(mjcf_path: str, geom_ids: tuple[int, ...], path: str):
     The geom chosen is the body's collision geom whose origin is nearest the point.
     """
     m = _mj_model(mjcf_path)
-    labels, bodies, pos, nrm = _read_grasp_points(Path(path))
+    labels, bodies, pos, nrm = read_grasp_points(Path(path))
     geom_ids = np.asarray(geom_ids)
     out_g, out_p, out_n = [], [], []
     for label, b, p, n in zip(labels, bodies, pos, nrm):
@@ -220,7 +229,7 @@ def grasp_point_frames(
       hand: the hand (concrete: its geom ids fix the constants, as in `hand.link_sdf`).
       xpos: (G, 3) collision geom positions (`hand.geom_poses`).
       xmat: (G, 3, 3) collision geom orientations.
-      path: grasp point JSON; default DEFAULT_GRASP_POINTS_PATH.
+      path: grasp point JSON; default the hand's (`load_grasp_points`).
 
     Returns:
       points (N, 3) and normals (N, 3), world frame, in the file's order.

@@ -232,7 +232,7 @@ def grasp_terms(
     if w.joint_prior > 0:
         mid = 0.5 * (hand.lower + hand.upper)
         terms["joint_prior"] = jnp.sum(((hs.joints - mid) / (hand.upper - hand.lower)) ** 2)
-    if w.q1 > 0 or w.coll > 0 or w.self_liu > 0 or w.guide > 0:
+    if w.q1 > 0 or w.coll > 0 or w.self_liu > 0 or (w.guide > 0 and hand.grasp_points_path):
         terms.update(_liu_terms(hand, obj, hs, config))
     return terms
 
@@ -373,6 +373,8 @@ def _liu_terms(
 ) -> dict[str, jax.Array]:
     w = config.weights
     which = tuple(k for k in ("q1", "coll", "self_liu", "guide") if getattr(w, k) > 0)
+    if not hand.grasp_points_path:  # no labelled points: no guide (q1 is refused earlier)
+        which = tuple(k for k in which if k != "guide")
     out = liu_terms(hand, obj, hs, config.liu, which=which)
     if "q1" in out:
         out["q1"] = jnp.exp(-out["q1"])

@@ -372,7 +372,7 @@ def build_parser() -> argparse.ArgumentParser:
     """The command-line interface."""
     p = argparse.ArgumentParser(
         prog="python -m graspd_jax.sweep",
-        description="Synthesise and evaluate Shadow Hand grasps for every mesh in OBJECTS "
+        description="Synthesise and evaluate grasps of a hand for every mesh in OBJECTS "
                     "(files and folders). Results go to --out DIR; rerun to resume.",
         epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("objects", nargs="*", metavar="OBJECTS",
@@ -380,7 +380,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="DIR", help="results folder (created; required)")
     p.add_argument("--bundled", action="store_true",
                    help="add the bundled household test objects (sphere, mug, bowl, ...)")
-    p.add_argument("--hand", metavar="MJCF", help="hand model (default: bundled Shadow Hand)")
+    p.add_argument("--hand", metavar="NAME|PATH",
+                   help="hand: a bundled one (shadow, allegro, leap), an MJCF file, or a folder "
+                        "with hand.toml and its MJCF (default: shadow)")
     p.add_argument("--grasps", type=_positive_int, metavar="N",
                    help=f"grasps per object (default {DEFAULT_GRASPS})")
     p.add_argument("--candidates", type=_positive_int, metavar="K",
@@ -500,9 +502,13 @@ def settings_from_args(args: argparse.Namespace) -> Settings:
                     candidates=args.candidates or options.candidates)
 
 
-def check_hand(hand, config) -> None:
+def check_hand(hand, config) -> str | None:
     """Checks that the hand fits the objective: finger joints, and the bodies its grasp points
-    name when a term uses them (``weights.guide`` or ``weights.q1`` > 0).
+    name when a term uses them (``weights.guide`` or ``weights.q1`` > 0). A hand without grasp
+    points cannot have ``q1``; its ``guide`` term is skipped (the returned note says so).
+
+    Returns:
+      None, or a one-line note for the log.
 
     Raises:
       SettingsError: one line naming the MJCF.
@@ -511,14 +517,23 @@ def check_hand(hand, config) -> None:
         raise SettingsError(f"{hand.path}: the hand has no finger joints (hinges after the "
                             "free joint)")
     w = config.weights
-    if w.guide > 0 or w.q1 > 0:
-        from graspd_jax import liu_losses
+    from graspd_jax import liu_losses
 
+    if not liu_losses.has_grasp_points(hand):
+        if w.q1 > 0:
+            raise SettingsError(f"{hand.path}: [weights] q1 = {w.q1:g} needs grasp points and "
+                                "the hand has none (hand.toml [grasp_points] file); set q1 = 0")
+        if w.guide > 0:
+            return (f"{hand.path}: no grasp points (hand.toml [grasp_points]): the guide term "
+                    f"(weight {w.guide:g}) is skipped")
+        return None
+    if w.guide > 0 or w.q1 > 0:
         try:
             liu_losses.load_grasp_points(hand)
         except ValueError as e:
             raise SettingsError(f"{e} (grasp points are used by [weights] guide = {w.guide:g}"
                                 f" and q1 = {w.q1:g}; set both to 0 for this hand)") from None
+    return None
 
 
 def settings_dict(settings: Settings, hand) -> dict:
@@ -1111,11 +1126,13 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     try:
         hand = load_hand(settings.hand_path, **hand_kwargs(settings.config.hand))
-        check_hand(hand, settings.config)
+        note = check_hand(hand, settings.config)
     except SettingsError as e:
         raise _settings_error(str(e)) from None
     except Exception as e:
         raise _settings_error(f"--hand {settings.hand_path}: {type(e).__name__}: {e}") from None
+    if note:
+        print(f"note: {note}", file=sys.stderr)
     return run(args, settings, hand, argv)
 
 
