@@ -661,7 +661,8 @@ _BAD_MJCF = {
         <freejoint/><geom size="0.01"/><body name="c"><joint type="hinge"/>
         <geom size="0.01"/></body></body></worldbody></mujoco>""",
     "only sphere, capsule, cylinder, box, mesh": """<mujoco><worldbody><body name="b">
-        <freejoint/><geom type="ellipsoid" size="0.01 0.02 0.03"/></body></worldbody></mujoco>""",
+        <freejoint/><geom type="ellipsoid" size="0.01 0.02 0.03"/><body name="c">
+        <joint type="hinge" range="0 1"/><geom size="0.01"/></body></body></worldbody></mujoco>""",
 }
 
 

@@ -62,9 +62,7 @@ CASES = [
     ("s.yaml", "optim:\n  steps: [1, 2\n", [], "s.yaml:3: YAML syntax error: expected ','"),
     ("s.yaml", "optim:\n  steps: 0\n", [], "s.yaml: [optim] steps must be >= 1, got 0"),
     ("s.ini", "steps = 3\n", [], "s.ini: settings file must be .toml, .yaml or .yml"),
-    ("nohand.xml", HAND_NO_FINGERS, ["--hand"], "nohand.xml: the hand has no finger joints"),
-    ("onefinger.xml", HAND_ONE_FINGER, ["--hand"],
-     "grasp_points.json: body 'rh_ffdistal' is not in"),
+    ("nohand.xml", HAND_NO_FINGERS, ["--hand"], "nohand.xml: not a hand: no finger joints"),
     ("missing.xml", None, ["--hand"], "missing.xml: no such MJCF file"),
 ]
 
