@@ -216,6 +216,7 @@ def run_dir(name, tmp_path_factory):
     return tmp
 
 
+@pytest.mark.slow  # ~3 min a hand on 2 cores: run with -m slow
 def test_optimise_evaluate_export(name, hand, run_dir):
     (r,) = list(results.iter_results(run_dir / "res"))
     assert list(r.arrays["joint_names"]) == list(hand.joint_names)
@@ -230,6 +231,7 @@ def test_optimise_evaluate_export(name, hand, run_dir):
             assert g.data[k].shape == (7 + 16,) and np.all(np.isfinite(g.data[k]))
 
 
+@pytest.mark.slow
 def test_evaluate_refuses_grasps_of_another_hand(name, hand, run_dir):
     """Grasps made for this hand, evaluated with another (the Shadow Hand): one line."""
     from graspd_jax.objects import load_object
