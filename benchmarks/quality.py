@@ -52,7 +52,8 @@ from graspd_jax.evaluate import EvalConfig
 
 ABLATIONS = ("none", "no_final", "no_pregrasp", "open_pose_pregrasp", "mirror_squeeze",
              "no_press", "no_fingertips", "mesh_sdf", "self_points", "no_sphere_penetration",
-             "legacy_eval", "enclosure", "no_opposition", "unlimited_task_forces")
+             "legacy_eval", "enclosure", "no_opposition", "no_antipodal",
+             "unlimited_task_forces")
 SD_CAP_CM = 5.0
 
 
@@ -76,6 +77,8 @@ def ablation_settings(name: str, base: Config) -> tuple[Config, EvalConfig, dict
         cfg = base.replace(weights={"enclosure": 30.0})
     elif name == "no_opposition":
         cfg = base.replace(weights={"opposition": 0.0})
+    elif name == "no_antipodal":
+        cfg = base.replace(weights={"antipodal": 0.0})
     elif name == "self_points":
         cfg = base.replace(hand={"self_collision_model": "points"})
     elif name == "no_sphere_penetration":  # off in both stages (the final stage floors it)

@@ -97,8 +97,11 @@ class LossWeights:
     # 0.54 -> 0.95 mm, so it stays 30 (benchmarks/results/pregrasp_normals.md)
     opposition: float = 30.0
     # thumb tip facing the 2 closest fingertips across the object (the depth of each pair's
-    # midpoint over their half distance; `losses.tip_antipodality`) [1]
-    antipodal: float = 0.0
+    # midpoint over their half distance; `losses.tip_antipodality`) [1]. At 30 (16 grasps a
+    # pair, 16 / 24 cm) cylinder, torus, bowl, banana held 40 -> 71 of 128 (32 a pair before:
+    # 80/256), sphere 16 / 24 cm 5/32 -> 16/16 and 0/32 -> 13/16, box 16 cm 0/32 -> 6/16
+    # (benchmarks/results/antipodal.md)
+    antipodal: float = 30.0
 
 
 @dataclass(frozen=True)
@@ -310,6 +313,7 @@ class Config:
             guide=0.1,
             fingertips=0.0,
             opposition=0.0,
+            antipodal=0.0,
         )
         return Config(preset="liu2020", weights=w)
 

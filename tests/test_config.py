@@ -14,6 +14,7 @@ def test_presets_and_hash():
     assert liu.liu.num_directions == 64 and liu.weights.force_match == 0.0
     # Liu's objective has no fingertip terms; the Grasp'D preset opposes the thumb
     assert liu.weights.opposition == 0.0 and liu.weights.fingertips == 0.0
+    assert liu.weights.antipodal == 0.0 and a.weights.antipodal == 30.0
     assert a.weights.opposition == 30.0
     with pytest.raises(ValueError, match="unknown preset"):
         Config.preset_named("nope")
