@@ -140,6 +140,7 @@ def test_palm_and_grasp_points_on_the_collision_geometry(hand, mj_model):
 _ROOT_ONLY = """<mujoco><worldbody><body name="b"><freejoint/><geom type="box" size=".02 .02 .02"/>
     </body></worldbody></mujoco>"""
 _NO_PALM = """<mujoco><worldbody><body name="b"><freejoint/>
+    <inertial pos="0 0 0" mass=".05" diaginertia="1e-5 1e-5 1e-5"/>
     <body name="f" pos="0 0 .03"><joint name="j" axis="1 0 0" range="0 1"/>
     <geom type="capsule" size=".005 .01"/></body></body></worldbody></mujoco>"""
 _FINGER_NO_GEOM = """<mujoco><worldbody><body name="b"><freejoint/>
