@@ -5,6 +5,7 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import mujoco
+import mujoco_oracle
 import numpy as np
 import pytest
 from scipy.spatial import ConvexHull
@@ -67,15 +68,7 @@ def random_qpos(hand) -> np.ndarray:
 @pytest.fixture(scope="module")
 def mj_poses(mj_model, random_qpos, hand):
     """MuJoCo C geom poses of our geoms for each random qpos: (n,G,3), (n,G,3,3)."""
-    data = mujoco.MjData(mj_model)
-    ids = np.asarray(hand.geom_ids)
-    xpos, xmat = [], []
-    for q in random_qpos:
-        data.qpos[:] = q
-        mujoco.mj_kinematics(mj_model, data)
-        xpos.append(data.geom_xpos[ids].copy())
-        xmat.append(data.geom_xmat[ids].reshape(-1, 3, 3).copy())
-    return np.stack(xpos), np.stack(xmat)
+    return mujoco_oracle.geom_poses(mj_model, hand.geom_ids, random_qpos)
 
 
 @pytest.fixture(scope="module")

@@ -14,6 +14,7 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import mujoco
+import mujoco_oracle
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
@@ -94,15 +95,8 @@ def fk(hand, mj_model):
             scalar_first=True),
         rng.uniform(np.asarray(hand.lower), np.asarray(hand.upper), (n, hand.num_joints))], 1)
     xpos, xmat = jax.jit(jax.vmap(lambda q: H.geom_poses(hand, q)))(jnp.asarray(qpos))
-    data = mujoco.MjData(mj_model)
-    ids = np.asarray(hand.geom_ids)
-    ref_pos, ref_mat = [], []
-    for q in qpos:
-        data.qpos[:] = q
-        mujoco.mj_kinematics(mj_model, data)
-        ref_pos.append(data.geom_xpos[ids].copy())
-        ref_mat.append(data.geom_xmat[ids].reshape(-1, 3, 3).copy())
-    return np.asarray(xpos), np.asarray(xmat), np.stack(ref_pos), np.stack(ref_mat)
+    ref_pos, ref_mat = mujoco_oracle.geom_poses(mj_model, hand.geom_ids, qpos)
+    return np.asarray(xpos), np.asarray(xmat), ref_pos, ref_mat
 
 
 def test_fk_matches_mujoco(fk):
