@@ -421,6 +421,14 @@ def build_parser() -> argparse.ArgumentParser:
                         "default ~/.cache/graspd_jax) and exit")
     p.add_argument("--no-simulate", action="store_true",
                    help="skip the MuJoCo rollouts (sim_* fields are NaN / False)")
+    p.add_argument("--simulator", choices=("mujoco", "mjx", "auto"),
+                   help="rollout simulator ([evaluate] simulator): MuJoCo C on the CPU "
+                        "(default, the reference), MJX batched on the accelerator, or auto "
+                        "(MJX when JAX runs on a GPU)")
+    p.add_argument("--verify-fraction", type=float, metavar="F",
+                   help="with the MJX simulator, re-simulate a random fraction F of each "
+                        "object's grasps with MuJoCo C and record the agreement "
+                        "([evaluate] verify_fraction; run.json's mjx_verification)")
     p.add_argument("--rerun", metavar="FILE.rrd",
                    help="write a rerun-sdk recording (open with `rerun FILE.rrd`)")
     p.add_argument("--quiet", action="store_true", help="no progress bar or table; errors only")
@@ -492,6 +500,14 @@ def settings_from_args(args: argparse.Namespace) -> Settings:
         raise SettingsError(f"command line: {e}") from None
     if args.no_simulate:
         eval_config = dataclasses.replace(eval_config, simulate=False)
+    try:
+        if getattr(args, "simulator", None):
+            eval_config = dataclasses.replace(eval_config, simulator=args.simulator)
+        if getattr(args, "verify_fraction", None) is not None:
+            eval_config = validate_eval_config(dataclasses.replace(
+                eval_config, verify_fraction=args.verify_fraction))
+    except ValueError as e:
+        raise SettingsError(f"command line: {e}") from None
     return Settings(config=config, eval_config=eval_config,
                     grasps=args.grasps or options.grasps,
                     seed=args.seed if args.seed is not None else options.seed,

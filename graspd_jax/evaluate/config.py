@@ -32,6 +32,7 @@ PROTOCOL = "dexgraspbench"
 
 _INTEGRATORS = ("euler", "rk4", "implicit", "implicitfast")
 _CONES = ("pyramidal", "elliptic")
+_SIMULATORS = ("mujoco", "mjx", "auto")
 
 
 @dataclass(frozen=True)
@@ -105,6 +106,27 @@ class EvalConfig:
       num_workers: parallel rollout threads/processes; ``None`` uses every CPU core.
       backend: ``"rollout"`` (``mujoco.rollout``, C threads) or ``"process"``
         (``ProcessPoolExecutor``, model sent once per worker).
+      simulator: ``"mujoco"`` (MuJoCo C on the CPU, through ``backend``; the reference and
+        the default), ``"mjx"`` (MJX's JAX pipeline on JAX's default device, every (grasp,
+        direction) rollout of an object in one compiled call: :mod:`simulate_mjx`), or
+        ``"auto"`` (MJX when JAX's default backend is a GPU, else MuJoCo C). The default stays
+        ``"mujoco"`` so that results never depend on which machine ran them; the simulator
+        used is recorded (``thresholds["sim_simulator_used"]``). MJX deviates from the C
+        rollouts in: cylinders collide as inscribed prisms of ``mjx_cylinder_sides`` sides
+        (MJX has no cylinder–mesh / cylinder–box test), meshes through hulls of at most
+        ``mjx_hull_vertices`` vertices, margins / gaps zeroed, no noslip iterations (MJX has
+        none), up to 4 contacts per convex pair, float32 unless ``mjx_float64``. The start
+        check, penetrations and fingertip contacts are measured in MuJoCo C either way.
+      mjx_hull_vertices: MuJoCo ``maxhullvert`` of every mesh in the MJX model.
+      mjx_cylinder_sides: sides of the prism a cylinder collides as in the MJX model.
+      mjx_batch: grasps per compiled MJX call (x 6 rollouts); ``None``: all grasps of the
+        object at once.
+      mjx_float64: run MJX in float64 (``jax.enable_x64`` around the rollouts).
+      verify_fraction: with MJX, re-simulate this random fraction of each object's grasps
+        (at least one when > 0) with MuJoCo C and record the agreement
+        (``thresholds["sim_verification"]``: grasps, agreeing success flags, confusion
+        counts, largest per-direction displacement difference).
+      verify_seed: seed of that random choice.
       convex_tolerance: a watertight mesh whose volume is at least ``1 - convex_tolerance`` of its
         convex hull's collides as that hull; any other mesh through a CoACD decomposition.
       coacd_threshold: CoACD concavity threshold (its ``threshold`` parameter).
@@ -154,6 +176,13 @@ class EvalConfig:
     fingertip_suffix: str = "distal"
     num_workers: int | None = None
     backend: str = "rollout"
+    simulator: str = "mujoco"
+    mjx_hull_vertices: int = 64
+    mjx_cylinder_sides: int = 16
+    mjx_batch: int | None = None
+    mjx_float64: bool = False
+    verify_fraction: float = 0.0
+    verify_seed: int = 0
 
     convex_tolerance: float = 0.01
     coacd_threshold: float = 0.05
@@ -168,6 +197,7 @@ class EvalConfig:
             ("wrist_mount", self.wrist_mount, ("weld", "mocap")),
             ("start_check", self.start_check, ("pregrasp", "analytic")),
             ("backend", self.backend, ("rollout", "process")),
+            ("simulator", self.simulator, _SIMULATORS),
         )
         for name, value, allowed in checks:
             if value not in allowed:
@@ -200,6 +230,16 @@ class EvalConfig:
     def force(self) -> float:
         """External force magnitude in N."""
         return self.object_mass_kg * 9.81 if self.force_n is None else self.force_n
+
+    @property
+    def simulator_used(self) -> str:
+        """``"mujoco"`` or ``"mjx"``: ``simulator``, with ``"auto"`` resolved (MJX when JAX's
+        default backend is a GPU)."""
+        if self.simulator != "auto":
+            return self.simulator
+        import jax
+
+        return "mjx" if jax.default_backend() == "gpu" else "mujoco"
 
     @property
     def workers(self) -> int:

@@ -303,6 +303,7 @@ def evaluate(hand, obj, grasps, *, config: EvalConfig | None = None) -> Metrics:
                       force_used_n=config.force, contact_definition="|d| <= contact_threshold_m",
                       sim_reference="object pose at the start, before the fingers close",
                       sim_directions="+x,-x,+y,-y,+z,-z", sim_gravity="off",
+                      sim_simulator_used=config.simulator_used if config.simulate else None,
                       sim_steps=dict(grasp=[sch.grasp_waypoints, sch.grasp_substeps],
                                      squeeze=[sch.squeeze_waypoints, sch.squeeze_substeps],
                                      pull=[sch.checks, sch.check_steps]))
@@ -336,6 +337,8 @@ def evaluate(hand, obj, grasps, *, config: EvalConfig | None = None) -> Metrics:
             self_penetration_mm=sim.self_penetration_mm * zero,
             fingertips_in_contact=sim.fingertips_in_contact.astype(np.float64) * zero)
         per_direction = np.asarray(disp, np.float64)
+        if sim.verification is not None:
+            thresholds.update(sim_verification=sim.verification)
     sim_fields["sim_success"] = np.asarray(sim_fields["sim_success"], bool)
     sim_fields["sim_start_fail"] = np.asarray(sim_fields["sim_start_fail"], bool)
     return Metrics(contact_area_cm2=ca, penetration_volume_cm3=iv, max_penetration_mm=pen,

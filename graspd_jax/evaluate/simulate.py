@@ -46,10 +46,10 @@ either through ``mujoco.rollout`` (C threads) or worker processes.
 from __future__ import annotations
 
 import concurrent.futures as cf
+import dataclasses
 import multiprocessing as mp
 import pickle
 from collections.abc import Sequence
-from dataclasses import dataclass
 
 import mujoco
 import numpy as np
@@ -73,7 +73,7 @@ _FAR = 100.0  # m: where the wrist of a non-finite grasp is put (no hand near th
 _CHUNK_BYTES = 256 * 2**20  # bound on one rollout call's control + state arrays
 
 
-@dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True)
 class SimResult:
     """Rollout outcomes and simulated-geometry measurements of n grasps.
 
@@ -88,6 +88,9 @@ class SimResult:
       penetration_mm: (n,) deepest hand–object contact at the grasp pose.
       self_penetration_mm: (n,) deepest hand–hand contact at the grasp pose.
       fingertips_in_contact: (n,) int, fingertip bodies touching the object after the squeeze.
+      verification: with MJX and ``config.verify_fraction > 0``, :func:`agreement` of the MJX
+        outcomes of a random subset against MuJoCo C's, plus the ``indices`` re-simulated;
+        else None.
     """
 
     displacement_cm: np.ndarray
@@ -99,9 +102,49 @@ class SimResult:
     penetration_mm: np.ndarray
     self_penetration_mm: np.ndarray
     fingertips_in_contact: np.ndarray
+    verification: dict | None = None
 
 
-@dataclass(frozen=True)
+def agreement(test: SimResult, reference: SimResult) -> dict:
+    """How far the outcomes of the same grasps under two simulators agree (JSON-ready).
+
+    Returns:
+      grasps; success_agree (grasps with the same success flag) and its fraction
+      success_agreement; confusion: both_success, reference_only (the reference held, the
+      tested one did not), test_only, both_fail; direction_agreement (fraction of the
+      (grasp, direction) held flags that agree); displacement_diff_cm_max / _mean per
+      direction (``DIRECTIONS`` order, |test - reference| at each one's recorded check, over
+      the grasps with finite values); disagree: indices of the grasps whose success differs.
+    """
+    a, b = np.asarray(test.success, bool), np.asarray(reference.success, bool)
+    n = len(a)
+    diff = np.abs(np.asarray(test.displacement_cm) - np.asarray(reference.displacement_cm))
+    diff = np.where(np.isfinite(diff), diff, np.nan)
+    big = np.finfo(np.float64).max / 2  # the non-finite stand-in of the checks
+    diff = np.where((np.asarray(test.displacement_cm) > big)
+                    | (np.asarray(reference.displacement_cm) > big), np.nan, diff)
+
+    def per_dir(f):
+        if n == 0:
+            return [None] * len(DIRECTIONS)
+        with np.errstate(all="ignore"):
+            v = f(diff, axis=0)
+        return [None if not np.isfinite(x) else float(x) for x in v]
+
+    return {
+        "grasps": int(n), "success_agree": int(np.sum(a == b)),
+        "success_agreement": float(np.mean(a == b)) if n else None,
+        "both_success": int(np.sum(a & b)), "reference_only": int(np.sum(~a & b)),
+        "test_only": int(np.sum(a & ~b)), "both_fail": int(np.sum(~a & ~b)),
+        "direction_agreement": float(np.mean(np.asarray(test.held) == np.asarray(
+            reference.held))) if n else None,
+        "displacement_diff_cm_max": per_dir(np.nanmax),
+        "displacement_diff_cm_mean": per_dir(np.nanmean),
+        "disagree": np.flatnonzero(a != b).tolist(),
+    }
+
+
+@dataclasses.dataclass(frozen=True)
 class SimScene:
     """A compiled hand + object model and the indices the rollouts need.
 
@@ -116,6 +159,9 @@ class SimScene:
       object_com: (3,) object centre of mass, internal frame (its body frame origin).
       hand_body: (nbody,) bool, the bodies of the hand (the root's subtree).
       fingertip_bodies: (F,) body ids of the fingertips.
+      mjx_model: the same scene adapted to MJX (:func:`mjx_variant`; same bodies, joints,
+        actuators and qpos layout, collision geometry as listed there), built when
+        ``config.simulator == "mjx"``; else None.
     """
 
     model: mujoco.MjModel
@@ -127,9 +173,10 @@ class SimScene:
     object_com: np.ndarray
     hand_body: np.ndarray
     fingertip_bodies: np.ndarray
+    mjx_model: mujoco.MjModel | None = None
 
 
-@dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True)
 class Schedule:
     """Step counts of the protocol (derived from ``EvalConfig``).
 
@@ -301,7 +348,15 @@ def build_scene(
             geom.solref[:2] = solref[:2]
         if solimp is not None:
             geom.solimp[:3] = solimp[:3]
+    cylinders = []
+    for i, g in enumerate(spec.geoms):
+        if g.type == mujoco.mjtGeom.mjGEOM_CYLINDER and (g.contype or g.conaffinity):
+            if not g.name:
+                g.name = f"graspd_cylinder{i}"
+            cylinders.append(g.name)
+    mjx_spec = spec.copy() if config.simulator_used == "mjx" else None  # before compiling
     model = spec.compile()
+    mjx_model = None if mjx_spec is None else mjx_variant(mjx_spec, model, cylinders, config)
 
     qposadr = np.array([model.jnt_qposadr[model.joint(n).id] for n in joint_names], np.int64)
     obj = model.body(OBJECT_BODY).id
@@ -325,7 +380,57 @@ def build_scene(
                     mocap_id=int(model.body_mocapid[mocap_body]),
                     object_qposadr=int(model.jnt_qposadr[model.body_jntadr[obj]]),
                     object_body=obj, object_com=com, hand_body=hand_body,
-                    fingertip_bodies=np.asarray(tips, np.int64))
+                    fingertip_bodies=np.asarray(tips, np.int64), mjx_model=mjx_model)
+
+
+def _prism(radius: float, half_length: float, sides: int) -> np.ndarray:
+    """(2 sides, 3) vertices of the regular prism inscribed in a z-axis cylinder."""
+    a = 2.0 * np.pi * np.arange(sides) / sides
+    ring = np.stack([radius * np.cos(a), radius * np.sin(a)], axis=1)
+    return np.concatenate([np.c_[ring, np.full(sides, -half_length)],
+                           np.c_[ring, np.full(sides, half_length)]])
+
+
+def mjx_variant(spec: mujoco.MjSpec, model: mujoco.MjModel, cylinders: Sequence[str],
+                config: EvalConfig) -> mujoco.MjModel:
+    """The scene adapted to what MJX's JAX pipeline supports (MuJoCo 3.17), compiled.
+
+    ``spec`` is a copy of the scene's spec taken before it was compiled into ``model`` (it is
+    modified here); ``cylinders`` names its colliding cylinder geoms.
+
+    Bodies, joints, actuators, equality, options and the qpos / qvel / ctrl layout are those
+    of ``model``; only collision geometry and one option change:
+
+      * every colliding cylinder (MJX has no cylinder–mesh or cylinder–box collision) stops
+        colliding and a massless mesh geom, the regular prism of ``config.mjx_cylinder_sides``
+        sides inscribed in it (same pose, contact parameters and collision bits), collides in
+        its place (the body's inertia is unchanged);
+      * every mesh collides through a convex hull of at most ``config.mjx_hull_vertices``
+        vertices (MuJoCo's ``maxhullvert``; MJX's mesh–mesh test costs the product of the two
+        hulls' edge counts, and the Shadow Hand's fingertip hulls have ~1100 vertices);
+      * margins and gaps are zeroed (MJX rejects them on mesh pairs; the protocol's are 0);
+      * ``noslip_iterations`` is 0 (MJX has no noslip solver).
+    """
+    s = spec
+    s.option.noslip_iterations = 0
+    for name in cylinders:
+        g = next(x for x in s.geoms if x.name == name)
+        gid = model.geom(name).id
+        r, h = model.geom_size[gid, :2]
+        mesh = f"{name}_prism"
+        s.add_mesh(name=mesh, uservert=_prism(r, h, config.mjx_cylinder_sides).ravel())
+        g.parent.add_geom(
+            name=f"{name}_mjx", type=mujoco.mjtGeom.mjGEOM_MESH, meshname=mesh,
+            pos=model.geom_pos[gid], quat=model.geom_quat[gid], contype=g.contype,
+            conaffinity=g.conaffinity, condim=g.condim, friction=list(g.friction),
+            solref=list(g.solref), solimp=list(g.solimp), solmix=g.solmix,
+            priority=g.priority, group=g.group, density=0.0, mass=0.0)
+        g.contype = g.conaffinity = 0
+    for m in s.meshes:
+        m.maxhullvert = int(config.mjx_hull_vertices)
+    for g in s.geoms:
+        g.margin = g.gap = 0.0
+    return s.compile()
 
 
 def _sanitize(wrist_pos, wrist_quat, joints_sets):
@@ -579,6 +684,11 @@ def simulate(
 
     if n == 0:
         outs = []
+    elif config.simulator_used == "mjx":
+        from graspd_jax.evaluate import simulate_mjx  # JAX: only here (workers stay JAX-free)
+
+        outs = [simulate_mjx.rollouts(scene, sch, init, u_pre, u_gra, u_squ, pos_pre, quat_pre,
+                                      pos, quat, config.force, config)]
     elif config.backend == "rollout":
         outs = [_rollout_chunk(m, workers, *task(g)) for g in groups]
     else:
@@ -622,7 +732,22 @@ def simulate(
     else:
         start_fail = np.zeros(n, bool)
     success = np.all(held, axis=1) & finite & ~start_fail
-    return SimResult(displacement_cm=disp_at, rotation_deg=rot_at, held=held, success=success,
-                     start_fail=start_fail, pregrasp_penetration_mm=pen_pre * 1e3,
-                     penetration_mm=pen_grasp * 1e3, self_penetration_mm=pen_self * 1e3,
-                     fingertips_in_contact=tips)
+    result = SimResult(displacement_cm=disp_at, rotation_deg=rot_at, held=held,
+                       success=success, start_fail=start_fail,
+                       pregrasp_penetration_mm=pen_pre * 1e3, penetration_mm=pen_grasp * 1e3,
+                       self_penetration_mm=pen_self * 1e3, fingertips_in_contact=tips)
+    if config.simulator_used != "mjx" or config.verify_fraction <= 0 or n == 0:
+        return result
+    rng = np.random.default_rng(config.verify_seed)
+    k = min(n, max(1, int(round(config.verify_fraction * n))))
+    idx = np.sort(rng.choice(n, size=k, replace=False))
+    reference = simulate(
+        scene, *(x[idx] for x in f64), config=dataclasses.replace(
+            config, simulator="mujoco", verify_fraction=0.0),
+        pregrasp_wrist_pos=None if pregrasp_wrist_pos is None else pos_pre_in[idx],
+        pregrasp_wrist_quat=None if pregrasp_wrist_quat is None else quat_pre_in[idx],
+        penetration_mm=None if penetration_mm is None else np.asarray(penetration_mm)[idx])
+    sub = SimResult(**{f.name: getattr(result, f.name)[idx]
+                       for f in dataclasses.fields(SimResult) if f.name != "verification"})
+    return dataclasses.replace(result, verification={
+        **agreement(sub, reference), "indices": idx.tolist()})

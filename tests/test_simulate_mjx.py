@@ -1,0 +1,102 @@
+"""MJX rollouts against MuJoCo C (the reference) on the test cage of ``test_simulate``: the
+cage missing its +y wall around a sphere, one model for three grasps: a firm squeeze holds in
+all six directions, no squeeze lets the sphere leave through +y only, a hand in mid-air fails
+every pull. Same outcomes, per-direction displacement within DISP_TOL_CM. The short schedule
+of ``test_simulate.QUICK`` (10 x 2 + 10 x 5 closing steps, 2 checks of 50 steps): MJX's
+compilation on a CPU (~100 s on 2 cores) dominates, hence the slow marker on the rollout test;
+the model conversion is checked without compiling a step."""
+
+import dataclasses
+
+import mujoco
+import numpy as np
+import pytest
+import trimesh
+from mujoco import mjx
+from test_simulate import QUICK, _joints, _run, world  # noqa: F401  (world: the fixture)
+
+from graspd_jax.evaluate import EvalConfig
+from graspd_jax.evaluate import simulate as S
+
+MJX = dataclasses.replace(QUICK, simulator="mjx")
+DISP_TOL_CM = 0.05
+"""Measured: at most 0.02 cm apart (float32 MJX, 64-vertex hull, no noslip)."""
+ROT_TOL_DEG = 3.0
+"""Measured: at most 1.4 degrees apart (a sphere rolling in the open cage)."""
+
+
+def test_mjx_variant_keeps_the_layout_and_replaces_unsupported_geometry(tmp_path):
+    xml = """
+<mujoco><worldbody><body name="root"><freejoint/>
+  <geom type="cylinder" size="0.01 0.02" pos="0.05 0 0" quat="1 0 1 0"/>
+  <geom type="box" size="0.01 0.01 0.01"/>
+  <body name="tipdistal"><joint name="j" type="slide"/><geom type="sphere" size="0.01"/></body>
+</body></worldbody><actuator><position joint="j" kp="1"/></actuator></mujoco>"""
+    path = tmp_path / "hand.xml"
+    path.write_text(xml)
+    sphere = np.random.default_rng(0).normal(size=(400, 3))
+    sphere = 0.03 * sphere / np.linalg.norm(sphere, axis=1, keepdims=True)
+    hull = trimesh.Trimesh(sphere).convex_hull
+    cfg = dataclasses.replace(MJX, mjx_hull_vertices=32, mjx_cylinder_sides=12)
+    scene = S.build_scene(str(path), ("j",), [np.asarray(hull.vertices)], hull.vertices,
+                          hull.faces, True, cfg)
+    c, x = scene.model, scene.mjx_model
+    assert x is not None and S.build_scene(str(path), ("j",), [np.asarray(hull.vertices)],
+                                           hull.vertices, hull.faces, True,
+                                           QUICK).mjx_model is None
+    for f in ("nq", "nv", "nu", "nbody", "nmocap", "neq"):
+        assert getattr(c, f) == getattr(x, f), f
+    assert np.array_equal(c.body_mass, x.body_mass) and np.allclose(c.body_inertia,
+                                                                    x.body_inertia)
+    assert c.opt.noslip_iterations == 2 and x.opt.noslip_iterations == 0
+    cyl = np.flatnonzero(x.geom_type == mujoco.mjtGeom.mjGEOM_CYLINDER)
+    assert len(cyl) == 1 and x.geom_contype[cyl[0]] == 0 and x.geom_conaffinity[cyl[0]] == 0
+    prism = x.geom(x.geom(int(cyl[0])).name + "_mjx").id
+    assert x.geom_type[prism] == mujoco.mjtGeom.mjGEOM_MESH and x.geom_contype[prism] == 1
+    # the prism lies where the cylinder is (x = 5 cm, axis along the root's x)
+    d = mujoco.MjData(x)
+    mujoco.mj_forward(x, d)
+    assert np.allclose(d.geom_xpos[prism], d.geom_xpos[cyl[0]], atol=1e-9)
+    hull_verts = [x.mesh_graph[x.mesh_graphadr[i]] for i in range(x.nmesh)]
+    assert max(hull_verts) <= 32 and 24 in hull_verts  # the 12-sided prism: 24 vertices
+    mjx.put_model(x)  # every collision pair is one MJX implements
+    with pytest.raises(NotImplementedError):
+        mjx.put_model(c)  # the reference model has a cylinder-mesh pair
+
+
+@pytest.fixture(scope="module")
+def outcomes(world):  # noqa: F811
+    pos = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.5, 0.5, 0.5]])
+    squ = _joints(3, lx=0.01)  # 0: a firm squeeze (the lid pinches the sphere on the +x wall)
+    squ[1] = 0.0  # 1: no squeeze: the sphere floats in the cage, leaves through the open +y
+    # 2: the hand 87 cm from the object: nothing holds it
+    return {sim: _run(world.scene("open", cfg), pos, config=cfg, squ=squ)
+            for sim, cfg in (("mujoco", QUICK),
+                             ("mjx", dataclasses.replace(MJX, verify_fraction=0.5)))}
+
+
+@pytest.mark.slow
+def test_mjx_rollouts_agree_with_mujoco_c(outcomes):
+    c, x = outcomes["mujoco"], outcomes["mjx"]
+    assert c.held.tolist() == [[True] * 6, [True, True, False, True, True, True], [False] * 6]
+    assert np.array_equal(x.held, c.held) and np.array_equal(x.success, c.success)
+    assert x.success.tolist() == [True, False, False]
+    assert np.allclose(x.displacement_cm, c.displacement_cm, atol=DISP_TOL_CM)
+    assert np.allclose(x.rotation_deg, c.rotation_deg, atol=ROT_TOL_DEG)
+    for f in ("start_fail", "pregrasp_penetration_mm", "penetration_mm",
+              "self_penetration_mm", "fingertips_in_contact"):
+        assert np.array_equal(getattr(x, f), getattr(c, f)), f
+    assert c.fingertips_in_contact.tolist() == [1, 0, 0]
+    v = x.verification  # 2 of the 3 grasps re-simulated in MuJoCo C
+    assert v["grasps"] == 2 and len(v["indices"]) == 2 and v["success_agreement"] == 1.0
+    assert v["disagree"] == [] and v["direction_agreement"] == 1.0
+    assert max(d for d in v["displacement_diff_cm_max"]) < DISP_TOL_CM
+    assert c.verification is None
+
+
+def test_simulator_choices():
+    assert EvalConfig().simulator == "mujoco" and EvalConfig().simulator_used == "mujoco"
+    assert EvalConfig(simulator="mjx").simulator_used == "mjx"
+    assert EvalConfig(simulator="auto").simulator_used in ("mujoco", "mjx")
+    with pytest.raises(ValueError, match="simulator"):
+        EvalConfig(simulator="warp")
