@@ -537,6 +537,35 @@ def check_hand(hand, config) -> None:
                                 f" and q1 = {w.q1:g}; set both to 0 for this hand)") from None
 
 
+def verification_totals(out: Path, fp: str | None = None,
+                        result_versions: dict | None = None) -> dict:
+    """Totals of the objects' ``sim_verification`` (``EvalConfig.verify_fraction``: MJX
+    outcomes of a random subset re-simulated in MuJoCo C): grasps, agreeing success flags,
+    the confusion counts, agreement, per-direction max displacement difference, and the
+    (object, grasp) pairs that disagree."""
+    keys = ("grasps", "success_agree", "both_success", "reference_only", "test_only",
+            "both_fail")
+    tot = dict.fromkeys(keys, 0)
+    diff_max: list = [None] * 6
+    disagree, objects_seen = [], 0
+    for r in results_lib.iter_results(out, fp, result_versions):
+        v = r.thresholds.get("sim_verification")
+        if not v:
+            continue
+        objects_seen += 1
+        for k in keys:
+            tot[k] += int(v.get(k, 0))
+        for i, d in enumerate(v.get("displacement_diff_cm_max") or []):
+            if d is not None:
+                diff_max[i] = d if diff_max[i] is None else max(diff_max[i], d)
+        idx = v.get("indices", [])
+        disagree += [[r.object_id, int(idx[j])] for j in v.get("disagree", [])]
+    return {**tot, "objects": objects_seen,
+            "success_agreement": tot["success_agree"] / tot["grasps"] if tot["grasps"]
+            else None, "displacement_diff_cm_max": diff_max, "disagree": disagree,
+            "reference": "mujoco (C)", "tested": "mjx"}
+
+
 def settings_dict(settings: Settings, hand) -> dict:
     """JSON-ready settings: optimiser config, evaluation config, sweep parameters."""
     return {
@@ -1240,6 +1269,8 @@ def run(args: argparse.Namespace, settings: Settings, hand, argv: Sequence[str] 
     if left_out:
         note(f"left out of the summary: {len(left_out)} file(s), e.g. {left_out[0]}")
     stats.wall_s = time.perf_counter() - t_start
+    if settings.eval_config.verify_fraction > 0:
+        run_info["mjx_verification"] = verification_totals(out, fp, result_versions)
     run_info.update(
         finished=datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
         interrupted=interrupted, stats=dataclasses.asdict(stats),

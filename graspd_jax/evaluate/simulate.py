@@ -40,7 +40,9 @@ Measurements on the simulated geometry (hand placed kinematically, object at res
 pose and at the pregrasp; fingertip bodies touching the object after the squeeze.
 
 ``EvalConfig.legacy()`` gives the earlier parameters (see there). Rollouts run on all cores,
-either through ``mujoco.rollout`` (C threads) or worker processes.
+either through ``mujoco.rollout`` (C threads) or worker processes; or, with
+``EvalConfig(simulator="mjx")``, batched in MJX on JAX's device (:mod:`simulate_mjx`, which
+lists how its model deviates from this one), the measurements above staying in MuJoCo C.
 """
 
 from __future__ import annotations
