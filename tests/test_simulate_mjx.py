@@ -100,3 +100,32 @@ def test_simulator_choices():
     assert EvalConfig(simulator="auto").simulator_used in ("mujoco", "mjx")
     with pytest.raises(ValueError, match="simulator"):
         EvalConfig(simulator="warp")
+
+
+def test_agreement_and_run_totals(monkeypatch, tmp_path):
+    from types import SimpleNamespace
+
+    from graspd_jax import sweep
+
+    def result(success, disp):
+        n = len(success)
+        held = np.repeat(np.asarray(success)[:, None], 6, axis=1)
+        z = np.zeros(n)
+        return S.SimResult(displacement_cm=np.asarray(disp, float), rotation_deg=np.zeros((n, 6)),
+                           held=held, success=np.asarray(success), start_fail=z.astype(bool),
+                           pregrasp_penetration_mm=z, penetration_mm=z, self_penetration_mm=z,
+                           fingertips_in_contact=z.astype(int))
+
+    d = np.full((3, 6), 0.5)
+    a = S.agreement(result([True, False, True], d + 0.1), result([True, True, True], d))
+    assert (a["grasps"], a["success_agree"], a["both_success"], a["reference_only"],
+            a["test_only"], a["both_fail"]) == (3, 2, 2, 1, 0, 0)
+    assert a["disagree"] == [1] and a["direction_agreement"] == pytest.approx(2 / 3)
+    assert a["displacement_diff_cm_max"] == pytest.approx([0.1] * 6)
+    fake = [SimpleNamespace(object_id="mug", thresholds={"sim_verification": {
+                **a, "indices": [0, 4, 7]}}),
+            SimpleNamespace(object_id="box", thresholds={})]
+    monkeypatch.setattr(sweep.results_lib, "iter_results", lambda *args: iter(fake))
+    t = sweep.verification_totals(tmp_path)
+    assert t["grasps"] == 3 and t["objects"] == 1 and t["disagree"] == [["mug", 4]]
+    assert t["success_agreement"] == pytest.approx(2 / 3)
