@@ -104,8 +104,12 @@ def main() -> None:
                                          pregrasp_wrist_pos=pre_pos,
                                          pregrasp_wrist_quat=pre_quat)
 
+            print(f"{name} {size:.2f}: optimised {len(pos)} grasps in {opt_s:.1f} s; "
+                  f"{len(obj.collision_parts)} collision parts", flush=True)
             c, c_s = _timed(lambda: run(c_cfg))
+            print(f"  MuJoCo C: {c_s:.1f} s", flush=True)
             x, x_s = _timed(lambda: run(x_cfg))
+            print(f"  MJX: {x_s:.1f} s", flush=True)
             warm_s = None
             if a.warm:
                 x2, warm_s = _timed(lambda: run(x_cfg))

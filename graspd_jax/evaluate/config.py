@@ -119,8 +119,10 @@ class EvalConfig:
         check, penetrations and fingertip contacts are measured in MuJoCo C either way.
       mjx_hull_vertices: MuJoCo ``maxhullvert`` of every mesh in the MJX model.
       mjx_cylinder_sides: sides of the prism a cylinder collides as in the MJX model.
-      mjx_batch: grasps per compiled MJX call (x 6 rollouts); ``None``: all grasps of the
-        object at once.
+      mjx_batch: rollouts per MJX call (rounded up to a multiple of 6): the closings of that
+        many grasps, or the pulls of a sixth of them in the six directions (one compiled
+        function per object); ``None``: the object's grasp count (each grasp's closing runs
+        once, its state is copied into its six pulls).
       mjx_float64: run MJX in float64 (``jax.enable_x64`` around the rollouts).
       verify_fraction: with MJX, re-simulate this random fraction of each object's grasps
         (at least one when > 0) with MuJoCo C and record the agreement

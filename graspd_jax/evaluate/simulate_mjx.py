@@ -1,7 +1,7 @@
 """The rollout protocol of :mod:`graspd_jax.evaluate.simulate`, batched in MJX (JAX pipeline).
 
-``EvalConfig(simulator="mjx")`` runs the rollouts of every (grasp, direction) pair of an object
-in one compiled call (or ``mjx_batch`` grasps per call): the same start states (hand placed at
+``EvalConfig(simulator="mjx")`` runs the rollouts of an object's grasps batched in one
+compiled function: the same start states (hand placed at
 the pregrasp, ``mj_forward`` in MuJoCo C), the same open-loop targets (the approach's wrist
 mocap path and finger targets, the squeeze, then six pulls with the force on the object's
 centre of mass, targets held at squeeze), the same check times and the same success test on
@@ -10,9 +10,14 @@ after the squeeze are measured by MuJoCo C on the reference geometry, the last o
 state MJX reached after the squeeze, so :class:`~graspd_jax.evaluate.simulate.SimResult` has
 the same fields either way.
 
-The closing phase runs once per grasp and its full MJX state (the solver's warm start
-included) is copied into the six pulls, which is the same as running the six identical
-closings as the C path does (MJX is deterministic), at less than half the steps.
+The closing phase runs once per grasp and its MJX state (time, qpos, qvel, act and the
+solver's warm start: all a step carries over) is copied into the six pulls, which is the same
+as running the six identical closings as the C path does (MJX is deterministic), at less than
+half the steps. One function is compiled per object: ``gcd(closing steps, check steps)``
+steps of N rollouts (N = ``mjx_batch``, default the object's grasp count, rounded up to a
+multiple of 6), called for the closings of N grasps at a time, then for the pulls of N / 6
+grasps x 6 directions, from Python between chunks of steps (compilation, not the dispatch,
+dominates on a CPU: ~100 s for the test cage on 2 busy cores).
 
 Deviations from the MuJoCo C rollouts (the reference):
   * geometry (:func:`~graspd_jax.evaluate.simulate.mjx_variant`): cylinders collide as inscribed
@@ -41,48 +46,28 @@ from mujoco import mjx
 from graspd_jax.evaluate import simulate as S
 
 
-@functools.partial(jax.jit, static_argnames=("checks", "check_steps", "mocap_id", "obj_body",
-                                             "obj_adr"))
-def _run(mx, d0, ctrl, mpos, mquat, u_squ, pos, quat, forces, *, checks, check_steps,
-         mocap_id, obj_body, obj_adr):
-    """Closing (scan over the per-step targets) then the pulls (B grasps x D directions).
+@functools.partial(jax.jit, static_argnames=("mocap_id",))
+def _steps(mx, d, ctrl, mpos, mquat, xfrc, *, mocap_id):
+    """L steps of N rollouts (the one compiled function: closing and pulls alike).
 
     Args:
-      d0: batched mjx.Data (B,); ctrl (B, T, nu), mpos (B, T, 3), mquat (B, T, 4): closing
-        targets and wrist mocap pose per step; u_squ (B, nu), pos (B, 3), quat (B, 4): held
-        during the pulls; forces (D, 3).
-
-    Returns:
-      object qpos at the checks (B, D, K, 7), the batched Data after the closing.
+      d: batched mjx.Data (N,); ctrl (L, N, nu), mpos (L, N, 3), mquat (L, N, 4): targets and
+        wrist mocap pose per step; xfrc (N, nbody, 6): applied forces, held.
     """
     step = jax.vmap(mjx.step, in_axes=(None, 0))
 
-    def close(d, x):
+    def body(d, x):
         c, p, q = x
-        d = d.replace(ctrl=c, mocap_pos=d.mocap_pos.at[:, mocap_id].set(p),
+        d = d.replace(ctrl=c, xfrc_applied=xfrc, mocap_pos=d.mocap_pos.at[:, mocap_id].set(p),
                       mocap_quat=d.mocap_quat.at[:, mocap_id].set(q))
         return step(mx, d), None
 
-    time_major = (jnp.swapaxes(ctrl, 0, 1), jnp.swapaxes(mpos, 0, 1), jnp.swapaxes(mquat, 0, 1))
-    closed, _ = jax.lax.scan(close, d0, time_major)
-    b, nd = ctrl.shape[0], forces.shape[0]
+    d, _ = jax.lax.scan(body, d, (ctrl, mpos, mquat))
+    return d
 
-    def rep(x):
-        return jnp.repeat(x, nd, axis=0)  # grasp-major: row = grasp * D + direction
 
-    d = jax.tree_util.tree_map(rep, closed)
-    xfrc = jnp.zeros_like(d.xfrc_applied).at[:, obj_body, :3].set(jnp.tile(forces, (b, 1)))
-    d = d.replace(ctrl=rep(u_squ), xfrc_applied=xfrc,
-                  mocap_pos=d.mocap_pos.at[:, mocap_id].set(rep(pos)),
-                  mocap_quat=d.mocap_quat.at[:, mocap_id].set(rep(quat)))
-
-    def pull(d, _):
-        d = jax.lax.fori_loop(0, check_steps, lambda i, d: step(mx, d), d)
-        return d, d.qpos[:, obj_adr:obj_adr + 7]
-
-    _, obj = jax.lax.scan(pull, d, None, length=checks)  # (K, B*D, 7)
-    obj = jnp.swapaxes(obj, 0, 1).reshape(b, nd, checks, 7)
-    return obj, closed
+_STATE = ("time", "qpos", "qvel", "act", "qacc_warmstart")
+"""What an MJX step carries from one step to the next (everything else is recomputed)."""
 
 
 _MODELS: dict[int, tuple] = {}
@@ -131,9 +116,13 @@ def rollouts(scene: S.SimScene, sch: S.Schedule, init: np.ndarray, u_pre, u_gra,
     mquat[:, :g] = np.repeat(S.slerp(quat_pre, quat, np.arange(1, sch.grasp_waypoints + 1)
                                      / sch.grasp_waypoints), sch.grasp_substeps, axis=1)
     mpos[:, g:], mquat[:, g:] = pos[:, None], quat[:, None]
+    nd = len(S.DIRECTIONS)
     forces = force * S.DIRECTIONS
-    batch = n if not config.mjx_batch else min(n, int(config.mjx_batch))
-    obj_out = np.zeros((n, len(S.DIRECTIONS), sch.checks, 7))
+    # rollouts per call: the closings of `rows` grasps, or the pulls of b grasps x 6 directions
+    b = -(-min(n, int(config.mjx_batch or n)) // nd)
+    rows = nd * b
+    chunk = int(np.gcd(t, sch.check_steps))  # steps per call: one compiled shape throughout
+    obj_out = np.zeros((n, nd, sch.checks, 7))
     closed_out = np.zeros((n, nstate))
     if n == 0:
         return obj_out, closed_out
@@ -141,27 +130,47 @@ def rollouts(scene: S.SimScene, sch: S.Schedule, init: np.ndarray, u_pre, u_gra,
     with x64:
         mx = _put(m, bool(config.mjx_float64))
         d = mjx.make_data(mx)
-        ftype = d.qpos.dtype
-        for lo in range(0, n, batch):
-            idx = np.arange(lo, lo + batch)
-            idx = np.minimum(idx, n - 1)  # pad the last chunk (one compiled shape)
-            d0 = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (batch, *x.shape)), d)
-            d0 = d0.replace(time=jnp.asarray(init[idx, 0], ftype),
-                            qpos=jnp.asarray(init[idx, 1:1 + nq], ftype),
-                            qvel=jnp.asarray(init[idx, 1 + nq:1 + nq + nv], ftype),
-                            act=jnp.asarray(init[idx, 1 + nq + nv:1 + nq + nv + na], ftype))
-            obj, closed = _run(
-                mx, d0, *(jnp.asarray(a[idx], ftype) for a in (ctrl, mpos, mquat, u_squ, pos,
-                                                               quat)),
-                jnp.asarray(forces, ftype), checks=sch.checks, check_steps=sch.check_steps,
-                mocap_id=scene.mocap_id, obj_body=scene.object_body,
-                obj_adr=scene.object_qposadr)
-            keep = slice(0, min(batch, n - lo))
-            obj_out[lo:lo + batch][keep] = np.asarray(obj, np.float64)[keep]
-            state = np.zeros((batch, nstate))
-            state[:, 0] = np.asarray(closed.time)
-            state[:, 1:1 + nq] = np.asarray(closed.qpos)
-            state[:, 1 + nq:1 + nq + nv] = np.asarray(closed.qvel)
-            state[:, 1 + nq + nv:1 + nq + nv + na] = np.asarray(closed.act)
-            closed_out[lo:lo + batch][keep] = state[keep]
+        f = d.qpos.dtype
+        blank = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (rows, *x.shape)), d)
+        zero_xfrc = jnp.zeros((rows, m.nbody, 6), f)
+
+        def run(dd, c, p, q, xfrc, steps):
+            for lo in range(0, steps, chunk):
+                dd = _steps(mx, dd, *(jnp.asarray(np.swapaxes(a[:, lo:lo + chunk], 0, 1), f)
+                                      for a in (c, p, q)), xfrc, mocap_id=scene.mocap_id)
+            return dd
+
+        # closing: rows grasps at a time (each closing once; the C path runs it six times)
+        closed = {k: np.zeros((n, *getattr(d, k).shape)) for k in _STATE}
+        for lo in range(0, n, rows):
+            idx = np.minimum(np.arange(lo, lo + rows), n - 1)  # pad: one compiled shape
+            d0 = blank.replace(time=jnp.asarray(init[idx, 0], f),
+                               qpos=jnp.asarray(init[idx, 1:1 + nq], f),
+                               qvel=jnp.asarray(init[idx, 1 + nq:1 + nq + nv], f),
+                               act=jnp.asarray(init[idx, 1 + nq + nv:1 + nq + nv + na], f))
+            dd = run(d0, ctrl[idx], mpos[idx], mquat[idx], zero_xfrc, t)
+            keep = slice(0, min(rows, n - lo))
+            for k in _STATE:
+                closed[k][lo:lo + rows] = np.asarray(getattr(dd, k), np.float64)[keep]
+        closed_out[:, 0] = closed["time"]
+        closed_out[:, 1:1 + nq] = closed["qpos"]
+        closed_out[:, 1 + nq:1 + nq + nv] = closed["qvel"]
+        closed_out[:, 1 + nq + nv:1 + nq + nv + na] = closed["act"]
+
+        # pulls: b grasps x 6 directions, from the closed state (warm start included)
+        xfrc = np.zeros((rows, m.nbody, 6))
+        xfrc[:, scene.object_body, :3] = np.tile(forces, (b, 1))
+        xfrc = jnp.asarray(xfrc, f)
+        cs, adr = sch.check_steps, scene.object_qposadr
+        for lo in range(0, n, b):
+            g = np.repeat(np.minimum(np.arange(lo, lo + b), n - 1), nd)  # grasp-major rows
+            dd = blank.replace(**{k: jnp.asarray(closed[k][g], f) for k in _STATE})
+            hold = [np.broadcast_to(a[g][:, None], (rows, cs, a.shape[1]))
+                    for a in (u_squ, pos, quat)]
+            out = np.zeros((rows, sch.checks, 7))
+            for k in range(sch.checks):
+                dd = run(dd, *hold, xfrc, cs)
+                out[:, k] = np.asarray(dd.qpos[:, adr:adr + 7], np.float64)
+            keep = min(b, n - lo)
+            obj_out[lo:lo + keep] = out.reshape(b, nd, sch.checks, 7)[:keep]
     return obj_out, closed_out
