@@ -423,6 +423,14 @@ def build_parser() -> argparse.ArgumentParser:
                         "default ~/.cache/graspd_jax) and exit")
     p.add_argument("--no-simulate", action="store_true",
                    help="skip the MuJoCo rollouts (sim_* fields are NaN / False)")
+    p.add_argument("--simulator", choices=("mujoco", "mjx", "auto"),
+                   help="rollout simulator ([evaluate] simulator): MuJoCo C on the CPU "
+                        "(default, the reference), MJX batched on the accelerator, or auto "
+                        "(MJX when JAX runs on a GPU)")
+    p.add_argument("--verify-fraction", type=float, metavar="F",
+                   help="with the MJX simulator, re-simulate a random fraction F of each "
+                        "object's grasps with MuJoCo C and record the agreement "
+                        "([evaluate] verify_fraction; run.json's mjx_verification)")
     p.add_argument("--rerun", metavar="FILE.rrd",
                    help="write a rerun-sdk recording (open with `rerun FILE.rrd`)")
     p.add_argument("--quiet", action="store_true", help="no progress bar or table; errors only")
@@ -494,6 +502,14 @@ def settings_from_args(args: argparse.Namespace) -> Settings:
         raise SettingsError(f"command line: {e}") from None
     if args.no_simulate:
         eval_config = dataclasses.replace(eval_config, simulate=False)
+    try:
+        if getattr(args, "simulator", None):
+            eval_config = dataclasses.replace(eval_config, simulator=args.simulator)
+        if getattr(args, "verify_fraction", None) is not None:
+            eval_config = validate_eval_config(dataclasses.replace(
+                eval_config, verify_fraction=args.verify_fraction))
+    except ValueError as e:
+        raise SettingsError(f"command line: {e}") from None
     return Settings(config=config, eval_config=eval_config,
                     grasps=args.grasps or options.grasps,
                     seed=args.seed if args.seed is not None else options.seed,
@@ -534,6 +550,35 @@ def check_hand(hand, config) -> str | None:
             raise SettingsError(f"{e} (grasp points are used by [weights] guide = {w.guide:g}"
                                 f" and q1 = {w.q1:g}; set both to 0 for this hand)") from None
     return None
+
+
+def verification_totals(out: Path, fp: str | None = None,
+                        result_versions: dict | None = None) -> dict:
+    """Totals of the objects' ``sim_verification`` (``EvalConfig.verify_fraction``: MJX
+    outcomes of a random subset re-simulated in MuJoCo C): grasps, agreeing success flags,
+    the confusion counts, agreement, per-direction max displacement difference, and the
+    (object, grasp) pairs that disagree."""
+    keys = ("grasps", "success_agree", "both_success", "reference_only", "test_only",
+            "both_fail")
+    tot = dict.fromkeys(keys, 0)
+    diff_max: list = [None] * 6
+    disagree, objects_seen = [], 0
+    for r in results_lib.iter_results(out, fp, result_versions):
+        v = r.thresholds.get("sim_verification")
+        if not v:
+            continue
+        objects_seen += 1
+        for k in keys:
+            tot[k] += int(v.get(k, 0))
+        for i, d in enumerate(v.get("displacement_diff_cm_max") or []):
+            if d is not None:
+                diff_max[i] = d if diff_max[i] is None else max(diff_max[i], d)
+        idx = v.get("indices", [])
+        disagree += [[r.object_id, int(idx[j])] for j in v.get("disagree", [])]
+    return {**tot, "objects": objects_seen,
+            "success_agreement": tot["success_agree"] / tot["grasps"] if tot["grasps"]
+            else None, "displacement_diff_cm_max": diff_max, "disagree": disagree,
+            "reference": "mujoco (C)", "tested": "mjx"}
 
 
 def settings_dict(settings: Settings, hand) -> dict:
@@ -1241,6 +1286,8 @@ def run(args: argparse.Namespace, settings: Settings, hand, argv: Sequence[str] 
     if left_out:
         note(f"left out of the summary: {len(left_out)} file(s), e.g. {left_out[0]}")
     stats.wall_s = time.perf_counter() - t_start
+    if settings.eval_config.verify_fraction > 0:
+        run_info["mjx_verification"] = verification_totals(out, fp, result_versions)
     run_info.update(
         finished=datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
         interrupted=interrupted, stats=dataclasses.asdict(stats),
