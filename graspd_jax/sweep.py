@@ -52,8 +52,10 @@ DEFAULT_CANDIDATES = 4
 about twice as often as all of them (benchmarks/results/candidates.md)."""
 MAX_TABLE_OBJECTS = 40
 """With more objects than this, only the overall rows of the table are printed."""
-_EXCLUDED_FROM_FINGERPRINT = ("num_workers", "backend", "cache_dir")
-"""EvalConfig fields that change how fast, not what, is computed."""
+_EXCLUDED_FROM_FINGERPRINT = ("num_workers", "backend", "cache_dir", "mjx_batch",
+                              "verify_fraction", "verify_seed")
+"""EvalConfig fields that change how fast, not what, is computed (the MJX verification
+re-simulates a subset in MuJoCo C and records the agreement beside the results)."""
 
 EPILOG = """\
 examples:
