@@ -23,7 +23,8 @@ CENTRES = 0.04  # centre distance for the lens
 
 
 def _toy_hand_xml(geom: str) -> str:
-    """A free root body carrying one collision geom, and one (geom-less) finger hinge."""
+    """A free root body carrying one collision geom, and one finger hinge 0.5 m away whose
+    1 mm ball (4 of the samples) never comes near the objects."""
     return f"""
 <mujoco>
   <worldbody>
@@ -33,6 +34,7 @@ def _toy_hand_xml(geom: str) -> str:
       <body name="finger" pos="0 0 0.5">
         <joint name="f1" type="hinge" axis="1 0 0" range="-1 1"/>
         <inertial pos="0 0 0" mass="0.01" diaginertia="1e-6 1e-6 1e-6"/>
+        <geom type="sphere" size="0.001" mass="0"/>
       </body>
     </body>
   </worldbody>
