@@ -100,7 +100,7 @@ class LossWeights:
     # midpoint over their half distance; `losses.tip_antipodality`) [1]. At 30 (16 grasps a
     # pair, 16 / 24 cm) cylinder, torus, bowl, banana held 40 -> 71 of 128 (32 a pair before:
     # 80/256), sphere 16 / 24 cm 5/32 -> 16/16 and 0/32 -> 13/16, box 16 cm 0/32 -> 6/16
-    # (benchmarks/results/antipodal.md)
+    # (benchmarks/results/antipodal.md); the held-out set at 10 / 30 / 100: 0.500 / 0.555 / 0.477
     antipodal: float = 30.0
 
 
