@@ -314,6 +314,13 @@ def tip_closure(hand: hand_lib.Hand, obj: sdf_lib.ObjectSDF, points: jax.Array,
                              length)
 
 
+def _closest_others(dist: jax.Array, thumb: int, k: int) -> jax.Array:
+    """(k,) indices of the k fingertips other than the thumb closest to the object (no
+    gradient), from their signed distances dist (T,)."""
+    gap = jnp.where(jnp.arange(dist.shape[0]) == thumb, jnp.inf, jax.lax.stop_gradient(dist))
+    return jnp.argsort(gap)[:k]
+
+
 def opposition_wrench(points: jax.Array, normals: jax.Array, dist: jax.Array, thumb: int,
                       others: int, length: jax.Array) -> jax.Array:
     """() the wrench of `tip_closure` from the fingertips' contacts.
@@ -326,8 +333,8 @@ def opposition_wrench(points: jax.Array, normals: jax.Array, dist: jax.Array, th
     """
     n_tips = points.shape[0]
     k = min(others, n_tips - 1)
-    gap = jnp.where(jnp.arange(n_tips) == thumb, jnp.inf, jax.lax.stop_gradient(dist))
-    chosen = jnp.zeros(n_tips, points.dtype).at[jnp.argsort(gap)[:k]].set(1.0 / max(k, 1))
+    chosen = jnp.zeros(n_tips, points.dtype).at[_closest_others(dist, thumb, k)].set(
+        1.0 / max(k, 1))
     scale = chosen.at[thumb].set(1.0)  # (T,)
     f = -normals
     force = jnp.sum(scale[:, None] * f, axis=0) / 2.0
@@ -380,8 +387,7 @@ def antipodality(points: jax.Array, dist: jax.Array, thumb: int, others: int,
     k = min(others, n_tips - 1)
     if k < 1:
         return jnp.zeros((), points.dtype)
-    gap = jnp.where(jnp.arange(n_tips) == thumb, jnp.inf, jax.lax.stop_gradient(dist))
-    f = points[jnp.argsort(gap)[:k]]  # (k, 3)
+    f = points[_closest_others(dist, thumb, k)]  # (k, 3)
     t = points[thumb]
     depth = -jax.vmap(sdf)(0.5 * (t[None, :] + f))
     half = 0.5 * jnp.sqrt(jnp.sum((t[None, :] - f) ** 2, axis=-1) + 1e-12)
