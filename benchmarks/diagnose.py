@@ -3,10 +3,11 @@
     python benchmarks/diagnose.py --object sphere --grasps 8 --steps 300
     python benchmarks/diagnose.py --object mug --set '{"final": {"clearance": 0.0005}}'
 
-For every grasp: the gap (mm) of each fingertip's closest sample in the optimiser's SDF, its
-deepest sample, the links within 3 mm; then the rollout protocol's verdict (MuJoCo C):
-success, directions held, fingertips touching after the squeeze, MuJoCo's hand-object and
-hand-hand contact depth at the grasp pose, the largest object displacement.
+For every grasp: the gap (mm) of each fingertip's closest probe (`hand.tip_probes`, its
+pad's hull vertices) in the optimiser's SDF, its deepest sample, the links within 3 mm; then
+the rollout protocol's verdict (MuJoCo C): success, directions held, fingertips touching after
+the squeeze, MuJoCo's hand-object and hand-hand contact depth at the grasp pose, the largest
+object displacement.
 """
 
 from __future__ import annotations
@@ -60,8 +61,14 @@ def main() -> None:
     q = np.concatenate([g.wrist_pos - obj.mesh.offset, g.wrist_quat, g.joints], 1)
     pts = jax.vmap(lambda x: hand_lib.surface_points(hand, x)[0])(jnp.asarray(q, jnp.float32))
     d = np.asarray(jax.vmap(jax.vmap(lambda x: sdf_lib.sdf_value(obj.sdf, x)))(pts))
-    tips = np.asarray(jax.vmap(lambda dd: execution.fingertip_distances(hand, dd))(
-        jnp.asarray(d)))
+
+    def tip_gaps(x):  # each fingertip's closest probe (its pad's hull vertices): exact gaps
+        probes = hand_lib.tip_probes(hand, *hand_lib.geom_poses(hand, x))
+        d = jax.vmap(lambda p: sdf_lib.sdf_value(obj.sdf, p))(probes)
+        s = hand.probe_tip_start
+        return jnp.stack([jnp.min(d[a:b]) for a, b in zip(s[:-1], s[1:])])
+
+    tips = np.asarray(jax.vmap(tip_gaps)(jnp.asarray(q, jnp.float32)))
     link = np.asarray(hand.point_link)
     print(f"{a.object} {a.size:.2f} m, {a.grasps} grasps x {a.steps} steps, {a.points} samples; "
           f"optimise {t1 - t0:.1f} s, evaluate {t2 - t1:.1f} s; settings {a.set}")

@@ -49,6 +49,14 @@ MIN_POINTS_PER_GEOM = 4
 FINGERTIP_DENSITY = 1.0
 """Default samples per unit area on the fingertip links relative to the others (`load_hand`)."""
 _OVERSAMPLE = 16  # candidates per kept point for farthest-point sampling
+TIP_PROBES_PER_GEOM = 128
+"""Probe points per collision geom of a fingertip link (`tip_probes`): a farthest-point
+subset of a mesh geom's hull vertices (a primitive's surface samples). Against a locally flat
+surface the closest point of a convex pad is one of its hull vertices, where the ~11 area
+samples of a Shadow distal pad (at 768) read its gap 1-2 mm long. The probes read it to
+0.05 mm (median; p95 0.2 mm). They measure (benchmarks/diagnose.py); the loss does not use
+them: wired into the fingertip terms and the penetration they did not raise success
+(benchmarks/results/tip_probes.md)."""
 _GENERIC_OPEN_FRACTION = 0.15  # no open pose given: this fraction from straight to upper
 HULL_TOLERANCE = 1e-4  # m, default outward tolerance of the reduced mesh-hull planes
 
@@ -166,6 +174,10 @@ class Hand:
     sphere_geom: np.ndarray | None = field(default=None, metadata=dict(static=True))
     self_pair_sphere: np.ndarray | None = field(default=None, metadata=dict(static=True))
     self_pair_geom: np.ndarray | None = field(default=None, metadata=dict(static=True))
+    probe_local: jax.Array | None = None
+    probe_blocks: tuple[tuple[int, int, int], ...] = field(default=(),
+                                                           metadata=dict(static=True))
+    probe_tip_start: tuple[int, ...] = field(default=(0,), metadata=dict(static=True))
 
     @property
     def num_joints(self) -> int:
@@ -546,7 +558,35 @@ def load_hand(
         sphere_local=jnp.asarray(sphere_local, jnp.float32),
         sphere_radius=jnp.asarray(sphere_radius, jnp.float32),
         sphere_geom=sphere_geom, self_pair_sphere=pair_sphere, self_pair_geom=pair_geom)
-    return _describe(hand, m, path.parent / DESCRIPTION_NAME, doc)
+    hand = _describe(hand, m, path.parent / DESCRIPTION_NAME, doc)
+    return _with_tip_probes(hand, hulls, np.random.default_rng(seed))
+
+
+def _with_tip_probes(hand: Hand, hulls: list, rng: np.random.Generator) -> Hand:
+    """The hand with its fingertip probes (`Hand.probe_local`, `TIP_PROBES_PER_GEOM` per
+    geom of each fingertip link); hulls: (vertices, faces) of each distinct mesh."""
+    local, blocks, tip_start = [], [], [0]
+    geom_link = np.asarray(hand.geom_link)
+    n = 0
+    for t in hand.fingertip_links:
+        for g in np.flatnonzero(geom_link == t):
+            h = int(hand.geom_hull[g])
+            if h >= 0:
+                verts, faces = hulls[h]
+                cand = np.asarray(verts, np.float64)[np.unique(faces)]
+            else:
+                cand, _ = geometry.sample_primitive_surface(
+                    int(hand.geom_type[g]), np.asarray(hand.geom_size[g], np.float64),
+                    _OVERSAMPLE * TIP_PROBES_PER_GEOM, rng)
+            k = min(TIP_PROBES_PER_GEOM, len(cand))
+            local.append(cand[geometry.farthest_point_subset(cand, k)])
+            blocks.append((int(g), n, n + k))
+            n += k
+        tip_start.append(n)
+    return dataclasses.replace(
+        hand, probe_local=jnp.asarray(np.concatenate(local) if local else np.zeros((0, 3)),
+                                      jnp.float32),
+        probe_blocks=tuple(blocks), probe_tip_start=tuple(tip_start))
 
 
 def _link_exclusion(hand: Hand, m: mujoco.MjModel) -> np.ndarray:
@@ -758,6 +798,16 @@ def geom_poses(hand: Hand, qpos: jax.Array) -> tuple[jax.Array, jax.Array]:
         data = mjx.make_data(hand.model).replace(qpos=qpos)
         data = mjx.kinematics(hand.model, data)
         return data.geom_xpos[hand.geom_ids], data.geom_xmat[hand.geom_ids]
+
+
+def tip_probes(hand: Hand, xpos: jax.Array, xmat: jax.Array) -> jax.Array:
+    """(Q, 3) the fingertip probes (`Hand.probe_local`) placed by geom poses xpos (G, 3),
+    xmat (G, 3, 3), in their frame."""
+    with jax.named_scope("hand.tip_probes"):
+        if not hand.probe_blocks:
+            return jnp.zeros((0, 3), xpos.dtype)
+        return jnp.concatenate([hand.probe_local[a:b] @ xmat[g].T + xpos[g]
+                                for g, a, b in hand.probe_blocks])
 
 
 def surface_points(hand: Hand, qpos: jax.Array) -> tuple[jax.Array, jax.Array]:

@@ -93,21 +93,24 @@ def test_squeeze_exerts_planned_forces_in_mujoco(setup):
         closed = losses_lib.hand_state_at(hand, p.wrist_pos, pose.rot,
                                           execution._joints(hand, pose.dofs + closing))
         d_closed = jax.vmap(lambda x: sdf_lib.sdf_value(obj.sdf, x))(closed.points)
+        movable = jnp.sum(jnp.abs(pose.normal_jac), axis=-1) > 1e-6  # a finger dof moves it
         return (losses_lib.hand_state(hand, p), execution.planned_forces(p, cfg, pose),
-                closing, pose.dist, d_closed)
+                closing, pose.dist, d_closed, movable)
 
     qadr = [m.jnt_qposadr[m.joint(n).id] for n in hand.joint_names]
     vadr = [m.jnt_dofadr[m.joint(n).id] for n in hand.joint_names]
     checked = 0
     for i in range(len(grasps)):
         p = _one(params, i)
-        hs, f, closing, d_grasp, d_closed = forces(p)
+        hs, f, closing, d_grasp, d_closed, movable = forces(p)
         f, closing = np.asarray(f, np.float64), np.asarray(closing, np.float64)
         if not np.any(f):
             continue
         # the closing motion brings the samples that carry force (the final stage leaves them
-        # `final.clearance` off the surface) `press_depth` past it
-        loaded = np.any(f != 0, axis=1)
+        # `final.clearance` off the surface) `press_depth` past it; those on the palm, which no
+        # finger dof moves, stay where they are
+        loaded = np.any(f != 0, axis=1) & np.asarray(movable)
+        assert loaded.any()
         depth = cfg.execution.press_depth
         gap_before = np.mean(np.abs(np.asarray(d_grasp)[loaded] + depth))
         gap_after = np.mean(np.abs(np.asarray(d_closed)[loaded] + depth))

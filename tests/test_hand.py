@@ -450,6 +450,43 @@ def test_denser_fingertips_read_the_pad_gap_closer(hand):
     assert excess[4.0] < 1e-3, excess
 
 
+def test_tip_probes_read_the_pad_gap_of_the_mesh_hull(hand, mj_model):
+    """Oracle: the Euclidean distance from a point to a distal pad's convex hull (MuJoCo's
+    collision hull: 100k area samples plus every hull vertex; spacing ~0.1 mm), minus a
+    sphere radius. A probe lies on the hull, so its reading is never below that gap; its
+    median excess is under 0.1 mm and p95 under 0.5 mm, where the pad's 11 area samples read
+    about a millimetre long (median; several mm at p95)."""
+    rng = np.random.default_rng(5)
+    qpos = np.concatenate([[0, 0, 0, 1, 0, 0, 0], np.asarray(hand.open_joints)])
+    xpos, xmat = H.geom_poses(hand, jnp.asarray(qpos, jnp.float32))
+    probes = np.asarray(H.tip_probes(hand, xpos, xmat), np.float64)
+    xpos, xmat = np.asarray(xpos, np.float64), np.asarray(xmat, np.float64)
+    pts = np.asarray(H.surface_points(hand, jnp.asarray(qpos, jnp.float32))[0], np.float64)
+    assert probes.shape == (len(hand.fingertip_links) * H.TIP_PROBES_PER_GEOM, 3)
+    radius = 0.046
+    probe_excess, sample_excess = [], []
+    for i, t in enumerate(hand.fingertip_links):
+        g = int(np.flatnonzero(np.asarray(hand.geom_link) == t)[0])
+        v, f = H._mesh_hull(mj_model, int(mj_model.geom_dataid[hand.geom_ids[g]]))
+        dense, _ = geometry.sample_hull_surface(v, f, 100_000, rng)
+        dense = np.concatenate([dense, v[np.unique(f)]]) @ xmat[g].T + xpos[g]
+        own = pts[np.asarray(hand.point_link) == t]
+        mine = probes[hand.probe_tip_start[i]:hand.probe_tip_start[i + 1]]
+        u = rng.normal(size=(100, 3))
+        centre = own.mean(axis=0) + (radius + 0.012) * u / np.linalg.norm(u, axis=1)[:, None]
+        exact = np.array([np.min(np.linalg.norm(dense - c, axis=1)) for c in centre]) - radius
+        outside = exact > 0
+        read = np.min(np.linalg.norm(mine[None] - centre[:, None], axis=-1), axis=1) - radius
+        assert np.all(read >= exact - 1e-5)
+        sampled = np.min(np.linalg.norm(own[None] - centre[:, None], axis=-1), axis=1) - radius
+        probe_excess.append((read - exact)[outside])
+        sample_excess.append((sampled - exact)[outside])
+    probe_excess, sample_excess = np.concatenate(probe_excess), np.concatenate(sample_excess)
+    assert probe_excess.size > 200
+    assert np.median(probe_excess) < 1e-4 and np.percentile(probe_excess, 95) < 5e-4
+    assert np.median(sample_excess) > 5 * np.median(probe_excess)
+
+
 def test_default_reduced_hull_planes_are_conservative_and_close(hand):
     """The default hand's hull planes are a subset of the exact hull's; its mesh SDF is never
     above the exact one and at most ~HULL_TOLERANCE below it near the pads."""
