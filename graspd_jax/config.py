@@ -229,6 +229,14 @@ class InitConfig:
     jitter_pos: float = 0.005  # m
     jitter_angle: float = 0.2  # rad, tilt of the palm normal away from the approach ray
     joint_jitter: float = 0.1  # rad on each finger joint around the relaxed open hand
+    # roll about the approach axis: "random" (uniform), or "narrow": the hand's thumb-fingers
+    # axis along the object's narrowest width across the approach (of `roll_candidates`
+    # evenly spaced rolls, a random one among those within `roll_width_jitter` m of the
+    # narrowest; the thumb's side random), so the thumb and fingers start on opposite sides
+    # of the span they can close over
+    roll: str = "random"
+    roll_candidates: int = 24
+    roll_width_jitter: float = 0.01
 
 
 @dataclass(frozen=True)
@@ -473,7 +481,8 @@ RULES: dict[str, dict[str, Rule]] = {
     "liu": {"alpha": _POS, "beta": _POS, "mu": _NONNEG, "metric_m": _POS,
             "num_directions": _AT_LEAST_1, "torque_scale": _POS, "length_unit": _POS},
     "init": {"distance": _NONNEG, "jitter_pos": _NONNEG, "jitter_angle": _NONNEG,
-             "joint_jitter": _NONNEG},
+             "joint_jitter": _NONNEG, "roll_candidates": _AT_LEAST_1,
+             "roll_width_jitter": _NONNEG},
 }
 """Per section, per field: the accepted range (fields not named: any finite value of their
 type; loss weights: >= 0)."""
@@ -482,6 +491,7 @@ CHOICES: dict[str, dict[str, tuple[str, ...]]] = {
     "execution": {"squeeze_mode": ("planned", "mirror"),
                   "pregrasp_mode": ("open_pose", "normals")},
     "object": {"geometry": ("union", "mesh", "parts")},
+    "init": {"roll": ("random", "narrow")},
 }
 """Per section, per string field: the accepted values."""
 _DEFAULT_RULES = {"weights": _NONNEG}

@@ -3,14 +3,17 @@
 An approach direction u is drawn uniformly on the sphere; the first surface point hit by a ray
 from outside the object towards its centre along -u is found by sphere tracing the SDF. The
 palm is placed `distance` off the surface along the blend of the surface normal and u, facing
-it (tilted by a random jitter), with a random roll about the approach axis. Fingers start near
-the hand's relaxed open posture. Different keys give different starts, hence varied grasps.
+it (tilted by a random jitter), with a random roll about the approach axis (or, with
+`init.roll = "narrow"`, the roll that puts the hand's thumb-fingers axis along the object's
+narrowest width across the approach). Fingers start near the hand's relaxed open posture.
+Different keys give different starts, hence varied grasps.
 """
 
 from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from graspd_jax import hand as hand_lib
 from graspd_jax import params as params_lib
@@ -48,6 +51,46 @@ def _frame_with_axis(axis: jax.Array, ref: jax.Array) -> jax.Array:
     return jnp.stack([a, b, c], axis=1)
 
 
+def opposition_axis(hand: hand_lib.Hand, open_joints: jax.Array) -> jax.Array:
+    """(3,) unit axis, wrist frame, in the palm plane, from the mean of the two non-thumb
+    fingertips nearest the thumb's to the thumb's (sample centroids of each fingertip link)
+    with the fingers at `open_joints` (J,): the span a pinch closes."""
+    from graspd_jax import execution
+
+    qpos = hand_lib.qpos_from(jnp.zeros(3), jnp.array([1.0, 0.0, 0.0, 0.0]), open_joints)
+    points, _ = hand_lib.surface_points(hand, qpos)
+    tips, thumb = execution.fingertip_links(hand)
+    link = np.asarray(hand.point_link)
+    centre = jnp.stack([jnp.mean(points[link == t], axis=0) for t in tips])  # (T, 3)
+    n = safe_normalize(jnp.asarray(hand.palm_normal_local, jnp.float32))
+    if len(tips) < 2:
+        return _frame_with_axis(n, jnp.array([0.0, 0.0, 1.0]))[:, 0]
+    others = jnp.delete(centre, thumb, axis=0)
+    near = jnp.argsort(jnp.sum((others - centre[thumb]) ** 2, axis=-1))[:2]
+    axis = centre[thumb] - jnp.mean(others[near], axis=0)
+    return safe_normalize(axis - jnp.dot(axis, n) * n)
+
+
+def _narrow_direction(obj: sdf_lib.ObjectSDF, approach: jax.Array, key: jax.Array,
+                      config: Config) -> jax.Array:
+    """(3,) unit direction perpendicular to `approach` along which the object is narrowest
+    (its surface samples' extent), chosen at random among the `init.roll_candidates` evenly
+    spaced directions within `init.roll_width_jitter` of the narrowest, random sign."""
+    ic = config.init
+    k_off, k_pick, k_sign = jax.random.split(key, 3)
+    e1 = _frame_with_axis(approach, jnp.array([0.3, 0.5, 0.8]))[:, 0]
+    e2 = jnp.cross(approach, e1)
+    ang = (jnp.arange(ic.roll_candidates) + jax.random.uniform(k_off)) * (
+        jnp.pi / ic.roll_candidates)
+    v = jnp.cos(ang)[:, None] * e1 + jnp.sin(ang)[:, None] * e2  # (C, 3)
+    proj = obj.surface @ v.T  # (K, C)
+    width = jnp.max(proj, axis=0) - jnp.min(proj, axis=0)
+    ok = width <= jnp.min(width) + ic.roll_width_jitter
+    pick = jnp.argmax(jnp.where(ok, jax.random.uniform(k_pick, width.shape), -1.0))
+    sign = jnp.where(jax.random.bernoulli(k_sign), 1.0, -1.0)
+    return sign * v[pick]
+
+
 def sample_initial(
     hand: hand_lib.Hand,
     obj: sdf_lib.ObjectSDF,
@@ -83,10 +126,13 @@ def sample_initial(
     roll = jax.random.uniform(k_roll, (), minval=0.0, maxval=2.0 * jnp.pi)
     ref = jnp.array([jnp.cos(roll), jnp.sin(roll), 0.3])
     ref = jnp.where(jnp.abs(approach[2]) > 0.9, jnp.array([jnp.cos(roll), 0.3, jnp.sin(roll)]), ref)
-    world = _frame_with_axis(-approach, ref)  # columns: world images of the local frame below
     palm_n = jnp.asarray(hand.palm_normal_local, jnp.float32)
-    finger_dir = jnp.array([0.0, 0.0, 1.0])
-    local = _frame_with_axis(palm_n, finger_dir)
+    if ic.roll == "narrow":  # the thumb-fingers axis along the narrowest width
+        world = _frame_with_axis(-approach, _narrow_direction(obj, approach, k_roll, config))
+        local = _frame_with_axis(palm_n, opposition_axis(hand, open_joints))
+    else:
+        world = _frame_with_axis(-approach, ref)  # columns: world images of the local frame
+        local = _frame_with_axis(palm_n, jnp.array([0.0, 0.0, 1.0]))
     rot = world @ local.T
     wrist_pos = palm_target - rot @ jnp.asarray(hand.palm_center_local, jnp.float32)
 

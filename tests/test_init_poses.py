@@ -1,0 +1,69 @@
+"""Initial poses: the "narrow" roll against a box's analytic widths."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import trimesh
+
+import graspd_jax as gj
+from graspd_jax import execution, init_poses
+from graspd_jax import params as params_lib
+
+EXTENTS = np.array([0.16, 0.12, 0.05])
+
+
+def _width(v: np.ndarray) -> np.ndarray:
+    """(n,) the box's width along unit directions v (n, 3): its support function."""
+    return np.abs(v) @ EXTENTS
+
+
+@pytest.fixture(scope="module")
+def starts(tmp_path_factory):
+    path = tmp_path_factory.mktemp("obj") / "box.obj"
+    trimesh.creation.box(extents=EXTENTS).export(path)
+    hand = gj.load_hand(num_points=256)
+    obj = gj.load_object(path, scale=1.0, resolution=32)
+    open_q = execution.open_joints(hand)
+    axis_local = init_poses.opposition_axis(hand, open_q)
+    palm_local = jnp.asarray(hand.palm_normal_local)
+    keys = jax.random.split(jax.random.key(0), 48)
+    out = {}
+    for roll in ("random", "narrow"):
+        cfg = gj.Config().replace(init={"roll": roll})
+        sample = jax.jit(jax.vmap(
+            lambda k, c=cfg: init_poses.sample_initial(hand, obj.sdf, k, c, 1, open_q)))
+        rot = np.asarray(jax.vmap(params_lib.wrist_matrix)(sample(keys)), np.float64)
+        out[roll] = (rot @ np.asarray(axis_local, np.float64),
+                     rot @ np.asarray(palm_local, np.float64))
+    return out, gj.Config().init
+
+
+def test_opposition_axis_is_a_unit_vector_in_the_palm_plane():
+    hand = gj.load_hand(num_points=256)
+    axis = np.asarray(init_poses.opposition_axis(hand, execution.open_joints(hand)))
+    assert np.linalg.norm(axis) == pytest.approx(1.0, abs=1e-5)
+    assert abs(axis @ np.asarray(hand.palm_normal_local)) < 1e-5
+
+
+def test_narrow_roll_spans_the_narrowest_width_across_the_approach(starts):
+    """Oracle: the box's width along v is |v| . extents. With the "narrow" roll the thumb-
+    fingers axis lies in the palm plane (perpendicular to the approach) and spans a width
+    within roll_width_jitter (+ 1.5 cm for the 24 candidate rolls' spacing) of the narrowest
+    width across the approach (180 directions); with a random roll it is far wider."""
+    out, init = starts
+    axis, palm = out["narrow"]
+    assert np.all(np.abs(np.sum(axis * palm, axis=1)) < 1e-4)
+    ang = np.linspace(0.0, np.pi, 180, endpoint=False)
+    excess = []
+    for a, n in zip(axis, palm):
+        e1 = np.cross(n, [0.3, 0.5, 0.8])
+        e1 /= np.linalg.norm(e1)
+        e2 = np.cross(n, e1)
+        across = np.cos(ang)[:, None] * e1 + np.sin(ang)[:, None] * e2
+        excess.append(_width(a[None])[0] - _width(across).min())
+    assert max(excess) < init.roll_width_jitter + 0.015, max(excess)
+    rand_axis, _ = out["random"]
+    assert np.mean(_width(axis)) < np.mean(_width(rand_axis)) - 0.02
