@@ -18,8 +18,17 @@ import time
 import jax
 import numpy as np
 
-from graspd_jax import Config, EvalConfig, assets, evaluate, liu_losses, load_hand, load_object, q1
-from graspd_jax import contact as contact_lib
+from graspd_jax import (
+    Config,
+    EvalConfig,
+    assets,
+    evaluate,
+    liu_losses,
+    load_hand,
+    load_object,
+    numerics,
+    q1,
+)
 from graspd_jax import losses as losses_lib
 from graspd_jax import optimizer as opt
 from graspd_jax import sdf as sdf_lib
@@ -35,7 +44,7 @@ def q1_bounds(hand, obj, params, config: Config) -> tuple[np.ndarray, np.ndarray
         hs = losses_lib.hand_state(hand, p)
         gp, gn = liu_losses.grasp_point_frames(hand, hs.geom_pos, hs.geom_mat)
         gd, gg = jax.vmap(lambda x: sdf_lib.sdf_value_and_grad(obj.sdf, x))(gp)
-        return gp / unit, gn, gd / unit, contact_lib.safe_normalize(gg)
+        return gp / unit, gn, gd / unit, numerics.safe_normalize(gg)
 
     kw = dict(
         mu=lc.mu, alpha=lc.alpha, beta=lc.beta, metric_m=lc.metric_m,

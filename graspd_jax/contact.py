@@ -19,8 +19,7 @@ import jax
 import jax.numpy as jnp
 
 from graspd_jax import sdf as sdf_lib
-
-_EPS = 1e-12
+from graspd_jax.numerics import safe_normalize, tangent_basis
 
 
 @jax.custom_vjp
@@ -49,24 +48,6 @@ def _leaky_bwd(res, g):
 
 
 leaky_penetration.defvjp(_leaky_fwd, _leaky_bwd)
-
-
-def safe_normalize(v: jax.Array, eps: float = _EPS) -> jax.Array:
-    """v / |v| along the last axis; finite value and gradient at v = 0 (returns 0 there)."""
-    sq = jnp.sum(v * v, axis=-1, keepdims=True)
-    ok = sq > eps
-    inv = jax.lax.rsqrt(jnp.where(ok, sq, 1.0))
-    return jnp.where(ok, v * inv, 0.0)
-
-
-def tangent_basis(n: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """Two unit tangents (..., 3) orthogonal to unit normals n (..., 3)."""
-    ex = jnp.array([1.0, 0.0, 0.0], n.dtype)
-    ey = jnp.array([0.0, 1.0, 0.0], n.dtype)
-    a = jnp.where(jnp.abs(n[..., :1]) < 0.9, ex, ey)
-    t1 = safe_normalize(jnp.cross(n, a))
-    t2 = jnp.cross(n, t1)
-    return t1, t2
 
 
 class Contacts(NamedTuple):

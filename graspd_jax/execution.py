@@ -37,6 +37,7 @@ import numpy as np
 from graspd_jax import contact as contact_lib
 from graspd_jax import hand as hand_lib
 from graspd_jax import losses as losses_lib
+from graspd_jax import numerics
 from graspd_jax import params as params_lib
 from graspd_jax import sdf as sdf_lib
 from graspd_jax.config import Config
@@ -271,7 +272,7 @@ def grasp_pose(hand: hand_lib.Hand, obj: sdf_lib.ObjectSDF,
     gmax = jnp.max(jnp.abs(g))
     away = jnp.where(gmax > 1e-9, g / jnp.maximum(gmax, 1e-9), 0.0)
     jac = jax.jacfwd(functools.partial(_points_at, hand, params.wrist_pos, rot))(dofs)
-    normal_jac = jnp.einsum("pk,pkd->pd", contact_lib.safe_normalize(grad), jac)
+    normal_jac = jnp.einsum("pk,pkd->pd", numerics.safe_normalize(grad), jac)
     return GraspPose(rot, q, dofs, points, dist, grad, away, lambda f: vjp(f)[0], normal_jac)
 
 
@@ -360,7 +361,7 @@ def planned_forces(params: params_lib.GraspParams, config: Config,
     """(P, 3) planned forces on the object at the hand samples: the relaxation's desired
     forces averaged over the task wrenches (their shared internal grip), zero away from the
     surface, scaled so the total normal force is `execution.squeeze_force` N."""
-    n = contact_lib.safe_normalize(pose.grad)
+    n = numerics.safe_normalize(pose.grad)
     fhat, _ = contact_lib.desired_forces(n, params.force_normal, params.force_tangent,
                                          mu=config.contact.friction)
     f = jnp.mean(fhat, axis=0)  # (P, 3)

@@ -22,7 +22,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-_TINY = 1e-24  # squared length (m^2) below which a vector counts as zero
+from graspd_jax.numerics import safe_norm
 
 SPHERE = int(mujoco.mjtGeom.mjGEOM_SPHERE)
 CAPSULE = int(mujoco.mjtGeom.mjGEOM_CAPSULE)
@@ -33,20 +33,6 @@ MESH = int(mujoco.mjtGeom.mjGEOM_MESH)
 PRIMITIVE_GEOM_TYPES = (SPHERE, CAPSULE, CYLINDER, BOX)
 SUPPORTED_GEOM_TYPES = PRIMITIVE_GEOM_TYPES + (MESH,)
 _PRIMITIVES = "sphere, capsule, cylinder or box"
-
-
-def safe_norm(v: jax.Array) -> jax.Array:
-    """Euclidean norm over the last axis, exact, with zero (finite) gradient at v = 0.
-
-    Args:
-      v: (..., n) vectors.
-
-    Returns:
-      (...) norms.
-    """
-    n2 = jnp.sum(v * v, axis=-1)
-    ok = n2 > _TINY
-    return jnp.where(ok, jnp.sqrt(jnp.where(ok, n2, 1.0)), 0.0)
 
 
 def sphere_sdf(x: jax.Array, radius: jax.Array) -> jax.Array:

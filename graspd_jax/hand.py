@@ -21,8 +21,6 @@ gives 1 FF, 2 MF, 3 RF, 4 LF, 5 TH.
 import dataclasses
 import hashlib
 import tomllib
-import zlib
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import jax
@@ -32,7 +30,7 @@ import numpy as np
 from mujoco import mjx
 from scipy.spatial import ConvexHull
 
-from graspd_jax import geometry, self_collision
+from graspd_jax import geometry, pytree, self_collision
 
 _MODELS = Path(__file__).resolve().parent / "models"
 BUNDLED_HANDS = {
@@ -53,26 +51,7 @@ _GENERIC_OPEN_FRACTION = 0.15  # no open pose given: this fraction from straight
 HULL_TOLERANCE = 1e-4  # m, default outward tolerance of the reduced mesh-hull planes
 
 
-class _StaticArray:
-    """Hashable, content-compared wrapper for a static numpy array in pytree metadata."""
-
-    __slots__ = ("array", "_key")
-
-    def __init__(self, array: np.ndarray):
-        self.array = array
-        self._key = (zlib.crc32(np.ascontiguousarray(array).tobytes()), array.dtype, array.shape)
-
-    def __hash__(self):
-        return hash(self._key)
-
-    def __eq__(self, other):
-        return isinstance(other, _StaticArray) and (
-            self.array is other.array
-            or (self._key == other._key and np.array_equal(self.array, other.array))
-        )
-
-
-@dataclass(frozen=True)
+@pytree.dataclass
 class Hand:
     """A hand model with its surface samples. P points, G collision geoms, L links, J joints,
     D actuated degrees of freedom, H distinct convex hulls of mesh geoms with F planes each.
@@ -139,33 +118,33 @@ class Hand:
     palm_center_local: jax.Array
     palm_normal_local: jax.Array
     open_joints: jax.Array
-    point_geom: np.ndarray = field(metadata=dict(static=True))
-    point_link: np.ndarray = field(metadata=dict(static=True))
-    geom_ids: np.ndarray = field(metadata=dict(static=True))
-    geom_type: np.ndarray = field(metadata=dict(static=True))
-    geom_hull: np.ndarray = field(metadata=dict(static=True))
-    geom_link: np.ndarray = field(metadata=dict(static=True))
-    geom_point_start: tuple[int, ...] = field(metadata=dict(static=True))
-    link_parent: tuple[int, ...] = field(metadata=dict(static=True))
-    joint_names: tuple[str, ...] = field(metadata=dict(static=True))
-    coupling: np.ndarray = field(metadata=dict(static=True))
-    dof_names: tuple[str, ...] = field(metadata=dict(static=True))
-    link_names: tuple[str, ...] = field(metadata=dict(static=True))
-    finger_of_link: tuple[int, ...] = field(metadata=dict(static=True))
-    fingertip_links: tuple[int, ...] = field(metadata=dict(static=True))
-    thumb_link: int = field(metadata=dict(static=True))
-    grasp_points_path: str = field(metadata=dict(static=True))
-    export_joint_names: tuple[str, ...] = field(metadata=dict(static=True))
-    root_body: str = field(metadata=dict(static=True))
-    path: str = field(metadata=dict(static=True))
-    sha256: str = field(metadata=dict(static=True))
-    link_exclusion: np.ndarray | None = field(default=None, metadata=dict(static=True))
+    point_geom: np.ndarray = pytree.static()
+    point_link: np.ndarray = pytree.static()
+    geom_ids: np.ndarray = pytree.static()
+    geom_type: np.ndarray = pytree.static()
+    geom_hull: np.ndarray = pytree.static()
+    geom_link: np.ndarray = pytree.static()
+    geom_point_start: tuple[int, ...] = pytree.static()
+    link_parent: tuple[int, ...] = pytree.static()
+    joint_names: tuple[str, ...] = pytree.static()
+    coupling: np.ndarray = pytree.static()
+    dof_names: tuple[str, ...] = pytree.static()
+    link_names: tuple[str, ...] = pytree.static()
+    finger_of_link: tuple[int, ...] = pytree.static()
+    fingertip_links: tuple[int, ...] = pytree.static()
+    thumb_link: int = pytree.static()
+    grasp_points_path: str = pytree.static()
+    export_joint_names: tuple[str, ...] = pytree.static()
+    root_body: str = pytree.static()
+    path: str = pytree.static()
+    sha256: str = pytree.static()
+    link_exclusion: np.ndarray | None = pytree.static(default=None)
     sphere_local: jax.Array | None = None
     self_hull_planes: jax.Array | None = None
     sphere_radius: jax.Array | None = None
-    sphere_geom: np.ndarray | None = field(default=None, metadata=dict(static=True))
-    self_pair_sphere: np.ndarray | None = field(default=None, metadata=dict(static=True))
-    self_pair_geom: np.ndarray | None = field(default=None, metadata=dict(static=True))
+    sphere_geom: np.ndarray | None = pytree.static(default=None)
+    self_pair_sphere: np.ndarray | None = pytree.static(default=None)
+    self_pair_geom: np.ndarray | None = pytree.static(default=None)
 
     @property
     def num_joints(self) -> int:
@@ -183,27 +162,6 @@ class Hand:
         return len(self.link_names)
 
 
-_DATA_FIELDS = tuple(f.name for f in dataclasses.fields(Hand) if not f.metadata.get("static"))
-_STATIC_FIELDS = tuple(f.name for f in dataclasses.fields(Hand) if f.metadata.get("static"))
-
-
-def _flatten_with_keys(hand: Hand):
-    children = tuple((jax.tree_util.GetAttrKey(n), getattr(hand, n)) for n in _DATA_FIELDS)
-    meta = tuple(
-        _StaticArray(v) if isinstance(v, np.ndarray) else v
-        for v in (getattr(hand, n) for n in _STATIC_FIELDS)
-    )
-    return children, meta
-
-
-def _unflatten(meta, children) -> Hand:
-    static = {
-        n: (m.array if isinstance(m, _StaticArray) else m) for n, m in zip(_STATIC_FIELDS, meta)
-    }
-    return Hand(**dict(zip(_DATA_FIELDS, children)), **static)
-
-
-jax.tree_util.register_pytree_with_keys(Hand, _flatten_with_keys, _unflatten)
 
 
 def _allocate_points(areas: np.ndarray, total: int, minimum: int) -> np.ndarray:

@@ -17,7 +17,7 @@ from graspd_jax import params as params_lib
 from graspd_jax import rotations
 from graspd_jax import sdf as sdf_lib
 from graspd_jax.config import Config
-from graspd_jax.contact import safe_normalize
+from graspd_jax.numerics import safe_normalize, sphere_trace
 
 _TRACE_STEPS = 48
 # softplus(-7) ~ 1e-3 N per sample and task: all P samples together ~ the object's weight.
@@ -28,11 +28,7 @@ def _surface_hit(obj: sdf_lib.ObjectSDF, u: jax.Array) -> tuple[jax.Array, jax.A
     """First surface point (3,) along the ray from far outside towards the centre along -u,
     and the object normal (3,) there."""
     start = jnp.sqrt(jnp.max(jnp.sum(obj.surface**2, axis=-1))) + 0.05
-
-    def body(_, t):  # signed sphere-tracing steps: back out again if a step overshoots
-        return jnp.maximum(t - sdf_lib.sdf_value(obj, t * u), 0.0)
-
-    t = jax.lax.fori_loop(0, _TRACE_STEPS, body, start)
+    t = sphere_trace(lambda x: sdf_lib.sdf_value(obj, x), u, start, _TRACE_STEPS)
     x = t * u
     _, g = sdf_lib.sdf_value_and_grad(obj, x)
     n = safe_normalize(g)

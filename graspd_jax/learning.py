@@ -30,11 +30,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from graspd_jax import contact as contact_lib
 from graspd_jax import hand as hand_lib
 from graspd_jax import losses as losses_lib
+from graspd_jax import numerics, rotations
 from graspd_jax import params as params_lib
-from graspd_jax import rotations
 from graspd_jax import sdf as sdf_lib
 from graspd_jax.config import LiuConfig
 
@@ -281,11 +280,8 @@ def surface_distance(obj: sdf_lib.ObjectSDF, u: jax.Array) -> jax.Array:
     """
     u = jax.lax.stop_gradient(u)
     start = jnp.sqrt(jnp.max(jnp.sum(obj.surface**2, axis=-1))) + 0.05
-
-    def body(_, t):  # signed steps: an overshoot into the object steps back out
-        return jnp.maximum(t - sdf_lib.sdf_value(obj, t * u), 0.0)
-
-    return jax.lax.stop_gradient(jax.lax.fori_loop(0, _TRACE_STEPS, body, start))
+    t = numerics.sphere_trace(lambda x: sdf_lib.sdf_value(obj, x), u, start, _TRACE_STEPS)
+    return jax.lax.stop_gradient(t)
 
 
 def decode_grasp(
@@ -319,17 +315,17 @@ def decode_grasp(
       GraspParams (force fields of shape (0, P) and (0, P, 2): unused by the 002 loss).
     """
     with jax.named_scope("decode_grasp"):
-        a = contact_lib.safe_normalize(base_dir + raw[0:3])
+        a = numerics.safe_normalize(base_dir + raw[0:3])
         a = jnp.where(jnp.sum(a * a) > 0.5, a, base_dir)
         side = jnp.cross(base_dir, base_ref)
         ref = base_ref + raw[3] * base_ref + raw[4] * side
         dist = surface_distance(obj, a) + config.standoff + config.standoff_range * raw[5]
         palm = dist * a
-        normal = contact_lib.safe_normalize(a + config.tilt_range * raw[6:9])
+        normal = numerics.safe_normalize(a + config.tilt_range * raw[6:9])
         normal = jnp.where(jnp.sum(normal * normal) > 0.5, normal, a)
         # World frame of the palm: c = palm outward normal (-normal), a' = finger direction.
         c = -normal
-        fwd = contact_lib.safe_normalize(ref - jnp.dot(ref, c) * c)
+        fwd = numerics.safe_normalize(ref - jnp.dot(ref, c) * c)
         world = jnp.stack([fwd, jnp.cross(c, fwd), c], axis=1)
         palm_n = jnp.asarray(hand.palm_normal_local, raw.dtype)
         finger = jnp.array([0.0, 0.0, 1.0], raw.dtype)

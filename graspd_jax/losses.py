@@ -58,9 +58,9 @@ import numpy as np
 
 from graspd_jax import contact as contact_lib
 from graspd_jax import hand as hand_lib
+from graspd_jax import numerics, self_collision
 from graspd_jax import params as params_lib
 from graspd_jax import sdf as sdf_lib
-from graspd_jax import self_collision
 from graspd_jax.config import Config, LiuConfig
 
 _MM = 1e-3
@@ -227,7 +227,7 @@ def grasp_terms(
                 d, n = con.dist, con.normals
             else:
                 d, g = jax.vmap(lambda x: sdf_lib.sdf_value_and_grad(obj, x))(hs.points)
-                n = contact_lib.safe_normalize(g)
+                n = numerics.safe_normalize(g)
             length = jax.lax.stop_gradient(object_radius(obj))
             groups = (np.asarray(hand.finger_of_link)[np.asarray(hand.point_link)]
                       if c.enclosure_by_finger else None)
@@ -310,7 +310,7 @@ def tip_closure(hand: hand_lib.Hand, obj: sdf_lib.ObjectSDF, points: jax.Array,
     best = execution.fingertip_samples(hand, dist)  # (T,)
     p = points[best]  # (T, 3)
     _, g = jax.vmap(lambda x: sdf_lib.sdf_value_and_grad(obj, x))(p)
-    return opposition_wrench(p, contact_lib.safe_normalize(g), dist[best], thumb, others,
+    return opposition_wrench(p, numerics.safe_normalize(g), dist[best], thumb, others,
                              length)
 
 
@@ -463,7 +463,7 @@ def liu_terms(
     if "q1" in which or "guide" in which:
         gp, gn = liu_losses.grasp_point_frames(hand, hs.geom_pos, hs.geom_mat)
         gd, gg = jax.vmap(lambda x: sdf_lib.sdf_value_and_grad(obj, x))(gp)
-        g_normals = contact_lib.safe_normalize(gg)
+        g_normals = numerics.safe_normalize(gg)
     if "q1" in which:
         out["q1"] = q1.q1_upper_bound(
             gp / unit,

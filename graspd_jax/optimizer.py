@@ -21,8 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from graspd_jax import adam, execution, init_poses, self_collision
-from graspd_jax import contact as contact_lib
+from graspd_jax import adam, execution, init_poses, numerics, self_collision
 from graspd_jax import hand as hand_lib
 from graspd_jax import losses as losses_lib
 from graspd_jax import params as params_lib
@@ -238,7 +237,7 @@ def grasp_features(hand, obj, params, pose, pre, terms) -> dict[str, jax.Array]:
         "pregrasp_clearance_mm": pre.clearance * 1e3,
         "task": terms.get("task", jnp.zeros(())),
         "escape_margin": execution.escape_margin(
-            contact_lib.safe_normalize(pose.grad), d < execution.ENCLOSURE_BAND_M),
+            numerics.safe_normalize(pose.grad), d < execution.ENCLOSURE_BAND_M),
     }
 
 

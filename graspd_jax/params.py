@@ -10,18 +10,15 @@ relaxation adds desired contact-force variables per task wrench and per hand sam
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from graspd_jax import rotations
+from graspd_jax import pytree, rotations
 from graspd_jax.hand import Hand
 
 
-@jax.tree_util.register_dataclass
-@dataclass(frozen=True)
+@pytree.dataclass
 class GraspParams:
     """Unconstrained variables of one grasp (object frame = the internal, centred frame).
 

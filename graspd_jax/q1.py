@@ -44,8 +44,9 @@ import scipy.sparse as sp
 from scipy.spatial import ConvexHull, QhullError
 from scipy.stats import norm as _std_normal
 
+from graspd_jax.numerics import safe_norm, safe_normalize
+
 WRENCH_DIM = 6
-_NORM_EPS = 1e-20  # squared-norm threshold of the double-where safe norms
 _RADIUS_FLOOR = 1e-12  # radial extents below this count as 0 in the lower bound
 _MIN_LB_DIRECTIONS = 12  # the lower bound needs the 12 signed axes (origin inside the hull)
 
@@ -102,18 +103,6 @@ def wrench_directions(num: int) -> np.ndarray:
     return _directions_cached(int(num))
 
 
-def _safe_norm(v: jax.Array) -> jax.Array:
-    """|v| over the last axis; value and gradient finite (gradient 0) at v = 0."""
-    sq = jnp.sum(v * v, axis=-1)
-    ok = sq > _NORM_EPS
-    return jnp.where(ok, jnp.sqrt(jnp.where(ok, sq, 1.0)), 0.0)
-
-
-def _unit(v: jax.Array) -> jax.Array:
-    n = _safe_norm(v)[..., None]
-    return jnp.where(n > 0.0, v / jnp.where(n > 0.0, n, 1.0), 0.0)
-
-
 def contact_weights(
     obj_dist: jax.Array,
     obj_normals: jax.Array,
@@ -134,7 +123,7 @@ def contact_weights(
     Returns:
       (N,) weights in (0, 1]; 1 for an exact contact with opposed normals.
     """
-    cos = jnp.sum(_unit(obj_normals) * _unit(hand_normals), axis=-1)
+    cos = jnp.sum(safe_normalize(obj_normals) * safe_normalize(hand_normals), axis=-1)
     return jnp.exp(-alpha * jnp.abs(obj_dist) - beta * (1.0 + cos))
 
 
@@ -171,7 +160,7 @@ def _contact_model(points, hand_normals, obj_dist, obj_normals, alpha, beta, met
     """(weights (N,), G (N,6,3), inward normals u (N,3)) of the generalized contact model."""
     w = contact_weights(obj_dist, obj_normals, hand_normals, alpha=alpha, beta=beta)
     basis = contact_wrench_basis(points, metric_m=metric_m, torque_scale=ts)
-    u = -_unit(obj_normals)
+    u = -safe_normalize(obj_normals)
     return w, basis, u
 
 
@@ -246,7 +235,7 @@ def _supports(w, basis, u, dirs, mu):
     """(D, N) supports h_i(b_j) = w_i max(0, a_perp + mu a_par) of each weighted cone."""
     a = jnp.einsum("iwc,jw->jic", basis, dirs)  # (D, N, 3)
     a_perp = jnp.sum(a * u[None], axis=-1)
-    a_par = _safe_norm(a - a_perp[..., None] * u[None])
+    a_par = safe_norm(a - a_perp[..., None] * u[None])
     return w[None] * jnp.maximum(0.0, a_perp + mu * a_par)
 
 
@@ -477,7 +466,7 @@ def _hull_inradius(rho: jax.Array, dirs: np.ndarray) -> jax.Array:
     pts = rho[idx, None] * jnp.asarray(dirs, rho.dtype)[idx]  # (6, 6) rows = facet vertices
     pts = jnp.where(valid > 0.0, pts, jnp.eye(WRENCH_DIM, dtype=rho.dtype))
     h = jnp.linalg.solve(pts, jnp.ones(WRENCH_DIM, rho.dtype))
-    return jnp.where(valid > 0.0, 1.0 / _safe_norm(h), 0.0)
+    return jnp.where(valid > 0.0, 1.0 / safe_norm(h), 0.0)
 
 
 def q1_lower_bound(

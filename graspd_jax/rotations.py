@@ -9,15 +9,9 @@ everywhere (zero-length inputs included).
 import jax
 import jax.numpy as jnp
 
-_TINY = 1e-12  # squared-norm floor below which a vector counts as zero
+from graspd_jax.numerics import safe_normalize as _safe_normalize
 
-
-def _safe_normalize(v: jax.Array) -> jax.Array:
-    """Unit vector along v; v itself (zero) with zero gradient when |v| == 0. (n,) -> (n,)."""
-    n2 = jnp.sum(v * v, axis=-1, keepdims=True)
-    ok = n2 > _TINY
-    safe = jnp.where(ok, n2, 1.0)
-    return jnp.where(ok, v / jnp.sqrt(safe), v)
+_TRACE_FLOOR = 1e-12  # floor of the quaternion candidates' 4 q_i^2 in `mat_to_quat`
 
 
 def quat_mul(a: jax.Array, b: jax.Array) -> jax.Array:
@@ -92,7 +86,7 @@ def mat_to_quat(m: jax.Array) -> jax.Array:
     )
     best = jnp.argmax(t)
     # The largest of the four is >= 1 for a rotation; the floor only guards the others.
-    scale = 0.5 / jnp.sqrt(jnp.maximum(t, _TINY))
+    scale = 0.5 / jnp.sqrt(jnp.maximum(t, _TRACE_FLOOR))
     q = cands[best] * scale[best]
     q = _safe_normalize(q)
     return jnp.where(q[0] < 0, -q, q)

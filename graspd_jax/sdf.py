@@ -16,7 +16,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -27,7 +26,9 @@ import numpy as np
 import trimesh
 
 from graspd_jax import cache as cache_lib
+from graspd_jax import pytree
 from graspd_jax.cache import CACHE_ENV_VAR, CACHE_FORMAT_VERSION, DEFAULT_CACHE_ROOT
+from graspd_jax.numerics import norm_and_unit
 
 if TYPE_CHECKING:
     from graspd_jax.objects import Mesh
@@ -50,8 +51,7 @@ _REPORT_FIELD = "report"
 _LIBRARIES = ("libigl", "trimesh", "numpy", "scipy")
 
 
-@jax.tree_util.register_dataclass
-@dataclass(frozen=True)
+@pytree.dataclass
 class ObjectSDF:
     """Signed-distance grid and surface samples of one object (a pytree; all float32).
 
@@ -288,15 +288,6 @@ def build_sdf(
 # --------------------------------------------------------------------------- lookup
 
 
-def _safe_norm(v: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """Norm of v and its gradient v/|v|, both finite (0 and 0) at v = 0, also under autodiff."""
-    sq = jnp.sum(v * v)
-    positive = sq > 0
-    norm = jnp.where(positive, jnp.sqrt(jnp.where(positive, sq, 1.0)), 0.0)
-    unit = jnp.where(positive, v / jnp.where(positive, norm, 1.0), 0.0)
-    return norm, unit
-
-
 def _corners(sdf: ObjectSDF, x: jax.Array):
     """Cell corner values, fractional position in the cell, inside-mask and outside offset.
 
@@ -332,7 +323,7 @@ def sdf_value(sdf: ObjectSDF, x: jax.Array) -> jax.Array:
         corners, t, _, delta = _corners(sdf, x)
         w = jnp.stack([1.0 - t, t])  # (2,3): weight of the low / high corner per axis
         value = jnp.einsum("ijk,i,j,k->", corners, w[:, 0], w[:, 1], w[:, 2])
-        outside, _ = _safe_norm(delta)
+        outside, _ = norm_and_unit(delta)
         return value + outside
 
 
@@ -358,7 +349,7 @@ def sdf_value_and_grad(sdf: ObjectSDF, x: jax.Array) -> tuple[jax.Array, jax.Arr
             jnp.einsum("ijk,i,j,k->", corners, w[:, 0], dw[:, 1], w[:, 2]),
             jnp.einsum("ijk,i,j,k->", corners, w[:, 0], w[:, 1], dw[:, 2]),
         ])
-        outside, outward = _safe_norm(delta)
+        outside, outward = norm_and_unit(delta)
         grad = jnp.where(inside, dt / sdf.spacing, 0.0) + outward
         return value + outside, grad
 

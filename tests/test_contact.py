@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from graspd_jax import contact
+from graspd_jax import contact, numerics
 
 
 def _fd(f, x, eps=1e-7):
@@ -57,13 +57,13 @@ def test_leaky_gradient_is_alpha_scaled_outside():
 def test_leaky_finite_at_zero_distance():
     g = jax.grad(lambda d: contact.leaky_penetration(d, 0.1))(0.0)
     assert np.isfinite(g)
-    gn = jax.jacobian(contact.safe_normalize)(jnp.zeros(3))
+    gn = jax.jacobian(numerics.safe_normalize)(jnp.zeros(3))
     assert np.all(np.isfinite(np.asarray(gn)))
 
 
 def test_desired_forces_inside_friction_cone():
     key = jax.random.key(0)
-    n = contact.safe_normalize(jax.random.normal(key, (50, 3)))
+    n = numerics.safe_normalize(jax.random.normal(key, (50, 3)))
     logits = jax.random.normal(jax.random.key(1), (6, 50)) * 3
     b = jax.random.normal(jax.random.key(2), (6, 50, 2)) * 10
     f, fn = contact.desired_forces(n, logits, b, mu=0.5)
@@ -71,7 +71,7 @@ def test_desired_forces_inside_friction_cone():
     tang = f + normal_part[..., None] * n
     np.testing.assert_allclose(normal_part, fn, rtol=1e-5, atol=1e-7)
     assert np.all(np.linalg.norm(np.asarray(tang), axis=-1) <= 0.5 * np.asarray(fn) + 1e-6)
-    t1, t2 = contact.tangent_basis(n)
+    t1, t2 = numerics.tangent_basis(n)
     np.testing.assert_allclose(jnp.sum(t1 * n, -1), 0.0, atol=1e-6)
     np.testing.assert_allclose(jnp.sum(t2 * t1, -1), 0.0, atol=1e-6)
 

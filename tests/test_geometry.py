@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.spatial import ConvexHull
 
-from graspd_jax import geometry
+from graspd_jax import geometry, numerics
 
 SPHERE = int(mujoco.mjtGeom.mjGEOM_SPHERE)
 CAPSULE = int(mujoco.mjtGeom.mjGEOM_CAPSULE)
@@ -128,8 +128,8 @@ def test_box_gradient_on_a_face_is_the_face_normal():
 
 def test_safe_norm():
     v = jnp.asarray([[3.0, 4.0, 0.0], [0.0, 0.0, 0.0]])
-    np.testing.assert_allclose(geometry.safe_norm(v), [5.0, 0.0])
-    g = jax.jacobian(lambda v: geometry.safe_norm(v).sum())(v)
+    np.testing.assert_allclose(numerics.safe_norm(v), [5.0, 0.0])
+    g = jax.jacobian(lambda v: numerics.safe_norm(v).sum())(v)
     np.testing.assert_allclose(g, [[0.6, 0.8, 0.0], [0.0, 0.0, 0.0]], atol=1e-7)
 
 
