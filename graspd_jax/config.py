@@ -17,6 +17,8 @@ from dataclasses import dataclass, field, fields, is_dataclass
 from pathlib import Path
 from typing import Any, Union, get_args, get_origin, get_type_hints
 
+from graspd_jax import constants
+
 
 @dataclass(frozen=True)
 class ContactConfig:
@@ -57,8 +59,8 @@ class ContactConfig:
     dilation_end_frac: float = 0.5
     leak_start: float = 0.1
     leak_end: float = 0.01
-    object_mass: float = 0.1
-    gravity: float = 9.81
+    object_mass: float = constants.OBJECT_MASS_KG
+    gravity: float = constants.GRAVITY
     torque_tasks: bool = False
     task_torque: float = 0.01
     clearance: float = 0.0

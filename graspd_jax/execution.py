@@ -34,15 +34,15 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
+from graspd_jax import constants, numerics
 from graspd_jax import contact as contact_lib
 from graspd_jax import hand as hand_lib
 from graspd_jax import losses as losses_lib
-from graspd_jax import numerics
 from graspd_jax import params as params_lib
 from graspd_jax import sdf as sdf_lib
 from graspd_jax.config import Config
 
-CONTACT_BAND_M = 0.003
+CONTACT_BAND_M = constants.CONTACT_THRESHOLD_M
 """A hand sample within this distance of the surface is a contact sample (the evaluator's CA
 threshold)."""
 ENCLOSURE_BAND_M = 0.005

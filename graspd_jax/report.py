@@ -30,6 +30,7 @@ from urllib.parse import quote
 
 import numpy as np
 
+from graspd_jax import constants
 from graspd_jax import results as results_lib
 
 REPORT_DIR = "report"
@@ -233,7 +234,7 @@ def render_object(result, indices, img_dir: Path, *, hands: _Hands, log: RenderL
     from graspd_jax.hand import saved_hand_kwargs
 
     model, samples = hands.get(result["hand_path"], saved_hand_kwargs(cfg))
-    threshold = float(result.thresholds.get("contact_threshold_m", 0.003))
+    threshold = float(result.thresholds.get("contact_threshold_m", constants.CONTACT_THRESHOLD_M))
     safe = _safe_name(result.object_id)
     files, gl_jobs = {}, []
     for i in indices:

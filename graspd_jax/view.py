@@ -20,6 +20,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from graspd_jax import constants
 from graspd_jax import results as results_lib
 
 
@@ -60,7 +61,7 @@ def record_object(out: str | os.PathLike, object_id: str, path: str | os.PathLik
                     pregrasp_joints=r["pregrasp_joints"], squeeze_joints=r["squeeze_joints"],
                     loss=r["loss"], terms=terms, valid=r["valid"],
                     joint_names=tuple(str(n) for n in r["joint_names"]), seed=r["seed"])
-    threshold = float(r.thresholds.get("contact_threshold_m", 0.003))
+    threshold = float(r.thresholds.get("contact_threshold_m", constants.CONTACT_THRESHOLD_M))
     stiffness = float(cfg.get("contact", {}).get("stiffness", 1000.0))
 
     config = Config()

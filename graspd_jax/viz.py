@@ -30,6 +30,7 @@ import mujoco
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from graspd_jax import constants
 from graspd_jax import contact as contact_lib
 from graspd_jax import hand as hand_lib
 from graspd_jax import params as params_lib
@@ -185,7 +186,8 @@ class Recorder:
         mesh = obj.mesh
         offset = np.asarray(mesh.offset, np.float64)
         stiffness = config.contact.stiffness if config is not None else 1000.0
-        threshold = eval_config.contact_threshold_m if eval_config is not None else 0.003
+        threshold = (eval_config.contact_threshold_m if eval_config is not None
+                     else constants.CONTACT_THRESHOLD_M)
         rec.log(f"{base}/mesh", rr.Mesh3D(vertex_positions=mesh.vertices + offset,
                                           triangle_indices=mesh.faces,
                                           albedo_factor=_COLORS["mesh"]), static=True)

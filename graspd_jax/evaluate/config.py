@@ -6,6 +6,8 @@ import dataclasses
 import os
 from dataclasses import dataclass
 
+from graspd_jax import constants
+
 # Per-grasp metric names of `Metrics` (and of every output file), in output order.
 METRIC_FIELDS = (
     "contact_area_cm2",
@@ -89,7 +91,8 @@ class EvalConfig:
         ``phase time / close_waypoints``; ``None`` changes the targets at every step (a ramp).
       force_time_s: then, per direction ±x, ±y, ±z, a constant external force on the object's
         centre of mass for at most this long ...
-      force_n: ... of this magnitude in N; ``None`` is the object's weight (mass × 9.81).
+      force_n: ... of this magnitude in N; ``None`` is the object's weight
+        (mass × `constants.GRAVITY`).
       check_interval_s: the displacement / rotation test is applied every this long during the
         pull; the first failing check ends that direction's test (verdict and recorded
         displacement are those of that check). ``None``: one test at the end (legacy).
@@ -138,7 +141,7 @@ class EvalConfig:
         ``~/.cache/graspd_jax``.
     """
 
-    contact_threshold_m: float = 0.003
+    contact_threshold_m: float = constants.CONTACT_THRESHOLD_M
     interior_spacing_m: float = 0.002
     max_interior_points: int = 400_000
     friction_mu: float = 0.5
@@ -149,7 +152,7 @@ class EvalConfig:
 
     simulate: bool = True
     protocol: str = PROTOCOL
-    object_mass_kg: float = 0.1
+    object_mass_kg: float = constants.OBJECT_MASS_KG
     friction: float = 0.6
     torsional_friction: float = 0.02
     rolling_friction: float = 0.0001
@@ -231,7 +234,7 @@ class EvalConfig:
     @property
     def force(self) -> float:
         """External force magnitude in N."""
-        return self.object_mass_kg * 9.81 if self.force_n is None else self.force_n
+        return self.object_mass_kg * constants.GRAVITY if self.force_n is None else self.force_n
 
     @property
     def simulator_used(self) -> str:
