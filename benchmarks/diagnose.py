@@ -22,11 +22,12 @@ import numpy as np
 from quality import load_sized
 
 import graspd_jax as gj
-from graspd_jax import assets, execution, objects, optimizer
+from graspd_jax import assets, execution, objects
 from graspd_jax import hand as hand_lib
 from graspd_jax import sdf as sdf_lib
 from graspd_jax.config import Config
 from graspd_jax.evaluate import EvalConfig
+from graspd_jax.optim import optimizer
 
 
 def main() -> None:

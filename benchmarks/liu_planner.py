@@ -18,21 +18,12 @@ import time
 import jax
 import numpy as np
 
-from graspd_jax import (
-    Config,
-    EvalConfig,
-    assets,
-    evaluate,
-    liu_losses,
-    load_hand,
-    load_object,
-    numerics,
-    q1,
-)
+from graspd_jax import Config, EvalConfig, assets, evaluate, load_hand, load_object, numerics
 from graspd_jax import losses as losses_lib
-from graspd_jax import optimizer as opt
 from graspd_jax import sdf as sdf_lib
 from graspd_jax.hand import hand_kwargs
+from graspd_jax.objectives import liu2020, q1
+from graspd_jax.optim import optimizer as opt
 
 
 def q1_bounds(hand, obj, params, config: Config) -> tuple[np.ndarray, np.ndarray]:
@@ -42,7 +33,7 @@ def q1_bounds(hand, obj, params, config: Config) -> tuple[np.ndarray, np.ndarray
 
     def inputs(p):
         hs = losses_lib.hand_state(hand, p)
-        gp, gn = liu_losses.grasp_point_frames(hand, hs.geom_pos, hs.geom_mat)
+        gp, gn = liu2020.grasp_point_frames(hand, hs.geom_pos, hs.geom_mat)
         gd, gg = jax.vmap(lambda x: sdf_lib.sdf_value_and_grad(obj.sdf, x))(gp)
         return gp / unit, gn, gd / unit, numerics.safe_normalize(gg)
 

@@ -91,12 +91,12 @@ def main() -> None:
             t0 = time.perf_counter()
             g = _grasps(hand, obj, a.grasps, a.steps, a.candidates, a.seed)
             opt_s = time.perf_counter() - t0
-            _, pos, quat, pre_pos, pre_quat, (pre, gra, squ) = core._internal_poses(
+            _, pos, quat, pre_pos, pre_quat, (pre, gra, squ) = core.internal_poses(
                 g, hand, obj.mesh.offset)
             scene = simulate.build_scene(hand.path, hand.joint_names, obj.collision_parts,
                                          obj.mesh.vertices, obj.mesh.faces,
                                          obj.mesh.watertight, x_cfg,
-                                         fingertip_bodies=core._fingertip_names(hand))
+                                         fingertip_bodies=core.fingertip_names(hand))
 
             def run(config, scene=scene, pos=pos, quat=quat, pre=pre, gra=gra, squ=squ,
                     pre_pos=pre_pos, pre_quat=pre_quat):

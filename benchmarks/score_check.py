@@ -21,7 +21,7 @@ from collections import defaultdict
 
 import numpy as np
 
-from graspd_jax import optimizer
+from graspd_jax.optim import optimizer
 
 
 def auc(x: np.ndarray, held: np.ndarray) -> float:

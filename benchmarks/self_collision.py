@@ -20,8 +20,8 @@ import numpy as np
 
 import graspd_jax as gj
 from graspd_jax import hand as hl
-from graspd_jax import liu_losses
 from graspd_jax import self_collision as sc
+from graspd_jax.objectives import liu2020
 
 
 def main() -> None:
@@ -50,7 +50,7 @@ def main() -> None:
             xp, xm = hl.geom_poses(hand, q)
             p, _ = hl.surface_points_from_poses(hand, xp, xm)
             d = hl.link_sdf(hand, xp, xm, p[::k])
-            excluded = jnp.asarray(liu_losses.link_exclusion_mask(hand))[hand.point_link[::k]]
+            excluded = jnp.asarray(liu2020.link_exclusion_mask(hand))[hand.point_link[::k]]
             return jnp.where(excluded, 0.0, jnp.maximum(0.0, -d)).ravel()
         return f
 

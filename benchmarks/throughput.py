@@ -26,10 +26,10 @@ import numpy as np
 from graspd_jax import assets, load_hand, load_object
 from graspd_jax import hand as hand_lib
 from graspd_jax import losses as losses_lib
-from graspd_jax import optimizer as opt
 from graspd_jax import sdf as sdf_lib
 from graspd_jax.config import Config
 from graspd_jax.hand import hand_kwargs
+from graspd_jax.optim import optimizer as opt
 
 
 def _time(fn, repeats=3):
@@ -44,11 +44,11 @@ def _time(fn, repeats=3):
 def bench_batch(hand, obj, config: Config, n: int, chunk: int) -> dict:
     keys = jax.random.split(jax.random.key(0), n)
     open_j = jnp.asarray(hand_lib.default_open_joints(hand))
-    params, state = opt._initial(keys, hand, obj.sdf, open_j, config=config)
+    params, state = opt.init_state(keys, hand, obj.sdf, open_j, config=config)
     valid = jnp.ones((n,), bool)
     start = jnp.asarray(0)
     t = time.perf_counter()
-    compiled = opt._run_chunk.lower(
+    compiled = opt.run_chunk.lower(
         params, state, valid, start, hand, obj.sdf, config=config, length=chunk
     ).compile()
     compile_s = time.perf_counter() - t
@@ -68,7 +68,7 @@ def stage_profile(hand, obj, config: Config, n: int) -> dict:
     """ms per call of each stage for a batch of n grasps (each jitted on its own)."""
     keys = jax.random.split(jax.random.key(1), n)
     open_j = jnp.asarray(hand_lib.default_open_joints(hand))
-    params, _ = opt._initial(keys, hand, obj.sdf, open_j, config=config)
+    params, _ = opt.init_state(keys, hand, obj.sdf, open_j, config=config)
     sched = losses_lib.schedule(jnp.asarray(0), config)
 
     fk = jax.jit(jax.vmap(lambda p: losses_lib.hand_state(hand, p).points))

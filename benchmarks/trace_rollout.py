@@ -57,14 +57,14 @@ def main() -> None:
     obj = load_sized(path, a.size, **objects.object_kwargs(cfg.object))
     with open(a.grasps, "rb") as f:
         g = pickle.load(f)
-    _, pos, quat, pre_pos, pre_quat, (pre, gra, squ) = core._internal_poses(
+    _, pos, quat, pre_pos, pre_quat, (pre, gra, squ) = core.internal_poses(
         g, hand, obj.mesh.offset)
     scene = simulate.build_scene(hand.path, hand.joint_names, obj.collision_parts,
                                  obj.mesh.vertices, obj.mesh.faces, obj.mesh.watertight, ev,
-                                 fingertip_bodies=core._fingertip_names(hand))
+                                 fingertip_bodies=core.fingertip_names(hand))
     m, d, sch = scene.model, mujoco.MjData(scene.model), simulate.schedule(ev)
-    u = [simulate._controls(scene, d, q) for q in (pre, gra, squ)]
-    ctrl = simulate._controls_array(m, sch, *u, pre_pos, pre_quat, pos, quat, scene.mocap_id,
+    u = [simulate.controls(scene, d, q) for q in (pre, gra, squ)]
+    ctrl = simulate.controls_array(m, sch, *u, pre_pos, pre_quat, pos, quat, scene.mocap_id,
                                     scene.object_body, ev.force)
     names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b) for b in range(m.nbody)]
     qa = scene.object_qposadr
@@ -76,7 +76,7 @@ def main() -> None:
             continue
         directions = range(len(simulate.DIRECTIONS)) if a.pulls else range(1)
         for k in directions:
-            simulate._place(scene, d, pre_pos[i], pre_quat[i], pre[i])
+            simulate.place(scene, d, pre_pos[i], pre_quat[i], pre[i])
             x0, first, phases, pull = d.qpos[qa:qa + 3].copy(), None, [], []
             c = ctrl[i, k]
             steps = len(c) if a.pulls else sch.close_steps

@@ -1,4 +1,4 @@
-"""Learning mode of Liu et al. 2020 (002): train a grasp network with the differentiable losses.
+"""Learning mode of Liu et al. 2020: train a grasp network with the differentiable losses.
 
 Unsupervised: no grasp data, nothing downloaded. A small family of household-sized boxes,
 cylinders, spheres and capsules is generated (fixed seed), split into training and held-out

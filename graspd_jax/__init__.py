@@ -6,7 +6,8 @@
     grasps = gj.optimize(hand, obj, key=jax.random.key(0), num_grasps=64, config=gj.Config())
     metrics = gj.evaluate(hand, obj, grasps)
 
-Everything else lives in submodules (`graspd_jax.losses`, `graspd_jax.q1`, ...).
+Everything else lives in submodules (`graspd_jax.losses`, `graspd_jax.objectives`,
+`graspd_jax.optim`, ...).
 """
 
 from graspd_jax import _quiet
@@ -17,7 +18,7 @@ from graspd_jax.config import Config  # noqa: E402
 from graspd_jax.evaluate import EvalConfig, Metrics, evaluate  # noqa: E402
 from graspd_jax.hand import Hand, load_hand  # noqa: E402
 from graspd_jax.objects import GraspObject, MeshError, load_object  # noqa: E402
-from graspd_jax.optimizer import Grasps, optimize  # noqa: E402
+from graspd_jax.optim.optimizer import Grasps, optimize  # noqa: E402
 
 __version__ = "0.1.0"
 

@@ -3,7 +3,7 @@
 `optimize` vmaps one compiled chunk over every grasp at once; its memory grows linearly with
 the number of grasps (about 3 MB a grasp with the default 768 hand samples). This module
 splits a large request into batches of at most :attr:`BatchPlan.batch` grasps and runs
-`graspd_jax.optimizer.optimize` on each with that batch's slice of the per-grasp PRNG keys,
+`graspd_jax.optim.optimizer.optimize` on each with that batch's slice of the per-grasp PRNG keys,
 so the grasps are the same as one big batch (each grasp is optimised independently).
 
 Bytes per grasp come from one of two sources (:attr:`BatchPlan.source`):
@@ -39,9 +39,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from graspd_jax import hand as hand_lib
-from graspd_jax import optimizer
 from graspd_jax.config import Config
 from graspd_jax.objects import GraspObject
+from graspd_jax.optim import optimizer
 
 BYTES_PER_HAND_POINT = 1.85e3
 """Calibrated optimiser memory per grasp per hand surface sample, bytes (see module doc)."""
@@ -136,10 +136,10 @@ def measured_bytes_per_grasp(hand: hand_lib.Hand, obj: GraspObject, config: Conf
         keys = jax.random.split(jax.random.key(0), n)
         open_joints = jnp.asarray(hand_lib.default_open_joints(hand))
         params, state = jax.eval_shape(
-            lambda k: optimizer._initial(k, hand, sdf, open_joints, config=config), keys)
+            lambda k: optimizer.init_state(k, hand, sdf, open_joints, config=config), keys)
         valid = jax.ShapeDtypeStruct((n,), jnp.bool_)
         length = min(config.optim.chunk, config.optim.steps)
-        compiled = optimizer._run_chunk.lower(
+        compiled = optimizer.run_chunk.lower(
             params, state, valid, jnp.asarray(0), hand, sdf, config=config, length=length
         ).compile()
         ma = compiled.memory_analysis()
@@ -207,7 +207,7 @@ def optimize_in_batches(
     on_chunk: Callable[[int, int, object, np.ndarray], None] | None = None,
     candidates: int = 1,
 ) -> optimizer.Grasps:
-    """`graspd_jax.optimizer.optimize` in batches that fit the memory (same grasps).
+    """`graspd_jax.optim.optimizer.optimize` in batches that fit the memory (same grasps).
 
     Args:
       hand, obj, key, num_grasps, config, candidates: as for `optimize` (candidate i uses
@@ -227,7 +227,7 @@ def optimize_in_batches(
     if plan.num_grasps != total:
         raise ValueError(f"the plan is for {plan.num_grasps} grasps, not the {total} "
                          f"candidates ({candidates} x {num_grasps})")
-    seed = int(key) if isinstance(key, int) else 0
+    seed = int(key) if isinstance(key, int) else None
     if isinstance(key, int):
         key = jax.random.key(key)
     keys = jax.random.split(key, total)

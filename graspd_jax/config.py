@@ -22,7 +22,7 @@ from graspd_jax import constants
 
 @dataclass(frozen=True)
 class ContactConfig:
-    """Grasp'D contact model (001, "leaky gradient" and "dilated SDF").
+    """Grasp'D contact model ("leaky gradient" and "dilated SDF").
 
     Attributes:
       stiffness: k_n, normal force per metre of (dilated) penetration per hand sample, N/m.
@@ -85,10 +85,10 @@ class LossWeights:
     self_collision: float = 0.3  # overlap of links MuJoCo collides (hand.self_collision_model)
     joint_limits: float = 1.0  # joints near their limits (sigmoid saturation)
     joint_prior: float = 0.0  # joints away from mid-range (off: it fights the leaky pull)
-    q1: float = 0.0  # 002: exp(-Q1 upper bound) on the labelled grasp points
-    coll: float = 0.0  # 002: L_coll
-    self_liu: float = 0.0  # 002: L_self
-    guide: float = 0.1  # 002: L_guide on the labelled finger-pad/palm points [cm^2]
+    q1: float = 0.0  # Liu 2020: exp(-Q1 upper bound) on the labelled grasp points
+    coll: float = 0.0  # Liu 2020: L_coll
+    self_liu: float = 0.0  # Liu 2020: L_self
+    guide: float = 0.1  # Liu 2020: L_guide on the labelled finger-pad/palm points [cm^2]
     surface: float = 0.0  # contact samples (d < keep_band) pulled to the clearance [mm^2]
     fingertips: float = 0.3  # thumb tip + the 2 closest other fingertips to the surface [cm^2]
     enclosure: float = 0.0  # mean wrench of equal inward forces at the contacts [1]
@@ -99,7 +99,7 @@ class LossWeights:
     # 0.54 -> 0.95 mm, so it stays 30 (benchmarks/results/pregrasp_normals.md)
     opposition: float = 30.0
     # thumb tip facing the 2 closest fingertips across the object (the depth of each pair's
-    # midpoint over their half distance; `losses.tip_antipodality`) [1]. At 30 (16 grasps a
+    # midpoint over their half distance; `graspd.tip_antipodality`) [1]. At 30 (16 grasps a
     # pair, 16 / 24 cm) cylinder, torus, bowl, banana held 40 -> 71 of 128 (32 a pair before:
     # 80/256), sphere 16 / 24 cm 5/32 -> 16/16 and 0/32 -> 13/16, box 16 cm 0/32 -> 6/16
     # (benchmarks/results/antipodal.md); the held-out set at 10 / 30 / 100: 0.500 / 0.555 / 0.477
@@ -108,7 +108,7 @@ class LossWeights:
 
 @dataclass(frozen=True)
 class LiuConfig:
-    """Parameters of the 002 terms (Liu et al., Table I).
+    """Parameters of the Liu et al. 2020 terms (Table I).
 
     Table I's values assume lengths of order one: with SI metres, alpha = 6 barely weights the
     distance and m = 0.001 makes torques ~1000x weaker than forces. Distances are therefore
@@ -235,7 +235,14 @@ class InitConfig:
 
 @dataclass(frozen=True)
 class HandConfig:
-    """num_points: hand surface samples P.
+    """How the hand is loaded and how its self-collision is measured.
+
+    num_points, point_seed, fingertip_density are read when the hand is loaded
+    (`load_hand(path, **hand.hand_kwargs(config.hand))`, as the sweep does; they are
+    `load_hand`'s defaults, so ``load_hand()`` agrees with a default `Config`);
+    self_collision_model and self_collision_stride by the `self_collision` loss term.
+
+    num_points: hand surface samples P.
 
     self_collision_model: "spheres" (default): the spheres inscribed in every geom against
     the geoms of the links MuJoCo lets collide (`graspd_jax.self_collision`; the Shadow Hand:
@@ -259,7 +266,8 @@ class HandConfig:
 
 @dataclass(frozen=True)
 class ObjectConfig:
-    """The object the optimiser sees (`objects.load_object`; `objects.object_kwargs` maps it).
+    """The object the optimiser sees, read when it is loaded (`objects.load_object`, whose
+    defaults these are; `objects.object_kwargs` maps a config onto its arguments).
 
     resolution: SDF grid nodes per axis; num_surface: object surface samples.
     geometry: "union" (mesh ∪ the convex collision pieces the simulator uses; default),
@@ -294,12 +302,13 @@ class Config:
 
     @staticmethod
     def graspd() -> Config:
-        """Grasp'D (001): relaxed simulation-based objective, leaky gradients, dilated SDF."""
+        """Grasp'D (Turpin et al. 2022): relaxed simulation-based objective, leaky gradients,
+        dilated SDF."""
         return Config()
 
     @staticmethod
     def liu2020() -> Config:
-        """Liu et al. 2020 (002): exp(-Q1) + c_coll L_coll + c_self L_self + c_guide L_guide."""
+        """Liu et al. 2020: exp(-Q1) + c_coll L_coll + c_self L_self + c_guide L_guide."""
         w = LossWeights(
             force_match=0.0,
             task=0.0,

@@ -1,4 +1,4 @@
-"""The Grasp'D contact model (001): dilated SDF, leaky normal-force gradient, friction cones.
+"""The Grasp'D contact model: dilated SDF, leaky normal-force gradient, friction cones.
 
 For each hand sample point p (world = object frame):
 

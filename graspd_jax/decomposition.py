@@ -127,7 +127,7 @@ def _write_cache(path: Path, parts: list[np.ndarray]) -> None:
                                      splits=splits), what="decomposition")
 
 
-def _coacd(mesh: Mesh, config: DecompositionConfig) -> list[np.ndarray]:
+def decompose_coacd(mesh: Mesh, config: DecompositionConfig) -> list[np.ndarray]:
     import coacd
 
     coacd.set_log_level("error")
@@ -165,7 +165,7 @@ def collision_parts(mesh: Mesh, config: DecompositionConfig | None = None, *,
     path = folder / f"{cache_key(unit, config)}{cache_lib.SUFFIX}"
     parts = _read_cache(path)
     if parts is None:
-        parts = _coacd(unit, config)
+        parts = decompose_coacd(unit, config)
         if not parts:
             raise ValueError(f"{mesh.path}: convex decomposition produced no parts")
         _write_cache(path, parts)

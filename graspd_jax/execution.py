@@ -192,7 +192,7 @@ def _dofs(hand: hand_lib.Hand, q: jax.Array) -> jax.Array:
     return jnp.asarray(np.linalg.pinv(coupling(hand)), q.dtype) @ q
 
 
-def _joints(hand: hand_lib.Hand, dofs: jax.Array) -> jax.Array:
+def dof_joints(hand: hand_lib.Hand, dofs: jax.Array) -> jax.Array:
     return jnp.asarray(coupling(hand), dofs.dtype) @ dofs
 
 
@@ -227,7 +227,7 @@ def _sample_dist(obj: sdf_lib.ObjectSDF, points: jax.Array) -> jax.Array:
 def _points_at(hand: hand_lib.Hand, wrist_pos: jax.Array, rot: jax.Array,
                dofs: jax.Array) -> jax.Array:
     """(P, 3) hand samples with the wrist at (wrist_pos, rot) and the finger dofs (D,)."""
-    return losses_lib.hand_state_at(hand, wrist_pos, rot, _joints(hand, dofs)).points
+    return losses_lib.hand_state_at(hand, wrist_pos, rot, dof_joints(hand, dofs)).points
 
 
 class GraspPose(NamedTuple):
@@ -346,7 +346,7 @@ def pregrasp(hand: hand_lib.Hand, obj: sdf_lib.ObjectSDF, params: params_lib.Gra
     def candidate(b, o):
         pos = params.wrist_pos - b * approach
         d = jnp.clip(dofs + o * full, lower, upper)
-        qc = _joints(hand, d)
+        qc = dof_joints(hand, d)
         return pos, qc, path_clearance(hand, obj, rot, pos, qc, params.wrist_pos, q, config)
 
     pos, qc, clr = jax.vmap(candidate)(bb, oo)
@@ -455,5 +455,5 @@ def squeeze(hand: hand_lib.Hand, obj: sdf_lib.ObjectSDF, params: params_lib.Gras
     """
     pose = grasp_pose(hand, obj, params) if pose is None else pose
     d = squeeze_deltas(hand, obj, params, config, pose)
-    target = _joints(hand, pose.dofs + d.closing + d.pressing)
+    target = dof_joints(hand, pose.dofs + d.closing + d.pressing)
     return jnp.clip(target, hand.lower, hand.upper)

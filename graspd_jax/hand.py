@@ -31,6 +31,7 @@ from mujoco import mjx
 from scipy.spatial import ConvexHull
 
 from graspd_jax import geometry, pytree, self_collision
+from graspd_jax.config import HandConfig
 
 _MODELS = Path(__file__).resolve().parent / "models"
 BUNDLED_HANDS = {
@@ -44,8 +45,6 @@ DEFAULT_HAND_PATH = BUNDLED_HANDS["shadow"]
 DESCRIPTION_NAME = "hand.toml"  # the hand description beside the MJCF
 
 MIN_POINTS_PER_GEOM = 4
-FINGERTIP_DENSITY = 1.0
-"""Default samples per unit area on the fingertip links relative to the others (`load_hand`)."""
 _OVERSAMPLE = 16  # candidates per kept point for farthest-point sampling
 _GENERIC_OPEN_FRACTION = 0.15  # no open pose given: this fraction from straight to upper
 HULL_TOLERANCE = 1e-4  # m, default outward tolerance of the reduced mesh-hull planes
@@ -313,8 +312,9 @@ def resolve_hand_path(path=None) -> Path:
 
 
 def load_hand(
-    path=None, *, num_points: int = 1024, seed: int = 0, hull_tolerance: float = HULL_TOLERANCE,
-    fingertip_density: float = FINGERTIP_DENSITY,
+    path=None, *, num_points: int = HandConfig.num_points, seed: int = HandConfig.point_seed,
+    hull_tolerance: float = HULL_TOLERANCE,
+    fingertip_density: float = HandConfig.fingertip_density,
 ) -> Hand:
     """Load an MJCF hand, put it in MJX, read its description and sample its surfaces.
 
@@ -327,7 +327,9 @@ def load_hand(
         non-zero) must be spheres, capsules, cylinders, boxes or meshes. ``hand.toml`` beside
         it (optional) describes the hand; see ``docs/CONTRACTS.md``.
       num_points: P, total surface samples, split over geoms in proportion to area (the
-        fingertip links' area counted `fingertip_density` times).
+        fingertip links' area counted `fingertip_density` times). The defaults of
+        `num_points`, `seed` and `fingertip_density` are `config.HandConfig`'s, so
+        ``load_hand()`` is the hand the sweep loads for a default `Config`.
       seed: seed of the (deterministic) surface sampling.
       hull_tolerance: m. The SDF of a mesh geom uses the subset of its hull's face planes
         (`geometry.reduce_planes`) whose polytope sticks out of the hull by at most this: the
@@ -616,7 +618,7 @@ def _describe(hand: Hand, m: mujoco.MjModel, toml_path: Path, doc: dict) -> Hand
     if gp_path and not Path(gp_path).is_file():
         raise _fail(toml_path, f"[grasp_points] file '{gp}' does not exist")
     if gp_path:
-        from graspd_jax.liu_losses import read_grasp_points
+        from graspd_jax.objectives.liu2020 import read_grasp_points
 
         labels, bodies, _, _ = read_grasp_points(Path(gp_path))  # one-line ValueError
         for label, b in zip(labels, bodies):

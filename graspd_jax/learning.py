@@ -1,4 +1,4 @@
-"""Learning mode of Liu et al. 2020 (002 §III-IV): a network that predicts grasps, trained by
+"""Learning mode of Liu et al. 2020 (§III-IV): a network that predicts grasps, trained by
 the differentiable grasp losses alone (no ground-truth grasps).
 
 Three pieces, each a pure function with an explicit parameter pytree (no flax/optax):
@@ -17,9 +17,10 @@ Three pieces, each a pure function with an explicit parameter pytree (no flax/op
       loss_one = lambda p, sdf: liu_loss(hand, sdf, p, LiuLoss())    # one grasp, () scalar
       loss = jnp.mean(jax.vmap(loss_one)(grasp_params, object_sdfs))  # any batch, then grad
 
-`graspd_jax.losses.grasp_terms` with `Config.liu2020()` combines the same four terms for the
-planner; `liu_loss` differs only in passing `torque_scale` to the Q1 bound (with metres and
-Table I's m = 0.001, torques would weigh ~1000x less than in the paper; 1000 restores it).
+The terms are `graspd_jax.objectives.liu2020.terms`, the implementation the planner's
+`Config.liu2020()` preset weighs (`losses.grasp_terms`): `LiuLoss.liu_config` maps these
+settings onto its `LiuConfig`. Only the default length unit differs (1: metres; the planner's
+0.01: centimetres), and the planner calls L_self `self_liu` and weighs exp(-Q1) as `q1`.
 """
 
 from __future__ import annotations
@@ -36,6 +37,7 @@ from graspd_jax import numerics, rotations
 from graspd_jax import params as params_lib
 from graspd_jax import sdf as sdf_lib
 from graspd_jax.config import LiuConfig
+from graspd_jax.objectives import liu2020
 
 PyTree = dict | list
 
@@ -46,7 +48,8 @@ PyTree = dict | list
 
 @dataclass(frozen=True)
 class LiuLoss:
-    """Weights and parameters of the compound loss of 002 (Table I), hashable (jit-static).
+    """Weights and parameters of the compound loss of Liu et al. 2020 (Table I), hashable
+    (jit-static).
 
     Attributes:
       alpha, beta, mu, metric_m, num_directions: generalized Q1 (eq. 2, 3), see `q1`.
@@ -70,6 +73,13 @@ class LiuLoss:
     c_guide: float = 0.1
     length_unit: float = 1.0
 
+    def liu_config(self) -> LiuConfig:
+        """The parameters of the terms (`liu2020.terms`), as the planner's `Config.liu` holds
+        them. Only the default length unit differs: 1 (metres) here, 0.01 there."""
+        return LiuConfig(alpha=self.alpha, beta=self.beta, mu=self.mu, metric_m=self.metric_m,
+                         num_directions=self.num_directions, torque_scale=self.torque_scale,
+                         length_unit=self.length_unit)
+
 
 def liu_terms(
     hand: hand_lib.Hand,
@@ -92,23 +102,9 @@ def liu_terms(
     """
     with jax.named_scope("liu_terms"):
         hs = losses_lib.hand_state(hand, params)
-        lc = LiuConfig(
-            alpha=config.alpha,
-            beta=config.beta,
-            mu=config.mu,
-            metric_m=config.metric_m,
-            num_directions=config.num_directions,
-            torque_scale=config.torque_scale,
-            length_unit=config.length_unit,
-        )
-        t = losses_lib.liu_terms(hand, obj, hs, lc)
-        return {
-            "q1": t["q1"],
-            "exp_q1": jnp.exp(-t["q1"]),
-            "coll": t["coll"],
-            "self": t["self_liu"],
-            "guide": t["guide"],
-        }
+        t = liu2020.terms(hand, obj, hs, config.liu_config())
+        return {"q1": t["q1"], "exp_q1": jnp.exp(-t["q1"]), "coll": t["coll"],
+                "self": t["self"], "guide": t["guide"]}
 
 
 def combine(terms: dict[str, jax.Array], config: LiuLoss = LiuLoss()) -> jax.Array:
@@ -127,7 +123,7 @@ def liu_loss(
     params: params_lib.GraspParams,
     config: LiuLoss = LiuLoss(),
 ) -> jax.Array:
-    """() The compound loss of 002 for ONE grasp (see `liu_terms` for the arguments)."""
+    """() The compound loss of Liu et al. 2020 for ONE grasp (see `liu_terms` for the arguments)."""
     return combine(liu_terms(hand, obj, params, config), config)
 
 
@@ -312,7 +308,7 @@ def decode_grasp(
       config: output map.
 
     Returns:
-      GraspParams (force fields of shape (0, P) and (0, P, 2): unused by the 002 loss).
+      GraspParams (force fields of shape (0, P) and (0, P, 2): unused by the Liu 2020 loss).
     """
     with jax.named_scope("decode_grasp"):
         a = numerics.safe_normalize(base_dir + raw[0:3])

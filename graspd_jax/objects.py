@@ -20,7 +20,6 @@ import os
 import stat
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 import trimesh
@@ -28,9 +27,7 @@ import trimesh
 from graspd_jax import decomposition as _decomposition
 from graspd_jax import sdf as _sdf
 from graspd_jax import solid as _solid
-
-if TYPE_CHECKING:
-    from graspd_jax.config import ObjectConfig
+from graspd_jax.config import ObjectConfig
 
 SUPPORTED_EXTENSIONS = (".obj", ".stl", ".ply", ".off", ".glb")
 _TEXT_FORMATS = (".obj", ".off")
@@ -300,11 +297,11 @@ def load_object(
     path: str | os.PathLike,
     scale: float = 1.0,
     *,
-    resolution: int = 64,
+    resolution: int = ObjectConfig.resolution,
     cache_dir: str | os.PathLike | None = None,
-    num_surface: int = 512,
+    num_surface: int = ObjectConfig.num_surface,
     size: float | None = None,
-    geometry: str = "union",
+    geometry: str = ObjectConfig.geometry,
     decomposition: _decomposition.DecompositionConfig | None = None,
 ) -> GraspObject:
     """Loads a mesh, its convex collision pieces and the SDF grid of the solid to optimise on.

@@ -2,10 +2,11 @@
 
 The finger variables are the hand's D actuated degrees of freedom (`Hand.dof_names`; the
 Shadow Hand's tendon-coupled J1 + J2 is one), reparameterised as
-`dof_lower + (dof_upper - dof_lower) * sigmoid(z)` (002, §F), so the hand never leaves its
-limits while the gradient never vanishes at a limit; the J joints are `coupling @ dof`. The
-wrist rotation is a 6D rotation (first two matrix columns, Zhou et al. 2019). The Grasp'D
-relaxation adds desired contact-force variables per task wrench and per hand sample point.
+`dof_lower + (dof_upper - dof_lower) * sigmoid(z)` (Liu et al. 2020, §F), so the hand never
+leaves its limits while the gradient never vanishes at a limit; the J joints are
+`coupling @ dof`. The wrist rotation is a 6D rotation (first two matrix columns, Zhou et al.
+2019). The Grasp'D relaxation adds desired contact-force variables per task wrench and per
+hand sample point.
 """
 
 from __future__ import annotations

@@ -6,7 +6,7 @@ Layout of a results folder ``DIR``::
     errors/<object_id>.json   one object that could not be done (deleted once it succeeds)
     grasps.jsonl, grasps.csv  one row per grasp of every object, regenerated from objects/
     errors.jsonl              one line per file in errors/, regenerated
-    summary.json, summary.csv the 001-style table (graspd_jax.evaluate.summary), regenerated
+    summary.json, summary.csv the Grasp'D-style table (graspd_jax.evaluate.summary), regenerated
     run.json                  settings, versions, devices and command line of the last run
 
     claims/<object_id>.lock   which process is working on an object (graspd_jax.claims)
@@ -91,7 +91,7 @@ _STRING_COLUMNS = ("object_id", "object_path", "hand_path", "hand_sha256", "obje
 # ----------------------------------------------------------------------------- atomic writes
 
 
-def _atomic(path: Path, write) -> None:
+def atomic_write(path: Path, write) -> None:
     """Calls ``write(binary file)`` on a temporary file next to ``path``, then renames it."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -112,7 +112,7 @@ def _atomic(path: Path, write) -> None:
 
 def write_bytes(path: str | os.PathLike, data: bytes) -> None:
     """Writes ``data`` to ``path`` atomically."""
-    _atomic(Path(path), lambda f: f.write(data))
+    atomic_write(Path(path), lambda f: f.write(data))
 
 
 def write_text(path: str | os.PathLike, text: str) -> None:
@@ -127,7 +127,7 @@ def write_json(path: str | os.PathLike, obj) -> None:
 
 def write_npz(path: str | os.PathLike, arrays: Mapping[str, np.ndarray]) -> None:
     """Writes an (uncompressed) npz atomically; every array must load without pickle."""
-    _atomic(Path(path), lambda f: np.savez(f, **arrays))
+    atomic_write(Path(path), lambda f: np.savez(f, **arrays))
 
 
 def pid_alive(pid: int) -> bool:
@@ -272,7 +272,7 @@ def pack_object(
     Args:
       object_id: the object's id in the sweep.
       mesh: its ``graspd_jax.objects.Mesh``.
-      grasps: ``graspd_jax.optimizer.Grasps`` (input mesh frame), n grasps.
+      grasps: ``graspd_jax.optim.optimizer.Grasps`` (input mesh frame), n grasps.
       metrics: ``graspd_jax.evaluate.Metrics`` of those grasps.
       seed: the PRNG seed the grasps were optimised with. sweep_seed: the sweep's ``--seed``.
       hand_path, hand_sha256: the hand MJCF and its hash.

@@ -14,28 +14,6 @@ from graspd_jax.numerics import safe_normalize as _safe_normalize
 _TRACE_FLOOR = 1e-12  # floor of the quaternion candidates' 4 q_i^2 in `mat_to_quat`
 
 
-def quat_mul(a: jax.Array, b: jax.Array) -> jax.Array:
-    """Hamilton product a * b (rotate by b first, then by a).
-
-    Args:
-      a: (4,) quaternion wxyz.
-      b: (4,) quaternion wxyz.
-
-    Returns:
-      (4,) quaternion wxyz.
-    """
-    aw, ax, ay, az = a[0], a[1], a[2], a[3]
-    bw, bx, by, bz = b[0], b[1], b[2], b[3]
-    return jnp.stack(
-        [
-            aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-        ]
-    )
-
-
 def quat_to_mat(q: jax.Array) -> jax.Array:
     """Rotation matrix of a quaternion (normalised first; need not be unit).
 

@@ -181,7 +181,7 @@ def _compute(mesh: Mesh, resolution: int, num_surface: int, padding: float,
     return arrays
 
 
-def _cache_key(mesh: Mesh, resolution: int, num_surface: int, padding: float,
+def cache_key(mesh: Mesh, resolution: int, num_surface: int, padding: float,
                solid: Solid | None = None) -> str:
     h = hashlib.sha256()
     h.update(np.ascontiguousarray(mesh.vertices, dtype=np.float64).tobytes())
@@ -197,7 +197,7 @@ def default_cache_dir() -> Path:
     return cache_lib.cache_root() / "sdf"
 
 
-def _read_cache(path: Path, resolution: int, num_surface: int) -> dict | None:
+def read_cache(path: Path, resolution: int, num_surface: int) -> dict | None:
     """Arrays of a cache file; None when missing, or (with a warning naming the file) when
     unreadable, truncated, or of the wrong keys, shapes or dtypes."""
     shapes = dict(
@@ -244,8 +244,8 @@ def build_sdf_and_report(
     if not padding >= 0:
         raise ValueError(f"padding must be >= 0, got {padding}")
     cache = Path(cache_dir).expanduser() if cache_dir is not None else default_cache_dir()
-    path = cache / f"{_cache_key(mesh, resolution, num_surface, padding, solid)}.npz"
-    arrays = _read_cache(path, resolution, num_surface)
+    path = cache / f"{cache_key(mesh, resolution, num_surface, padding, solid)}.npz"
+    arrays = read_cache(path, resolution, num_surface)
     if arrays is None:
         arrays = _compute(mesh, resolution, num_surface, padding, solid)
         cache_lib.write_entry(path, arrays, what="SDF")

@@ -535,7 +535,7 @@ def check_hand(hand, config) -> str | None:
         raise SettingsError(f"{hand.path}: the hand has no finger joints (hinges after the "
                             "free joint)")
     w = config.weights
-    from graspd_jax import liu_losses
+    from graspd_jax.objectives import liu2020 as liu_losses
 
     if not liu_losses.has_grasp_points(hand):
         if w.q1 > 0:
@@ -1187,9 +1187,9 @@ def run(args: argparse.Namespace, settings: Settings, hand, argv: Sequence[str] 
     """The sweep proper, after argument checking (see :func:`main`)."""
     import jax
 
-    from graspd_jax import optimizer as optimize_lib
     from graspd_jax.claims import Claimer
     from graspd_jax.evaluate import summary
+    from graspd_jax.optim import optimizer as optimize_lib
 
     t_start = time.perf_counter()
     started_at = time.time()

@@ -42,7 +42,7 @@ def record_object(out: str | os.PathLike, object_id: str, path: str | os.PathLik
     from graspd_jax.evaluate import EvalConfig
     from graspd_jax.hand import load_hand, saved_hand_kwargs
     from graspd_jax.objects import load_object
-    from graspd_jax.optimizer import Grasps
+    from graspd_jax.optim.optimizer import Grasps
 
     npz = results_lib.object_path(out, object_id)
     if not npz.is_file():

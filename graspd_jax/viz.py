@@ -64,7 +64,7 @@ class History:
     joint_logits: list = field(default_factory=list)
 
     def on_chunk(self, steps_done: int, params: params_lib.GraspParams, losses) -> None:
-        """The ``on_chunk`` callback of :func:`graspd_jax.optimizer.optimize`."""
+        """The ``on_chunk`` callback of :func:`graspd_jax.optim.optimizer.optimize`."""
         k = self.tracked
         self.steps.append(int(steps_done))
         self.losses.append(np.asarray(losses, np.float64))

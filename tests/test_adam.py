@@ -4,7 +4,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from graspd_jax import adam
+from graspd_jax.optim import adam
 
 
 def _reference(grad_fn, x0, lr, steps, b1=0.9, b2=0.999, eps=1e-8):

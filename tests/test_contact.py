@@ -90,7 +90,7 @@ def test_net_wrench_and_tasks():
 
 
 def test_task_residual_counts_only_forces_where_the_hand_touches():
-    from graspd_jax.losses import task_residual
+    from graspd_jax.objectives.graspd import task_residual
 
     # two samples on the x axis either side of the object; one task: a 1 N pull along +x
     # (ext is the external wrench, the forces must cancel it)
@@ -128,17 +128,17 @@ def test_enclosure_of_spherical_caps_matches_the_closed_form(cap, expected):
     # contacts on the cap z > cap of a sphere: the mean inward unit normal has length
     # (1 + cap) / 2 (the area-mean of n_z over a cap of uniform samples), no torque, so the
     # loss is ((1 + cap) / 2)^2.
-    from graspd_jax import losses
+    from graspd_jax.objectives import graspd
 
     pts, n = _sphere_samples()
     d = np.where(n[:, 2] > cap, 0.0, 0.05)
-    e = losses.enclosure(jnp.asarray(pts), jnp.asarray(n), jnp.asarray(d), jnp.asarray(0.05),
+    e = graspd.enclosure(jnp.asarray(pts), jnp.asarray(n), jnp.asarray(d), jnp.asarray(0.05),
                          band=0.005, softness=1e-4)
     assert float(e) == pytest.approx(expected, abs=0.01)
 
 
 def test_enclosure_torque_and_float64_gradient():
-    from graspd_jax import losses
+    from graspd_jax.objectives import graspd
 
     with jax.enable_x64(True):
         # two contacts pushing +y and -y at x = +-0.1 (a couple): no net force, torque 0.2
@@ -146,10 +146,10 @@ def test_enclosure_torque_and_float64_gradient():
         n = jnp.array([[0.0, -1.0, 0.0], [0.0, 1.0, 0.0]], jnp.float64)
         d = jnp.zeros(2, jnp.float64)
         kw = dict(band=0.005, softness=0.002)
-        e = losses.enclosure(pts, n, d, jnp.float64(0.1), **kw)
+        e = graspd.enclosure(pts, n, d, jnp.float64(0.1), **kw)
         assert float(e) == pytest.approx(1.0, rel=1e-4)  # |tau| / (A L) = 0.2 / (2 * 0.1)
 
-        f = lambda dd: losses.enclosure(pts, n, dd, jnp.float64(0.1), **kw)  # noqa: E731
+        f = lambda dd: graspd.enclosure(pts, n, dd, jnp.float64(0.1), **kw)  # noqa: E731
         x = jnp.array([0.001, -0.002], jnp.float64)
         g = jax.grad(f)(x)
         for i in range(2):
@@ -158,7 +158,7 @@ def test_enclosure_torque_and_float64_gradient():
                                                 rel=1e-5, abs=1e-9)
         # no contact anywhere and zero normals: finite value and gradient
         z = jnp.zeros((3, 3), jnp.float64)
-        g0 = jax.grad(lambda p: losses.enclosure(p, z, jnp.ones(3), 0.1, **kw))(z)
+        g0 = jax.grad(lambda p: graspd.enclosure(p, z, jnp.ones(3), 0.1, **kw))(z)
         assert np.all(np.isfinite(np.asarray(g0)))
 
 
@@ -182,7 +182,7 @@ def test_escape_margin_of_one_sided_and_surrounding_contacts():
 
 
 def test_enclosure_by_group_counts_each_finger_once():
-    from graspd_jax import losses
+    from graspd_jax.objectives import graspd
 
     # ten palm samples press along +x, one fingertip sample along -x, all at the surface
     n = np.zeros((11, 3))
@@ -193,11 +193,11 @@ def test_enclosure_by_group_counts_each_finger_once():
     args = (jnp.asarray(pts), jnp.asarray(n), jnp.asarray(d), jnp.asarray(0.05))
     a = 1.0 / (1.0 + np.exp(-2.5))  # sigmoid(band / softness)
     per_sample = (9 * a / (11 * a)) ** 2
-    assert float(losses.enclosure(*args, **kw)) == pytest.approx(per_sample, rel=1e-4)
+    assert float(graspd.enclosure(*args, **kw)) == pytest.approx(per_sample, rel=1e-4)
     w_palm, w_tip = 10 * a / (10 * a + 1), a / (a + 1)
     grouped = ((w_palm - w_tip) / (w_palm + w_tip)) ** 2
     groups = np.array([0] * 10 + [1])
-    assert float(losses.enclosure(*args, **kw, groups=groups)) == pytest.approx(grouped,
+    assert float(graspd.enclosure(*args, **kw, groups=groups)) == pytest.approx(grouped,
                                                                                 rel=1e-4)
     assert grouped < per_sample
 
@@ -207,7 +207,7 @@ def _ring(angles, radius=0.05, z=0.0):
 
 
 def test_opposition_wrench_closed_forms():
-    from graspd_jax import losses
+    from graspd_jax.objectives import graspd
 
     with jax.enable_x64(True):
         r = 0.05
@@ -215,34 +215,34 @@ def test_opposition_wrench_closed_forms():
         # thumb at angle 0, the 2 closest fingers at pi +- 0.3 on a sphere (normals radial:
         # no torque); the far finger at angle 1 does not count
         p = _ring([0.0, np.pi - 0.3, np.pi + 0.3, 1.0])
-        e = losses.opposition_wrench(p, p / r, near, 0, 2, jnp.float64(r))
+        e = graspd.opposition_wrench(p, p / r, near, 0, 2, jnp.float64(r))
         assert float(e) == pytest.approx(((1.0 - np.cos(0.3)) / 2) ** 2, rel=1e-9)
         # every tip on one side: |(1 + 1/2 + 1/2) / 2|^2 = 1
         p = _ring([0.0, 0.0, 0.0, 2.0])
-        assert float(losses.opposition_wrench(p, p / r, near, 0, 2, r)) == pytest.approx(1.0)
+        assert float(graspd.opposition_wrench(p, p / r, near, 0, 2, r)) == pytest.approx(1.0)
         # the thumb may be any index; k = 1 opposes it to the single closest finger
         p = _ring([np.pi, 0.0, 2.0, 1.0])
         d = jnp.array([0.0, 0.01, 0.03, 0.02], jnp.float64)
-        assert float(losses.opposition_wrench(p, p / r, d, 1, 1, r)) == pytest.approx(0.0,
+        assert float(graspd.opposition_wrench(p, p / r, d, 1, 1, r)) == pytest.approx(0.0,
                                                                                    abs=1e-20)
         # balanced forces on parallel lines a distance 2 h apart (a couple): torque only,
         # |2 h * 1| / (2 L) with the thumb pressing -y at x = h and the finger +y at x = -h
         h = 0.02
         p = jnp.array([[h, 0.0, 0.0], [-h, 0.0, 0.0]], jnp.float64)
         n = jnp.array([[0.0, 1.0, 0.0], [0.0, -1.0, 0.0]], jnp.float64)
-        e = losses.opposition_wrench(p, n, jnp.zeros(2), 0, 1, jnp.float64(0.1))
+        e = graspd.opposition_wrench(p, n, jnp.zeros(2), 0, 1, jnp.float64(0.1))
         assert float(e) == pytest.approx((2 * h / (2 * 0.1)) ** 2, rel=1e-9)
 
 
 def test_opposition_wrench_float64_gradient_and_finite_at_zero_normals():
-    from graspd_jax import losses
+    from graspd_jax.objectives import graspd
 
     with jax.enable_x64(True):
         d = jnp.array([0.0, 0.001, 0.002, 0.02], jnp.float64)
 
         def f(p):  # normals of a sphere at the points, as the SDF gradient gives them
             n = p / jnp.linalg.norm(p, axis=1, keepdims=True)
-            return losses.opposition_wrench(p, n, d, 0, 2, jnp.float64(0.08))
+            return graspd.opposition_wrench(p, n, d, 0, 2, jnp.float64(0.08))
 
         p = _ring([0.3, 2.0, 2.9, 1.0]) + jnp.array([0.0, 0.0, 0.01])
         g = np.asarray(jax.grad(f)(p))
@@ -253,12 +253,12 @@ def test_opposition_wrench_float64_gradient_and_finite_at_zero_normals():
                 assert g[i, j] == pytest.approx(float((f(p + e) - f(p - e)) / 2e-7),
                                                 rel=1e-5, abs=1e-8)
         z = jnp.zeros((4, 3), jnp.float64)
-        g0 = jax.grad(lambda p: losses.opposition_wrench(p, z, d, 0, 2, 0.1))(z)
+        g0 = jax.grad(lambda p: graspd.opposition_wrench(p, z, d, 0, 2, 0.1))(z)
         assert np.all(np.isfinite(np.asarray(g0)))
 
 
 def test_antipodality_closed_forms_on_a_sphere_and_a_box():
-    from graspd_jax import losses
+    from graspd_jax.objectives import graspd
 
     with jax.enable_x64(True):
         r = 0.05
@@ -266,17 +266,17 @@ def test_antipodality_closed_forms_on_a_sphere_and_a_box():
         near = jnp.array([0.0, 0.0, 0.0, 0.02], jnp.float64)  # tip 3 is the far one
         # the thumb opposite both fingers (a diameter each): 0; the far finger does not count
         p = _ring([0.0, np.pi, np.pi, 1.0])
-        assert float(losses.antipodality(p, near, 0, 2, sphere)) == pytest.approx(0.0,
+        assert float(graspd.antipodality(p, near, 0, 2, sphere)) == pytest.approx(0.0,
                                                                                  abs=1e-12)
         # a quarter turn apart: midpoint r / sqrt 2 from the centre, half distance r / sqrt 2
         p = _ring([0.0, np.pi / 2, np.pi / 2, 1.0])
         rho = (r - r / np.sqrt(2)) / (r / np.sqrt(2))
-        assert float(losses.antipodality(p, near, 0, 2, sphere)) == pytest.approx(
+        assert float(graspd.antipodality(p, near, 0, 2, sphere)) == pytest.approx(
             (1 - rho) ** 2, rel=1e-9)
         # the thumb may be any index; k = 1 takes the closest finger (index 3 here)
         p = _ring([1.0, 0.3, 2.0, 0.3 + np.pi])
         d = jnp.array([0.02, 0.0, 0.03, 0.005], jnp.float64)
-        assert float(losses.antipodality(p, d, 1, 1, sphere)) == pytest.approx(0.0, abs=1e-12)
+        assert float(graspd.antipodality(p, d, 1, 1, sphere)) == pytest.approx(0.0, abs=1e-12)
         # a 4 cm cube: opposite faces 0; adjacent faces 5 mm from their shared edge: midpoint
         # 2.5 mm deep, half distance 2.5 sqrt 2 mm, rho = 1 / sqrt 2; two points of one face
         # (midpoint on the surface): 1
@@ -288,24 +288,24 @@ def test_antipodality_closed_forms_on_a_sphere_and_a_box():
                     + jnp.minimum(jnp.max(q), 0.0))
 
         t = jnp.array([[-h, 0.0, 0.0], [h, 0.0, 0.0]], jnp.float64)
-        assert float(losses.antipodality(t, jnp.zeros(2), 0, 1, box)) == pytest.approx(0.0,
+        assert float(graspd.antipodality(t, jnp.zeros(2), 0, 1, box)) == pytest.approx(0.0,
                                                                                    abs=1e-12)
         t = jnp.array([[-h, -h + 0.005, 0.0], [-h + 0.005, -h, 0.0]], jnp.float64)
-        e = float(losses.antipodality(t, jnp.zeros(2), 0, 1, box))
+        e = float(graspd.antipodality(t, jnp.zeros(2), 0, 1, box))
         assert e == pytest.approx((1 - 1 / np.sqrt(2)) ** 2, rel=1e-6)
         t = jnp.array([[-h, 0.0, 0.0], [-h, 0.01, 0.0]], jnp.float64)
-        assert float(losses.antipodality(t, jnp.zeros(2), 0, 1, box)) == pytest.approx(1.0)
+        assert float(graspd.antipodality(t, jnp.zeros(2), 0, 1, box)) == pytest.approx(1.0)
 
 
 def test_antipodality_float64_gradient_and_finite_at_coincident_contacts():
-    from graspd_jax import losses
+    from graspd_jax.objectives import graspd
 
     with jax.enable_x64(True):
         d = jnp.array([0.0, 0.001, 0.002, 0.02], jnp.float64)
         sphere = lambda x: jnp.linalg.norm(x) - 0.05  # noqa: E731
 
         def f(p):
-            return losses.antipodality(p, d, 0, 2, sphere)
+            return graspd.antipodality(p, d, 0, 2, sphere)
 
         p = _ring([0.3, 2.0, 2.9, 1.0]) + jnp.array([0.0, 0.0, 0.01])
         g = np.asarray(jax.grad(f)(p))
@@ -316,5 +316,5 @@ def test_antipodality_float64_gradient_and_finite_at_coincident_contacts():
                 assert g[i, j] == pytest.approx(float((f(p + e) - f(p - e)) / 2e-7),
                                                 rel=1e-5, abs=1e-8)
         same = _ring([0.5, 0.5, 0.5, 0.5])
-        g0 = jax.grad(lambda p: losses.antipodality(p, d, 0, 2, sphere))(same)
+        g0 = jax.grad(lambda p: graspd.antipodality(p, d, 0, 2, sphere))(same)
         assert np.all(np.isfinite(np.asarray(g0)))

@@ -13,11 +13,12 @@ import pytest
 import trimesh
 
 import graspd_jax as gj
-from graspd_jax import adam, execution
+from graspd_jax import execution
 from graspd_jax import losses as losses_lib
-from graspd_jax import optimizer as opt
 from graspd_jax import params as params_lib
 from graspd_jax import sdf as sdf_lib
+from graspd_jax.optim import adam
+from graspd_jax.optim import optimizer as opt
 
 STEPS = 120
 
@@ -91,7 +92,7 @@ def test_squeeze_exerts_planned_forces_in_mujoco(setup):
         pose = execution.grasp_pose(hand, obj.sdf, p)
         closing = execution.squeeze_deltas(hand, obj.sdf, p, cfg, pose).closing
         closed = losses_lib.hand_state_at(hand, p.wrist_pos, pose.rot,
-                                          execution._joints(hand, pose.dofs + closing))
+                                          execution.dof_joints(hand, pose.dofs + closing))
         d_closed = jax.vmap(lambda x: sdf_lib.sdf_value(obj.sdf, x))(closed.points)
         return (losses_lib.hand_state(hand, p), execution.planned_forces(p, cfg, pose),
                 closing, pose.dist, d_closed)

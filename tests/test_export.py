@@ -15,7 +15,7 @@ from graspd_jax import export, results
 from graspd_jax.evaluate import Metrics
 from graspd_jax.hand import DEFAULT_HAND_PATH
 from graspd_jax.objects import Mesh
-from graspd_jax.optimizer import Grasps
+from graspd_jax.optim.optimizer import Grasps
 
 N, J = 4, 22
 

@@ -23,7 +23,7 @@ from graspd_jax import export, flat_export, results
 from graspd_jax.evaluate import EvalConfig, Metrics, decompose, simulate
 from graspd_jax.hand import DEFAULT_HAND_PATH
 from graspd_jax.objects import load_mesh
-from graspd_jax.optimizer import Grasps
+from graspd_jax.optim.optimizer import Grasps
 
 N = 3
 OBJECT_MASS_KG = 0.1  # what the field's evaluator sets

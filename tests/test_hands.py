@@ -20,8 +20,9 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 import graspd_jax as gj
-from graspd_jax import export, liu_losses, results, sweep
+from graspd_jax import export, results, sweep
 from graspd_jax import hand as H
+from graspd_jax.objectives import liu2020
 
 FK_TOL = 1e-5  # m, float32 MJX vs float64 MuJoCo C
 NEW_HANDS = ("allegro", "leap")
@@ -118,8 +119,8 @@ def test_palm_and_grasp_points_on_the_collision_geometry(hand, mj_model):
     palm = hand.finger_of_link.index(0)
     d = np.asarray(H.link_sdf(hand, xpos, xmat, jnp.asarray(np.stack([c, c + 0.005 * n]))))
     np.testing.assert_allclose(d[:, palm], [0.0, 0.005], atol=1e-5)
-    pts, nrm = liu_losses.grasp_point_frames(hand, xpos, xmat)
-    body_of = liu_losses.load_grasp_points(hand)[0]
+    pts, nrm = liu2020.grasp_point_frames(hand, xpos, xmat)
+    body_of = liu2020.load_grasp_points(hand)[0]
     link = [hand.link_names.index(mj_model.body(b).name) for b in body_of]
     ld = np.asarray(H.link_sdf(hand, xpos, xmat, pts))[np.arange(len(link)), link]
     np.testing.assert_allclose(ld, 0.0, atol=1e-5)
@@ -182,9 +183,9 @@ def test_hand_without_grasp_points_skips_guide_refuses_q1(tmp_path):
     path = tmp_path / "two.xml"
     path.write_text(_TWO_FINGER)
     h = H.load_hand(path, num_points=64)
-    assert not liu_losses.has_grasp_points(h)
+    assert not liu2020.has_grasp_points(h)
     with pytest.raises(ValueError, match="no grasp points"):
-        liu_losses.load_grasp_points(h)
+        liu2020.load_grasp_points(h)
     assert "guide term (weight 0.1) is skipped" in sweep.check_hand(h, Config())
     with pytest.raises(sweep.SettingsError, match="q1 = .* needs grasp points") as err:
         sweep.check_hand(h, Config.liu2020())

@@ -1,4 +1,4 @@
-"""Learning mode (002): grasp network, output map, compound loss; jit + vmap + grad."""
+"""Learning mode (Liu et al. 2020): grasp network, output map, compound loss; jit + vmap + grad."""
 
 import jax
 import jax.numpy as jnp
@@ -6,12 +6,14 @@ import numpy as np
 import pytest
 import trimesh
 
-from graspd_jax import adam, learning, liu_losses, rotations
 from graspd_jax import hand as hand_lib
+from graspd_jax import learning, rotations
 from graspd_jax import losses as losses_lib
 from graspd_jax import params as params_lib
 from graspd_jax import sdf as sdf_lib
+from graspd_jax.objectives import liu2020
 from graspd_jax.objects import load_object
+from graspd_jax.optim import adam
 
 NET = learning.NetConfig(num_heads=2, point_sizes=(16, 32), head_sizes=(32,))
 LOSS = learning.LiuLoss(num_directions=16, length_unit=0.01)
@@ -97,7 +99,7 @@ def test_liu_loss_matches_its_terms(hand, sdfs):
     def run(net, sdf):
         p = jax.tree.map(lambda x: x[0], learning.predict(net, hand, sdf, NET))
         hs = losses_lib.hand_state(hand, p)
-        gp, _ = liu_losses.grasp_point_frames(hand, hs.geom_pos, hs.geom_mat)
+        gp, _ = liu2020.grasp_point_frames(hand, hs.geom_pos, hs.geom_mat)
         return (learning.liu_terms(hand, sdf, p, LOSS), learning.liu_loss(hand, sdf, p, LOSS),
                 sdf_lib.sdf_values(sdf, gp))
 

@@ -1,4 +1,4 @@
-"""L_coll, L_self, L_guide (002 §IV-C..E) and the labelled Shadow Hand grasp points."""
+"""L_coll, L_self, L_guide (Liu et al. 2020 §IV-C..E) and the labelled Shadow Hand grasp points."""
 
 import jax
 import jax.numpy as jnp
@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from graspd_jax import hand as hand_lib
-from graspd_jax import liu_losses as liu
+from graspd_jax.objectives import liu2020 as liu
 
 IDENTITY = jnp.array([1.0, 0.0, 0.0, 0.0])
 

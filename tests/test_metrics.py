@@ -87,7 +87,7 @@ def test_interior_in_hand_in_chunks_matches_the_sphere(scene, monkeypatch):
     qpos = jnp.concatenate([jnp.array([0.0, 0, 0, 1, 0, 0, 0]), jnp.zeros(len(hand.joint_names))])
     xpos, xmat = hand_lib.geom_poses(hand, qpos)
     x = np.random.default_rng(0).uniform(-0.03, 0.03, size=(4500, 3))
-    count, least = core._interior_in_hand(hand, xpos, xmat, jnp.asarray(x, jnp.float32))
+    count, least = core.interior_in_hand(hand, xpos, xmat, jnp.asarray(x, jnp.float32))
     r = np.linalg.norm(x, axis=1)
     assert int(count) == int(np.sum(r < HAND_R)) > 100
     np.testing.assert_allclose(float(least), r.min() - HAND_R, atol=1e-6)
@@ -260,10 +260,10 @@ def test_evaluate_starts_the_approach_at_the_grasps_pregrasp_wrist(scene):
 
 
 def test_fingertip_links_name_hand_bodies():
-    from graspd_jax.evaluate.core import _fingertip_names
+    from graspd_jax.evaluate.core import fingertip_names
 
     hand = SimpleNamespace(link_names=("palm", "a_tip", "b_tip"), fingertip_links=(2, 1))
-    assert _fingertip_names(hand) == ("b_tip", "a_tip")
+    assert fingertip_names(hand) == ("b_tip", "a_tip")
     hand.fingertip_links = ("a_tip",)
-    assert _fingertip_names(hand) == ("a_tip",)
-    assert _fingertip_names(SimpleNamespace(link_names=("palm",))) is None
+    assert fingertip_names(hand) == ("a_tip",)
+    assert fingertip_names(SimpleNamespace(link_names=("palm",))) is None

@@ -12,8 +12,8 @@ import trimesh
 from graspd_jax import Config, load_hand, load_object, optimize
 from graspd_jax import hand as hand_lib
 from graspd_jax import losses as losses_lib
-from graspd_jax import optimizer as opt
 from graspd_jax import sdf as sdf_lib
+from graspd_jax.optim import optimizer as opt
 
 N = 4
 CONFIG = Config().replace(
@@ -54,7 +54,7 @@ def objects(tmp_path_factory):
 
 def _initial_loss(hand, obj, key):
     keys = jax.random.split(key, N)
-    params, _ = opt._initial(
+    params, _ = opt.init_state(
         keys, hand, obj.sdf, jnp.asarray(hand_lib.default_open_joints(hand)), config=CONFIG
     )
     sched = losses_lib.schedule(jnp.asarray(CONFIG.optim.steps - 1), CONFIG)
@@ -126,10 +126,10 @@ def test_nan_guard_freezes_one_grasp_only(hand, objects):
     obj = objects["sphere"]
     keys = jax.random.split(jax.random.key(3), N)
     open_j = jnp.asarray(hand_lib.default_open_joints(hand))
-    params, state = opt._initial(keys, hand, obj.sdf, open_j, config=CONFIG)
+    params, state = opt.init_state(keys, hand, obj.sdf, open_j, config=CONFIG)
     bad = type(params)(**{**vars(params), "wrist_pos": params.wrist_pos.at[1].set(jnp.nan)})
     valid = jnp.ones((N,), bool)
-    run = lambda p: opt._run_chunk(  # noqa: E731
+    run = lambda p: opt.run_chunk(  # noqa: E731
         p, state, valid, jnp.asarray(0), hand, obj.sdf, config=CONFIG, length=CONFIG.optim.chunk
     )
     p_ok, _, v_ok, _ = run(params)

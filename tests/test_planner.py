@@ -9,7 +9,7 @@ import trimesh
 
 from graspd_jax import Config, load_hand, load_object
 from graspd_jax import losses as losses_lib
-from graspd_jax import optimizer as opt
+from graspd_jax.optim import optimizer as opt
 
 CONFIG = Config.liu2020().replace(
     hand={"num_points": 256},

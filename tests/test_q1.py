@@ -1,11 +1,11 @@
-"""Generalized Q1 bounds (002 §IV-B) against a convex-hull oracle and finite differences."""
+"""Generalized Q1 bounds (Liu et al. 2020 §IV-B): convex-hull oracle, finite differences."""
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from graspd_jax import q1
+from graspd_jax.objectives import q1
 
 # Weights are 1 for these exact contacts (d = 0, hand normal = -object normal).
 EXACT = dict(mu=0.7, metric_m=0.001)

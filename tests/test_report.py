@@ -25,7 +25,7 @@ from graspd_jax.assets import bundled_paths
 from graspd_jax.evaluate import Metrics
 from graspd_jax.hand import DEFAULT_HAND_PATH
 from graspd_jax.objects import load_mesh
-from graspd_jax.optimizer import Grasps
+from graspd_jax.optim.optimizer import Grasps
 
 # the bundled hand's palm, from its description file (hand.toml beside the MJCF)
 _PALM = tomllib.loads((DEFAULT_HAND_PATH.parent / "hand.toml").read_text())["palm"]

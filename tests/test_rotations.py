@@ -47,15 +47,6 @@ def test_mat_to_quat_round_trip(quats):
     np.testing.assert_allclose(_canon(got), _canon(quats), atol=1e-4)
 
 
-def test_quat_mul_matches_scipy_composition(quats):
-    a, b = quats[:32], quats[32:64]
-    got = jax.vmap(rot.quat_mul)(jnp.asarray(a), jnp.asarray(b))
-    want = (
-        Rotation.from_quat(a, scalar_first=True) * Rotation.from_quat(b, scalar_first=True)
-    ).as_quat(scalar_first=True)
-    np.testing.assert_allclose(_canon(got), _canon(want), atol=TOL)
-
-
 def test_rot6d_round_trip(quats):
     mats = Rotation.from_quat(quats, scalar_first=True).as_matrix().astype(np.float32)
     r6 = jax.vmap(rot.mat_to_rot6d)(jnp.asarray(mats))

@@ -294,7 +294,7 @@ def test_cache_hit_identical_and_corrupt_file_rebuilt(shapes, tmp_path, monkeypa
         files[0].write_bytes(junk)
         rebuilt = sdf_lib.build_sdf(mesh, 16, cache_dir=tmp_path, num_surface=32)
         jax.tree.map(np.testing.assert_array_equal, first, rebuilt)
-        assert sdf_lib._read_cache(files[0], 16, 32) is not None
+        assert sdf_lib.read_cache(files[0], 16, 32) is not None
 
     other = sdf_lib.build_sdf(mesh, 16, cache_dir=tmp_path, num_surface=32, padding=0.02)
     assert len(list(tmp_path.glob("*.npz"))) == 2

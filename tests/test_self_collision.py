@@ -203,10 +203,10 @@ def test_sphere_penetration_term_is_the_spheres_depth_in_an_analytic_ball(hand, 
     import trimesh
 
     from graspd_jax import losses as losses_lib
-    from graspd_jax import optimizer as opt
     from graspd_jax import params as params_lib
     from graspd_jax.config import Config, LossWeights
     from graspd_jax.objects import load_object
+    from graspd_jax.optim import optimizer as opt
 
     radius = 0.035
     path = tmp_path / "ball.obj"

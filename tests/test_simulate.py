@@ -180,7 +180,7 @@ def test_compiled_model_has_the_protocol_parameters(world):
 
 def test_controls_are_actuator_lengths_for_joint_and_tendon_actuators(world):
     q = np.array([[0.001, 0.05, 0.2, -0.1]])
-    u = S._controls(world.cage, mujoco.MjData(world.cage.model), q)
+    u = S.controls(world.cage, mujoco.MjData(world.cage.model), q)
     assert np.allclose(u, [[0.05, 0.001, 0.2, 0.2 - 0.1]])  # a_lz, a_lx, a_f1, a_f12 = f1+f2
 
 

@@ -229,7 +229,7 @@ def test_damaged_sdf_cache_rebuilt_with_warning(files, tmp_path, damage):
     with pytest.warns(UserWarning, match=re.escape(str(path))):
         again = sdf_lib.build_sdf(mesh, 8, cache_dir=tmp_path, num_surface=8)
     jax.tree.map(np.testing.assert_array_equal, first, again)
-    assert sdf_lib._read_cache(path, 8, 8) is not None  # rewritten
+    assert sdf_lib.read_cache(path, 8, 8) is not None  # rewritten
 
 
 @pytest.mark.parametrize("damage", ["zero_length", "truncated", "wrong_keys"])
@@ -239,7 +239,7 @@ def test_damaged_decomposition_cache_rebuilt_with_warning(files, tmp_path, damag
     fake = [np.array(p) for p in ([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1.0]],
                                   [[2, 0, 0], [3, 0, 0], [2, 1, 0], [2, 0, 1.0]])]
     calls = []
-    monkeypatch.setattr(decomposition, "_coacd", lambda m, c: calls.append(1) or fake)
+    monkeypatch.setattr(decomposition, "decompose_coacd", lambda m, c: calls.append(1) or fake)
     parts = decomposition.collision_parts(mesh, cache_dir=tmp_path)
     (path,) = tmp_path.glob("*.npz")
     if damage == "wrong_keys":
@@ -258,8 +258,9 @@ def test_decomposition_is_cached_once_for_every_size(files, tmp_path, monkeypatc
     at 1x (CoACD runs once) and its pieces equal CoACD's own on the scaled mesh."""
     mesh = load_mesh(files / "ell.obj")
     big = dataclasses.replace(mesh, vertices=mesh.vertices * 2.5)
-    calls, real = [], decomposition._coacd
-    monkeypatch.setattr(decomposition, "_coacd", lambda m, c: calls.append(1) or real(m, c))
+    calls, real = [], decomposition.decompose_coacd
+    monkeypatch.setattr(decomposition, "decompose_coacd",
+                        lambda m, c: calls.append(1) or real(m, c))
     parts = decomposition.collision_parts(mesh, cache_dir=tmp_path)
     big_parts = decomposition.collision_parts(big, cache_dir=tmp_path)
     assert len(calls) == 1 and len(list(tmp_path.glob("*.npz"))) == 1
@@ -273,11 +274,11 @@ def test_decomposition_is_cached_once_for_every_size(files, tmp_path, monkeypatc
 def test_cache_keys_carry_library_versions(files, monkeypatch):
     mesh = load_mesh(files / "ell.obj")
     key = decomposition.cache_key(mesh, decomposition.DecompositionConfig())
-    grid_key = sdf_lib._cache_key(mesh, 8, 8, 0.04)
+    grid_key = sdf_lib.cache_key(mesh, 8, 8, 0.04)
     real = cache_lib.library_versions
     monkeypatch.setattr(cache_lib, "library_versions", lambda *p: real(*p) + ";coacd=9.9")
     assert decomposition.cache_key(mesh, decomposition.DecompositionConfig()) != key
-    assert sdf_lib._cache_key(mesh, 8, 8, 0.04) != grid_key
+    assert sdf_lib.cache_key(mesh, 8, 8, 0.04) != grid_key
     assert "numpy=" in real("numpy") and f"graspd_cache={cache_lib.CACHE_FORMAT_VERSION}" in (
         real("numpy"))
 

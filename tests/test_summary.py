@@ -1,4 +1,4 @@
-"""The 001-style summary table: top-k by loss, ratios, overall rows, atomic CSV/JSON."""
+"""The Grasp'D-style summary table: top-k by loss, ratios, overall rows, atomic CSV/JSON."""
 
 import csv
 import json

@@ -25,8 +25,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from graspd_jax import optimizer as optimize_module
 from graspd_jax import results, sweep
+from graspd_jax.optim import optimizer as optimize_module
 
 REPO = Path(__file__).resolve().parents[1]
 FAST = ["--grasps", "2", "--candidates", "1", "--steps", "4", "--resolution", "24"]
@@ -391,7 +391,7 @@ def test_results_files_roundtrip(tmp_path):
         raise Boom
 
     with pytest.raises(Boom):
-        results._atomic(tmp_path / "x.bin", failing)
+        results.atomic_write(tmp_path / "x.bin", failing)
     assert not list(tmp_path.glob("*x.bin*"))  # neither the target nor a temporary
     (tmp_path / "bad.npz").write_bytes(b"not a zip")
     with pytest.raises(ValueError, match="unreadable"):

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from graspd_jax import batching, sweep
-from graspd_jax import optimizer as optimize_module
+from graspd_jax.optim import optimizer as optimize_module
 
 HAND_NO_FINGERS = """<mujoco><worldbody><body name="palm"><freejoint/>
 <geom type="box" size="0.04 0.01 0.05"/></body></worldbody></mujoco>"""

@@ -15,7 +15,7 @@ from graspd_jax import hand as hand_lib
 from graspd_jax import params as params_lib
 from graspd_jax import viz
 from graspd_jax.objects import load_object
-from graspd_jax.optimizer import Grasps
+from graspd_jax.optim.optimizer import Grasps
 
 
 @pytest.fixture(scope="module")

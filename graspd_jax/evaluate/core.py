@@ -98,7 +98,7 @@ _INTERIOR_CHUNK = 4096
 instead of O(M x ...) (M up to 2^19: 8 grasps of a 24 cm box peaked at 22.5 GB at once)."""
 
 
-def _interior_in_hand(hand, xpos, xmat, interior):
+def interior_in_hand(hand, xpos, xmat, interior):
     """Interior points inside the hand (count) and the least hand SDF over them (),
     evaluated :data:`_INTERIOR_CHUNK` points at a time."""
     m = interior.shape[0]
@@ -127,7 +127,7 @@ def _analytic_one(hand, sdf, interior, qpos):
         d, g = jax.vmap(sdf_lib.sdf_value_and_grad, in_axes=(None, 0))(sdf, pts)
         n = g / jnp.sqrt(jnp.sum(g * g, axis=-1, keepdims=True) + 1e-18)
         xpos, xmat = hand_lib.geom_poses(hand, qpos)
-        count, in_hand_min = _interior_in_hand(hand, xpos, xmat, interior)
+        count, in_hand_min = interior_in_hand(hand, xpos, xmat, interior)
         on_surface = hand_lib.hand_sdf(hand, xpos, xmat, sdf.surface)
         depth = jnp.maximum(0.0, -jnp.minimum(in_hand_min, jnp.min(on_surface)))
         return pts, d, n, count, depth
@@ -183,7 +183,7 @@ def _compute_object_data(obj, config: EvalConfig) -> _ObjectData:
                        torque_length=torque_length, band=band)
 
 
-def _internal_poses(grasps, hand, offset):
+def internal_poses(grasps, hand, offset):
     """Input-frame grasps → sanitised internal-frame arrays and a finite mask.
 
     Returns:
@@ -225,7 +225,7 @@ def _internal_poses(grasps, hand, offset):
     return (finite, *out, joints)
 
 
-def _fingertip_names(hand) -> tuple[str, ...] | None:
+def fingertip_names(hand) -> tuple[str, ...] | None:
     """``hand.fingertip_links`` as body names (indices into ``hand.link_names`` or names);
     ``None`` when the hand has none (the simulation then uses ``fingertip_suffix``)."""
     tips = getattr(hand, "fingertip_links", None)
@@ -241,7 +241,7 @@ def evaluate(hand, obj, grasps, *, config: EvalConfig | None = None) -> Metrics:
     Args:
       hand: the :class:`graspd_jax.hand.Hand` the grasps are for.
       obj: the :class:`graspd_jax.objects.GraspObject`.
-      grasps: :class:`graspd_jax.optimizer.Grasps` (poses in the input mesh frame; any object
+      grasps: :class:`graspd_jax.optim.optimizer.Grasps` (poses in the input mesh frame; any object
         with the same fields works), n grasps; optional ``pregrasp_wrist_pos`` (n,3) /
         ``pregrasp_wrist_quat`` (n,4), where the simulated approach starts (default: the grasp
         wrist pose).
@@ -254,7 +254,7 @@ def evaluate(hand, obj, grasps, *, config: EvalConfig | None = None) -> Metrics:
     """
     config = EvalConfig() if config is None else config
     n = len(grasps.wrist_pos)
-    finite, pos, quat, pre_pos, pre_quat, (pre, gra, squ) = _internal_poses(
+    finite, pos, quat, pre_pos, pre_quat, (pre, gra, squ) = internal_poses(
         grasps, hand, obj.mesh.offset)
     od = _object_data(obj, config)
 
@@ -321,7 +321,7 @@ def evaluate(hand, obj, grasps, *, config: EvalConfig | None = None) -> Metrics:
         thresholds.update(collision_parts=len(parts))
         scene = simulate.build_scene(hand.path, hand.joint_names, parts, obj.mesh.vertices,
                                      obj.mesh.faces, obj.mesh.watertight, config,
-                                     fingertip_bodies=_fingertip_names(hand))
+                                     fingertip_bodies=fingertip_names(hand))
         sim = simulate.simulate(scene, pos, quat, pre, gra, squ, config=config,
                                 pregrasp_wrist_pos=pre_pos, pregrasp_wrist_quat=pre_quat,
                                 penetration_mm=pen)

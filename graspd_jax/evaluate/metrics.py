@@ -1,66 +1,18 @@
 """Analytic grasp metrics of the Grasp'D table: CA, IV, max penetration, epsilon (Q1), Vol.
 
-The distance-based terms are pure JAX functions of one grasp (callers jit/vmap); the wrench-space
-terms (epsilon, Vol) are numpy + qhull, one grasp per call.
+The interior grid, the contact clusters and wrenches and the wrench-space terms (epsilon, Vol)
+are numpy + qhull, one grasp per call (CA, IV and max penetration are computed in
+`evaluate.core`).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
 _EPS = 1e-12
-
-
-def contact_area(dist: jax.Array, area: jax.Array, threshold: float) -> jax.Array:
-    """Hand surface area within ``threshold`` of the object surface (inside or outside).
-
-    Args:
-      dist: (P,) signed distance of each hand surface sample to the object, m (neg. inside).
-      area: (P,) surface area each sample stands for, m^2.
-      threshold: contact distance, m.
-
-    Returns:
-      () area in m^2 (non-finite distances count as no contact).
-    """
-    with jax.named_scope("contact_area"):
-        near = jnp.abs(dist) <= threshold
-        return jnp.sum(jnp.where(near, area, 0.0))
-
-
-def penetration_volume(hand_dist: jax.Array, cell_volume: float) -> jax.Array:
-    """Solid interpenetration: object interior points inside the hand, times their cell volume.
-
-    Args:
-      hand_dist: (M,) signed distance of each object-interior grid point to the hand, m.
-      cell_volume: volume each interior point stands for, m^3.
-
-    Returns:
-      () volume in m^3.
-    """
-    with jax.named_scope("penetration_volume"):
-        return jnp.sum(hand_dist < 0.0) * cell_volume
-
-
-def max_penetration(hand_in_object: jax.Array, object_in_hand: jax.Array) -> jax.Array:
-    """Deepest penetration either way, clipped at zero.
-
-    Args:
-      hand_in_object: (P,) object signed distance at the hand's surface samples, m.
-      object_in_hand: (M,) hand signed distance at object points (surface and interior), m.
-
-    Returns:
-      () depth in m, ``max(0, -min(hand_in_object), -min(object_in_hand))``; non-finite
-      entries are ignored.
-    """
-    with jax.named_scope("max_penetration"):
-        a = jnp.where(jnp.isfinite(hand_in_object), -hand_in_object, 0.0)
-        b = jnp.where(jnp.isfinite(object_in_hand), -object_in_hand, 0.0)
-        return jnp.maximum(0.0, jnp.maximum(jnp.max(a), jnp.max(b)))
 
 
 def interior_grid(

@@ -454,7 +454,7 @@ def _sanitize(wrist_pos, wrist_quat, joints_sets):
     return finite, pos, quat, joints_sets
 
 
-def _place(scene: SimScene, data: mujoco.MjData, pos, quat, joints) -> None:
+def place(scene: SimScene, data: mujoco.MjData, pos, quat, joints) -> None:
     """Resets ``data`` to the hand at (wrist pose, finger joints), object at rest at its start
     pose, and runs ``mj_forward`` (contacts included)."""
     m = scene.model
@@ -495,7 +495,7 @@ def contact_depths(scene: SimScene, data: mujoco.MjData) -> tuple[float, float, 
     return ho_depth, hh_depth, tips
 
 
-def _controls(scene: SimScene, data: mujoco.MjData, joints: np.ndarray) -> np.ndarray:
+def controls(scene: SimScene, data: mujoco.MjData, joints: np.ndarray) -> np.ndarray:
     """Actuator targets at the given finger joints: actuator lengths (joint or tendon
     transmission, e.g. J1 + J2 for a coupling tendon), not clipped (MuJoCo clamps ctrl)."""
     m = scene.model
@@ -533,14 +533,14 @@ def slerp(q0: np.ndarray, q1: np.ndarray, t: np.ndarray) -> np.ndarray:
     return q / np.linalg.norm(q, axis=-1, keepdims=True)
 
 
-def _targets(start, end, waypoints, substeps):
+def targets(start, end, waypoints, substeps):
     """(n, waypoints * substeps, k): straight interpolation, waypoint i = (i+1)/waypoints."""
     s = (np.arange(1, waypoints + 1) / waypoints)[None, :, None]
     way = start[:, None, :] + s * (end - start)[:, None, :]
     return np.repeat(way, substeps, axis=1)
 
 
-def _controls_array(model, sch: Schedule, u_pre, u_gra, u_squ, pos_pre, quat_pre, pos, quat,
+def controls_array(model, sch: Schedule, u_pre, u_gra, u_squ, pos_pre, quat_pre, pos, quat,
                     mocap_id, obj_body, force) -> np.ndarray:
     """(n, 6, nstep, ncontrol) open-loop controls (ctrl, xfrc_applied, mocap pos and quat);
     mocap bodies other than the wrist's stay at their model pose."""
@@ -549,13 +549,13 @@ def _controls_array(model, sch: Schedule, u_pre, u_gra, u_squ, pos_pre, quat_pre
     nclose, nstep = sch.close_steps, sch.close_steps + sch.pull_steps
     c = np.zeros((n, nstep, ncontrol))
     g = sch.grasp_waypoints * sch.grasp_substeps
-    c[:, :g, :model.nu] = _targets(u_pre, u_gra, sch.grasp_waypoints, sch.grasp_substeps)
-    c[:, g:nclose, :model.nu] = _targets(u_gra, u_squ, sch.squeeze_waypoints,
+    c[:, :g, :model.nu] = targets(u_pre, u_gra, sch.grasp_waypoints, sch.grasp_substeps)
+    c[:, g:nclose, :model.nu] = targets(u_gra, u_squ, sch.squeeze_waypoints,
                                          sch.squeeze_substeps)
     c[:, nclose:, :model.nu] = u_squ[:, None, :]
     mp_at = model.nu + 6 * model.nbody
     mq_at = mp_at + 3 * model.nmocap
-    pos_path = _targets(pos_pre, pos, sch.grasp_waypoints, sch.grasp_substeps)
+    pos_path = targets(pos_pre, pos, sch.grasp_waypoints, sch.grasp_substeps)
     quat_path = np.repeat(slerp(quat_pre, quat, np.arange(1, sch.grasp_waypoints + 1)
                                 / sch.grasp_waypoints), sch.grasp_substeps, axis=1)
     bodies = np.flatnonzero(model.body_mocapid >= 0)
@@ -652,15 +652,15 @@ def simulate(
         [f64[0], pos_pre_in], [f64[1], quat_pre_in], f64[2:])
     sch = schedule(config)
     data = mujoco.MjData(m)
-    u_pre, u_gra, u_squ = (_controls(scene, data, q) for q in (pre, gra, squ))
+    u_pre, u_gra, u_squ = (controls(scene, data, q) for q in (pre, gra, squ))
 
     nstate = mujoco.mj_stateSize(m, _STATE)
     init = np.empty((n, nstate))
     pen_pre, pen_grasp, pen_self = np.zeros(n), np.zeros(n), np.zeros(n)
     for i in range(n):
-        _place(scene, data, pos[i], quat[i], gra[i])
+        place(scene, data, pos[i], quat[i], gra[i])
         pen_grasp[i], pen_self[i], _ = contact_depths(scene, data)
-        _place(scene, data, pos_pre[i], quat_pre[i], pre[i])
+        place(scene, data, pos_pre[i], quat_pre[i], pre[i])
         pen_pre[i], _, _ = contact_depths(scene, data)
         mujoco.mj_getState(m, data, init[i], _STATE)
 
@@ -679,7 +679,7 @@ def simulate(
                   if len(g)]
 
     def task(idx):
-        control = _controls_array(m, sch, u_pre[idx], u_gra[idx], u_squ[idx], pos_pre[idx],
+        control = controls_array(m, sch, u_pre[idx], u_gra[idx], u_squ[idx], pos_pre[idx],
                                   quat_pre[idx], pos[idx], quat[idx], scene.mocap_id,
                                   scene.object_body, config.force)
         return init[idx], control, check_idx, close_idx, qpos_at

@@ -106,13 +106,13 @@ def rollouts(scene: S.SimScene, sch: S.Schedule, init: np.ndarray, u_pre, u_gra,
     nq, nv, na = m.nq, m.nv, m.na
     nstate = init.shape[1]
     g = sch.grasp_waypoints * sch.grasp_substeps
-    ctrl = np.concatenate([S._targets(u_pre, u_gra, sch.grasp_waypoints, sch.grasp_substeps),
-                           S._targets(u_gra, u_squ, sch.squeeze_waypoints,
+    ctrl = np.concatenate([S.targets(u_pre, u_gra, sch.grasp_waypoints, sch.grasp_substeps),
+                           S.targets(u_gra, u_squ, sch.squeeze_waypoints,
                                       sch.squeeze_substeps)], axis=1)
     t = ctrl.shape[1]
     mpos = np.empty((n, t, 3))
     mquat = np.empty((n, t, 4))
-    mpos[:, :g] = S._targets(pos_pre, pos, sch.grasp_waypoints, sch.grasp_substeps)
+    mpos[:, :g] = S.targets(pos_pre, pos, sch.grasp_waypoints, sch.grasp_substeps)
     mquat[:, :g] = np.repeat(S.slerp(quat_pre, quat, np.arange(1, sch.grasp_waypoints + 1)
                                      / sch.grasp_waypoints), sch.grasp_substeps, axis=1)
     mpos[:, g:], mquat[:, g:] = pos[:, None], quat[:, None]

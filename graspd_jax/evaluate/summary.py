@@ -1,4 +1,4 @@
-"""The Grasp'D (001) table: CA, IV, CA/IV, epsilon, Vol, SD over the top-k grasps per object.
+"""The Grasp'D table: CA, IV, CA/IV, epsilon, Vol, SD over the top-k grasps per object.
 
 Per object, grasps are ranked by a key, ascending (non-finite last, ties by index): the sweep
 passes minus the predicted-success score (``Grasps.score``), so top-k are the k grasps the

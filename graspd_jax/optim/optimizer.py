@@ -1,0 +1,439 @@
+"""Batched grasp optimisation: `jit(vmap(step))` over n grasps, steps in chunks.
+
+    grasps = optimize(hand, obj, key=jax.random.key(0), num_grasps=64, config=Config())
+
+Each grasp is optimised independently (no statistic is shared across the batch). Steps run in
+chunks of `config.optim.chunk` inside one compiled `lax.scan`, so progress can be reported
+between chunks. A grasp whose loss or gradient goes non-finite is frozen at its last finite
+parameters and flagged (`valid=False`); the others are untouched. The compiled chunk depends
+only on array shapes and the (hashable) config, so a second object with the same SDF
+resolution and surface-sample count reuses the compilation.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from graspd_jax import execution, numerics, self_collision
+from graspd_jax import hand as hand_lib
+from graspd_jax import losses as losses_lib
+from graspd_jax import params as params_lib
+from graspd_jax import sdf as sdf_lib
+from graspd_jax.config import Config
+from graspd_jax.objects import GraspObject
+from graspd_jax.optim import adam, init_poses
+
+# Number of times the chunk function has been traced (tests use it to prove no retracing).
+TRACE_COUNT = 0
+
+
+@dataclass(frozen=True)
+class Grasps:
+    """n optimised grasps; poses in the frame of the input mesh file (after scale).
+
+    Attributes:
+      wrist_pos: (n, 3) m. wrist_quat: (n, 4) wxyz. joints: (n, J) rad, hand joint order.
+      pregrasp_wrist_pos: (n, 3) m, pregrasp_wrist_quat: (n, 4), pregrasp_joints: (n, J): the
+        collision-free start (`execution.pregrasp`: wrist backed off, fingers opened).
+      squeeze_joints: (n, J) pressed target at which the servos exert the planned contact
+        forces (`execution.squeeze`).
+      loss: (n,) final total loss. terms: {name: (n,)} final loss terms (unweighted).
+      valid: (n,) False where the NaN guard froze the grasp.
+      score: (n,) predicted success in [0, 1] (`grasp_score`), used to rank grasps.
+      features: {name: (n,)} what the score is made of (fingertips in contact, thumb contact,
+        max penetration mm, self-penetration mm, pregrasp path clearance mm, ...).
+      joint_names: (J,) names. seed: PRNG seed (None when a key was passed).
+    """
+
+    wrist_pos: np.ndarray
+    wrist_quat: np.ndarray
+    joints: np.ndarray
+    pregrasp_joints: np.ndarray
+    squeeze_joints: np.ndarray
+    loss: np.ndarray
+    terms: dict[str, np.ndarray]
+    valid: np.ndarray
+    joint_names: tuple[str, ...]
+    seed: int | None = None
+    pregrasp_wrist_pos: np.ndarray | None = None
+    pregrasp_wrist_quat: np.ndarray | None = None
+    score: np.ndarray | None = None
+    features: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
+
+    def __post_init__(self):
+        n = len(self.loss)
+        if self.pregrasp_wrist_pos is None:
+            object.__setattr__(self, "pregrasp_wrist_pos", np.array(self.wrist_pos))
+        if self.pregrasp_wrist_quat is None:
+            object.__setattr__(self, "pregrasp_wrist_quat", np.array(self.wrist_quat))
+        if self.score is None:
+            object.__setattr__(self, "score", np.zeros(n))
+
+    def __len__(self) -> int:
+        return int(self.loss.shape[0])
+
+    def take(self, idx) -> Grasps:
+        """The grasps at integer / boolean index `idx`."""
+        return dataclasses.replace(
+            self,
+            wrist_pos=self.wrist_pos[idx],
+            wrist_quat=self.wrist_quat[idx],
+            pregrasp_wrist_pos=self.pregrasp_wrist_pos[idx],
+            pregrasp_wrist_quat=self.pregrasp_wrist_quat[idx],
+            score=self.score[idx],
+            features={k: v[idx] for k, v in self.features.items()},
+            joints=self.joints[idx],
+            pregrasp_joints=self.pregrasp_joints[idx],
+            squeeze_joints=self.squeeze_joints[idx],
+            loss=self.loss[idx],
+            terms={k: v[idx] for k, v in self.terms.items()},
+            valid=self.valid[idx],
+        )
+
+    def best(self, n: int) -> Grasps:
+        """The n grasps with the highest `score`, best first (ties keep seed order; invalid
+        grasps score 0, so they come last)."""
+        order = np.argsort(-np.asarray(self.score, np.float64), kind="stable")
+        return self.take(order[: int(n)])
+
+
+def num_tasks(config: Config) -> int:
+    """W: 6 force tasks (+6 torque tasks when `config.contact.torque_tasks`)."""
+    return 12 if config.contact.torque_tasks else 6
+
+
+def learning_rates(config: Config) -> params_lib.GraspParams:
+    """Per-leaf Adam learning rates (scalars in a GraspParams)."""
+    o = config.optim
+    return params_lib.GraspParams(
+        wrist_pos=o.lr_translation,
+        wrist_rot6d=o.lr_rotation,
+        joint_logits=o.lr_joints,
+        force_normal=o.lr_forces,
+        force_tangent=o.lr_forces,
+    )
+
+
+def _finite(tree) -> jax.Array:
+    leaves = jax.tree.leaves(tree)
+    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in leaves]))
+
+
+def step(
+    params: params_lib.GraspParams,
+    state: adam.AdamState,
+    valid: jax.Array,
+    t: jax.Array,
+    hand: hand_lib.Hand,
+    obj: sdf_lib.ObjectSDF,
+    config: Config,
+):
+    """One Adam step of ONE grasp (frozen when `valid` is False or this step is non-finite).
+
+    Returns:
+      (params, state, valid, loss ()).
+    """
+    sched = losses_lib.schedule(t, config)
+
+    def loss_fn(p):
+        terms = losses_lib.grasp_terms(p, hand, obj, sched, config)
+        return losses_lib.total_loss(terms, config)
+
+    loss, grads = jax.value_and_grad(loss_fn)(params)
+    ok = valid & jnp.isfinite(loss) & _finite(grads)
+    o = config.optim
+    frac = jnp.clip(t / max(o.steps - 1, 1), 0.0, 1.0)
+    decay = 1.0 - (1.0 - o.lr_final_frac) * frac
+    lrs = jax.tree.map(lambda a: a * decay, learning_rates(config))
+    grads = jax.tree.map(lambda g: jnp.where(ok, g, 0.0), grads)
+    updates, new_state = adam.update(grads, state, lr=lrs, b1=o.beta1, b2=o.beta2, eps=o.eps)
+    new_params = adam.apply_updates(params, updates)
+    keep = lambda new, old: jax.tree.map(lambda a, b: jnp.where(ok, a, b), new, old)  # noqa: E731
+    return keep(new_params, params), keep(new_state, state), ok, loss
+
+
+@partial(jax.jit, static_argnames=("config", "length"))
+def run_chunk(params, state, valid, start, hand, obj, *, config: Config, length: int):
+    """`length` steps of a batch of n grasps (compiled: vmap over grasps of a scan over steps).
+
+    Args:
+      params: GraspParams with a leading (n,) axis. state: their AdamState (`init_state`).
+      valid: (n,) bool, False for grasps the NaN guard froze.
+      start: () int, the index of the first step (schedules and learning-rate decay).
+      hand, obj: the hand and the object's SDF.
+      config: the stage's Config (static). length: steps to run (static).
+
+    Returns:
+      (params, state, valid, loss (n,) at the last step).
+    """
+    global TRACE_COUNT
+    TRACE_COUNT += 1
+
+    def one(p, s, v):
+        def body(carry, i):
+            p, s, v = carry
+            p, s, v, loss = step(p, s, v, start + i, hand, obj, config)
+            return (p, s, v), loss
+
+        (p, s, v), losses = jax.lax.scan(body, (p, s, v), jnp.arange(length))
+        return p, s, v, losses[-1]
+
+    return jax.vmap(one)(params, state, valid)
+
+
+@partial(jax.jit, static_argnames=("config",))
+def init_state(keys, hand, obj, open_joints, *, config: Config):
+    """The initial GraspParams of n grasps and their Adam state (compiled).
+
+    Args:
+      keys: (n,) per-grasp PRNG keys (`grasp_keys`). hand: the hand. obj: the object's SDF.
+      open_joints: (J,) relaxed open posture (`hand.default_open_joints`).
+      config: the run's Config (static).
+
+    Returns:
+      (params, state): GraspParams and AdamState with a leading (n,) axis.
+    """
+    w = num_tasks(config)
+    params = jax.vmap(
+        lambda k: init_poses.sample_initial(hand, obj, k, config, w, open_joints)
+    )(keys)
+    return params, jax.vmap(adam.init)(params)
+
+
+@partial(jax.jit, static_argnames=("config",))
+def _finalize(params, hand, obj, open_q, *, config: Config):
+    """Final terms (r = 0, final alpha; the main stage's weights, so losses compare across
+    settings), wrist quat, joints, pregrasp, squeeze and the score features."""
+    sched = losses_lib.schedule(jnp.asarray(config.optim.steps - 1), config)
+
+    def one(p):
+        terms = losses_lib.grasp_terms(p, hand, obj, sched, config)
+        loss = losses_lib.total_loss(terms, config)
+        q = params_lib.joints(hand, p)
+        pose = execution.grasp_pose(hand, obj, p)
+        pre = execution.pregrasp(hand, obj, p, config, open_q, pose)
+        if config.execution.squeeze_mode == "mirror":
+            squeeze = jnp.clip(2.0 * q - pre.joints, hand.lower, hand.upper)
+        else:
+            squeeze = execution.squeeze(hand, obj, p, config, pose)
+        feats = grasp_features(hand, obj, p, pose, pre, terms)
+        return loss, terms, params_lib.wrist_quat(p), q, pre.wrist_pos, pre.joints, squeeze, feats
+
+    return jax.vmap(one)(params)
+
+
+def grasp_features(hand, obj, params, pose, pre, terms) -> dict[str, jax.Array]:
+    """What predicts whether ONE grasp holds, each (): fingertips within 3 mm of the surface,
+    whether the thumb's is, deepest penetration in the object (mm: of a hand sample, or of a
+    sphere inscribed in a geom, which sees an edge between the samples), deepest self-penetration
+    (mm: of a hand sample, or of a sphere inscribed in a geom (`self_collision`), in another
+    link), the pregrasp path's clearance (mm), the task
+    residual of the relaxation, the escape margin of the contacts (`execution.escape_margin`).
+    `pose` is `execution.grasp_pose` of the grasp."""
+    from graspd_jax.objectives import liu2020
+
+    d = pose.dist
+    tips = execution.fingertip_distances(hand, d)
+    _, thumb = execution.fingertip_links(hand)
+    xpos, xmat = hand_lib.geom_poses(hand, params_lib.qpos(hand, params))
+    link_d = hand_lib.link_sdf(hand, xpos, xmat, pose.points)
+    excluded = jnp.asarray(liu2020.link_exclusion_mask(hand))[hand.point_link]
+    self_pen = jnp.max(jnp.where(excluded, 0.0, jnp.maximum(0.0, -link_d)))
+    obj_pen = jnp.maximum(0.0, -jnp.min(d))
+    if hand.sphere_geom is not None and hand.self_pair_sphere.size:
+        self_pen = jnp.maximum(self_pen, jnp.max(self_collision.pair_depths(hand, xpos, xmat)))
+    if hand.sphere_radius is not None and hand.sphere_radius.size:
+        obj_pen = jnp.maximum(obj_pen, jnp.max(self_collision.object_depths(hand, obj, xpos, xmat)))
+    return {
+        "fingertips_in_contact": jnp.sum(tips < execution.CONTACT_BAND_M).astype(jnp.float32),
+        "thumb_in_contact": (tips[thumb] < execution.CONTACT_BAND_M).astype(jnp.float32),
+        "max_penetration_mm": obj_pen * 1e3,
+        "self_penetration_mm": self_pen * 1e3,
+        "pregrasp_clearance_mm": pre.clearance * 1e3,
+        "task": terms.get("task", jnp.zeros(())),
+        "escape_margin": execution.escape_margin(
+            numerics.safe_normalize(pose.grad), d < execution.ENCLOSURE_BAND_M),
+    }
+
+
+ESCAPE_MARGIN_LIMIT = 0.05
+"""Above this escape margin the contacts lie in one hemisphere (to within the ~0.04 the 2048
+directions of `execution.escape_margin` can miss) and a squeeze pushes the object out."""
+
+
+def grasp_score(features: dict[str, np.ndarray]) -> np.ndarray:
+    """(n,) predicted success in [0, 1] from `grasp_features` (numpy).
+
+    A product of soft requirements, each ~1 when met: contacts that surround the object
+    (escape margin below `ESCAPE_MARGIN_LIMIT`), no penetration beyond 1 mm (object and
+    self), a collision-free approach. Fitted against MuJoCo rollouts
+    (benchmarks/results/score_escape.md): on 64 grasps of the sphere, box, mug and bottle at
+    16 and 24 cm (9 held) every grasp that held had a margin <= 0.05, against 36 of the 55
+    that failed above it; the margin ranked them with AUC 0.85, the earlier product of
+    fingertip and thumb contact and the task residual with 0.49 (chance). The fingertip count,
+    thumb contact and task residual stay features.
+    """
+    sig = lambda x: 1.0 / (1.0 + np.exp(-x))  # noqa: E731
+    f = {k: np.asarray(v, np.float64) for k, v in features.items()}
+    s = sig(-(f["escape_margin"] - ESCAPE_MARGIN_LIMIT) / 0.03)
+    s = s * sig(4.0 * (1.0 - f["max_penetration_mm"])) * sig(4.0 * (1.0 - f["self_penetration_mm"]))
+    s = s * sig(2.0 * (f["pregrasp_clearance_mm"] + 1.0))
+    return np.where(np.isfinite(s), s, 0.0)
+
+
+def initial_params(
+    hand: hand_lib.Hand, obj: GraspObject, *, key: jax.Array, num_grasps: int, config: Config
+) -> params_lib.GraspParams:
+    """The n initial GraspParams `optimize` starts from (batched, internal frame)."""
+    keys = jax.random.split(key, num_grasps)
+    open_joints = jnp.asarray(hand_lib.default_open_joints(hand))
+    return init_state(keys, hand, obj.sdf, open_joints, config=config)[0]
+
+
+def _batch_sharding(n: int):
+    """Shards the grasp axis over all local devices when there are several (and n divides)."""
+    devices = jax.local_devices()
+    if len(devices) < 2 or n % len(devices):
+        return None
+    mesh = jax.sharding.Mesh(np.array(devices), ("grasps",))
+    return jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("grasps"))
+
+
+def optimize(
+    hand: hand_lib.Hand,
+    obj: GraspObject,
+    *,
+    key: jax.Array | int,
+    num_grasps: int,
+    config: Config | None = None,
+    on_chunk: Callable[[int, params_lib.GraspParams, np.ndarray], None] | None = None,
+    candidates: int = 1,
+) -> Grasps:
+    """Optimises `num_grasps` grasps of `hand` on `obj`.
+
+    Args:
+      hand: from `load_hand`.
+      obj: from `load_object`.
+      key: a PRNG key or an int seed (candidate i uses `jax.random.split(key, m)[i]`, m =
+        candidates * num_grasps), or the (m,) per-candidate keys themselves. Same seed, same
+        device -> same grasps.
+      num_grasps: n, the grasps returned.
+      config: the run's Config (default `Config.graspd()`).
+      on_chunk: optional callback `(steps_done, params, losses (m,))` after every chunk.
+      candidates: k; optimise k * n grasps at once and return the n with the highest
+        predicted-success score (`Grasps.best`: best first). 1 returns every grasp in seed
+        order. The score ranks MuJoCo's verdicts with AUC 0.90 (held out), so the best
+        quarter holds about twice as often as all of them (benchmarks/results/candidates.md).
+
+    Returns:
+      Grasps with poses in the input mesh frame.
+    """
+    config = config or Config()
+    total = num_candidates(num_grasps, candidates)
+    seed = int(key) if isinstance(key, int) else None
+    if isinstance(key, int):
+        key = jax.random.key(key)
+    keys = grasp_keys(key, total)
+    sdf = obj.sdf
+    open_joints = jnp.asarray(hand_lib.default_open_joints(hand))
+    params, state = init_state(keys, hand, sdf, open_joints, config=config)
+    valid = jnp.ones((total,), bool)
+    sharding = _batch_sharding(total)
+    if sharding is not None:
+        params, state, valid = jax.device_put((params, state, valid), sharding)
+    params, state, valid = run_steps(params, state, valid, hand, sdf, config, on_chunk)
+    grasps = grasps_from_params(hand, obj, params, config=config, valid=valid, seed=seed)
+    return keep_best(grasps, num_grasps, candidates)
+
+
+def num_candidates(num_grasps: int, candidates: int) -> int:
+    """k * n, the grasps optimised for n kept (raises ValueError when k < 1)."""
+    if int(candidates) < 1:
+        raise ValueError(f"candidates must be >= 1, got {candidates}")
+    return int(num_grasps) * int(candidates)
+
+
+def keep_best(grasps: Grasps, num_grasps: int, candidates: int) -> Grasps:
+    """What `optimize` returns of its k * n candidates: all of them in seed order (k = 1), else
+    `grasps.best(n)`."""
+    return grasps if candidates == 1 else grasps.best(num_grasps)
+
+
+def run_steps(params, state, valid, hand, sdf, config: Config, on_chunk=None):
+    """All `optim.steps` steps of a batch: the main stage with `config`, then the final stage
+    with `config.final_stage()` (see `FinalConfig`), in chunks of `optim.chunk`.
+
+    Returns:
+      (params, state, valid) after the last step.
+    """
+    o = config.optim
+    final = config.final_stage()
+    done = 0
+    while done < o.steps:
+        in_main = done < config.main_steps
+        stage_end = config.main_steps if in_main else o.steps
+        length = min(o.chunk, stage_end - done)
+        params, state, valid, loss = run_chunk(
+            params, state, valid, jnp.asarray(done), hand, sdf,
+            config=config if in_main else final, length=length,
+        )
+        done += length
+        if on_chunk is not None:
+            on_chunk(done, params, np.asarray(loss))
+    return params, state, valid
+
+
+def grasps_from_params(
+    hand: hand_lib.Hand,
+    obj: GraspObject,
+    params: params_lib.GraspParams,
+    *,
+    config: Config,
+    valid: jax.Array | None = None,
+    seed: int | None = None,
+) -> Grasps:
+    """Grasps (input mesh frame) of a batch of GraspParams (internal frame), with their final
+    loss terms (r = 0), pregrasp and squeeze joints; e.g. for the initial poses."""
+    sdf = obj.sdf
+    loss, terms, quat, q, pre_pos, pre, squeeze, feats = _finalize(
+        params, hand, sdf, execution.open_joints(hand), config=config)
+    feats = {k: np.asarray(v, np.float64) for k, v in feats.items()}
+    offset = np.asarray(obj.mesh.offset, np.float64)
+    n = int(np.asarray(loss).shape[0])
+    valid_np = (np.ones(n, bool) if valid is None else np.asarray(valid)) & np.isfinite(
+        np.asarray(loss)
+    )
+    return Grasps(
+        wrist_pos=np.asarray(params.wrist_pos, np.float64) + offset,
+        wrist_quat=np.asarray(quat, np.float64),
+        joints=np.asarray(q, np.float64),
+        pregrasp_joints=np.asarray(pre, np.float64),
+        squeeze_joints=np.asarray(squeeze, np.float64),
+        loss=np.asarray(loss, np.float64),
+        terms={k: np.asarray(v, np.float64) for k, v in terms.items()},
+        valid=valid_np,
+        joint_names=tuple(hand.joint_names),
+        seed=seed,
+        pregrasp_wrist_pos=np.asarray(pre_pos, np.float64) + offset,
+        pregrasp_wrist_quat=np.asarray(quat, np.float64),
+        score=np.where(valid_np, grasp_score(feats), 0.0),
+        features=feats,
+    )
+
+
+def grasp_keys(key: jax.Array, num_grasps: int) -> jax.Array:
+    """The (num_grasps,) per-grasp PRNG keys: ``split(key)``, or ``key`` itself when it already
+    is a batch of num_grasps keys (`graspd_jax.batching` passes each batch its slice)."""
+    if jnp.ndim(key) == 1 and jax.dtypes.issubdtype(key.dtype, jax.dtypes.prng_key):
+        if key.shape[0] != num_grasps:
+            raise ValueError(f"got {key.shape[0]} per-grasp keys for {num_grasps} grasps "
+                             "(with candidates k, pass k * num_grasps keys, or one key)")
+        return key
+    return jax.random.split(key, num_grasps)
