@@ -14,6 +14,7 @@ from scipy.spatial.transform import Rotation
 from graspd_jax import geometry
 from graspd_jax import hand as H
 from graspd_jax import params as P
+from graspd_jax.config import HandConfig
 
 FK_TOL = 1e-5  # m and rotation entries, float32 MJX vs float64 MuJoCo C
 NUM_POINTS = 512
@@ -404,7 +405,7 @@ def test_surface_points_allocated_by_area(hand, mj_model):
     least MIN_POINTS_PER_GEOM); areas add up exactly; density 1 (the default) is plain area."""
     big = H.load_hand(num_points=2048, seed=3, fingertip_density=4.0)
     flat = H.load_hand(num_points=1024, seed=3, fingertip_density=1.0)
-    for h, density in ((hand, H.FINGERTIP_DENSITY), (big, 4.0), (flat, 1.0)):
+    for h, density in ((hand, HandConfig.fingertip_density), (big, 4.0), (flat, 1.0)):
         areas = np.array([_geom_area(h, mj_model, g) for g in range(len(h.geom_type))])
         counts = np.bincount(np.asarray(h.point_geom), minlength=len(areas))
         assert counts.sum() == h.points_local.shape[0] and counts.min() >= H.MIN_POINTS_PER_GEOM
