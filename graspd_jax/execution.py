@@ -34,6 +34,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
+from graspd_jax import constants, numerics
 from graspd_jax import contact as contact_lib
 from graspd_jax import hand as hand_lib
 from graspd_jax import losses as losses_lib
@@ -41,7 +42,7 @@ from graspd_jax import params as params_lib
 from graspd_jax import sdf as sdf_lib
 from graspd_jax.config import Config
 
-CONTACT_BAND_M = 0.003
+CONTACT_BAND_M = constants.CONTACT_THRESHOLD_M
 """A hand sample within this distance of the surface is a contact sample (the evaluator's CA
 threshold)."""
 ENCLOSURE_BAND_M = 0.005
@@ -191,7 +192,7 @@ def _dofs(hand: hand_lib.Hand, q: jax.Array) -> jax.Array:
     return jnp.asarray(np.linalg.pinv(coupling(hand)), q.dtype) @ q
 
 
-def _joints(hand: hand_lib.Hand, dofs: jax.Array) -> jax.Array:
+def dof_joints(hand: hand_lib.Hand, dofs: jax.Array) -> jax.Array:
     return jnp.asarray(coupling(hand), dofs.dtype) @ dofs
 
 
@@ -226,7 +227,7 @@ def _sample_dist(obj: sdf_lib.ObjectSDF, points: jax.Array) -> jax.Array:
 def _points_at(hand: hand_lib.Hand, wrist_pos: jax.Array, rot: jax.Array,
                dofs: jax.Array) -> jax.Array:
     """(P, 3) hand samples with the wrist at (wrist_pos, rot) and the finger dofs (D,)."""
-    return losses_lib.hand_state_at(hand, wrist_pos, rot, _joints(hand, dofs)).points
+    return losses_lib.hand_state_at(hand, wrist_pos, rot, dof_joints(hand, dofs)).points
 
 
 class GraspPose(NamedTuple):
@@ -271,7 +272,7 @@ def grasp_pose(hand: hand_lib.Hand, obj: sdf_lib.ObjectSDF,
     gmax = jnp.max(jnp.abs(g))
     away = jnp.where(gmax > 1e-9, g / jnp.maximum(gmax, 1e-9), 0.0)
     jac = jax.jacfwd(functools.partial(_points_at, hand, params.wrist_pos, rot))(dofs)
-    normal_jac = jnp.einsum("pk,pkd->pd", contact_lib.safe_normalize(grad), jac)
+    normal_jac = jnp.einsum("pk,pkd->pd", numerics.safe_normalize(grad), jac)
     return GraspPose(rot, q, dofs, points, dist, grad, away, lambda f: vjp(f)[0], normal_jac)
 
 
@@ -345,7 +346,7 @@ def pregrasp(hand: hand_lib.Hand, obj: sdf_lib.ObjectSDF, params: params_lib.Gra
     def candidate(b, o):
         pos = params.wrist_pos - b * approach
         d = jnp.clip(dofs + o * full, lower, upper)
-        qc = _joints(hand, d)
+        qc = dof_joints(hand, d)
         return pos, qc, path_clearance(hand, obj, rot, pos, qc, params.wrist_pos, q, config)
 
     pos, qc, clr = jax.vmap(candidate)(bb, oo)
@@ -360,7 +361,7 @@ def planned_forces(params: params_lib.GraspParams, config: Config,
     """(P, 3) planned forces on the object at the hand samples: the relaxation's desired
     forces averaged over the task wrenches (their shared internal grip), zero away from the
     surface, scaled so the total normal force is `execution.squeeze_force` N."""
-    n = contact_lib.safe_normalize(pose.grad)
+    n = numerics.safe_normalize(pose.grad)
     fhat, _ = contact_lib.desired_forces(n, params.force_normal, params.force_tangent,
                                          mu=config.contact.friction)
     f = jnp.mean(fhat, axis=0)  # (P, 3)
@@ -454,5 +455,5 @@ def squeeze(hand: hand_lib.Hand, obj: sdf_lib.ObjectSDF, params: params_lib.Gras
     """
     pose = grasp_pose(hand, obj, params) if pose is None else pose
     d = squeeze_deltas(hand, obj, params, config, pose)
-    target = _joints(hand, pose.dofs + d.closing + d.pressing)
+    target = dof_joints(hand, pose.dofs + d.closing + d.pressing)
     return jnp.clip(target, hand.lower, hand.upper)

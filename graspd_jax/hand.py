@@ -21,8 +21,6 @@ gives 1 FF, 2 MF, 3 RF, 4 LF, 5 TH.
 import dataclasses
 import hashlib
 import tomllib
-import zlib
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import jax
@@ -32,7 +30,8 @@ import numpy as np
 from mujoco import mjx
 from scipy.spatial import ConvexHull
 
-from graspd_jax import geometry, self_collision
+from graspd_jax import geometry, pytree, self_collision
+from graspd_jax.config import HandConfig
 
 _MODELS = Path(__file__).resolve().parent / "models"
 BUNDLED_HANDS = {
@@ -46,8 +45,6 @@ DEFAULT_HAND_PATH = BUNDLED_HANDS["shadow"]
 DESCRIPTION_NAME = "hand.toml"  # the hand description beside the MJCF
 
 MIN_POINTS_PER_GEOM = 4
-FINGERTIP_DENSITY = 1.0
-"""Default samples per unit area on the fingertip links relative to the others (`load_hand`)."""
 _OVERSAMPLE = 16  # candidates per kept point for farthest-point sampling
 TIP_PROBES_PER_GEOM = 128
 """Probe points per collision geom of a fingertip link (`tip_probes`): a farthest-point
@@ -61,26 +58,7 @@ _GENERIC_OPEN_FRACTION = 0.15  # no open pose given: this fraction from straight
 HULL_TOLERANCE = 1e-4  # m, default outward tolerance of the reduced mesh-hull planes
 
 
-class _StaticArray:
-    """Hashable, content-compared wrapper for a static numpy array in pytree metadata."""
-
-    __slots__ = ("array", "_key")
-
-    def __init__(self, array: np.ndarray):
-        self.array = array
-        self._key = (zlib.crc32(np.ascontiguousarray(array).tobytes()), array.dtype, array.shape)
-
-    def __hash__(self):
-        return hash(self._key)
-
-    def __eq__(self, other):
-        return isinstance(other, _StaticArray) and (
-            self.array is other.array
-            or (self._key == other._key and np.array_equal(self.array, other.array))
-        )
-
-
-@dataclass(frozen=True)
+@pytree.dataclass
 class Hand:
     """A hand model with its surface samples. P points, G collision geoms, L links, J joints,
     D actuated degrees of freedom, H distinct convex hulls of mesh geoms with F planes each.
@@ -147,37 +125,36 @@ class Hand:
     palm_center_local: jax.Array
     palm_normal_local: jax.Array
     open_joints: jax.Array
-    point_geom: np.ndarray = field(metadata=dict(static=True))
-    point_link: np.ndarray = field(metadata=dict(static=True))
-    geom_ids: np.ndarray = field(metadata=dict(static=True))
-    geom_type: np.ndarray = field(metadata=dict(static=True))
-    geom_hull: np.ndarray = field(metadata=dict(static=True))
-    geom_link: np.ndarray = field(metadata=dict(static=True))
-    geom_point_start: tuple[int, ...] = field(metadata=dict(static=True))
-    link_parent: tuple[int, ...] = field(metadata=dict(static=True))
-    joint_names: tuple[str, ...] = field(metadata=dict(static=True))
-    coupling: np.ndarray = field(metadata=dict(static=True))
-    dof_names: tuple[str, ...] = field(metadata=dict(static=True))
-    link_names: tuple[str, ...] = field(metadata=dict(static=True))
-    finger_of_link: tuple[int, ...] = field(metadata=dict(static=True))
-    fingertip_links: tuple[int, ...] = field(metadata=dict(static=True))
-    thumb_link: int = field(metadata=dict(static=True))
-    grasp_points_path: str = field(metadata=dict(static=True))
-    export_joint_names: tuple[str, ...] = field(metadata=dict(static=True))
-    root_body: str = field(metadata=dict(static=True))
-    path: str = field(metadata=dict(static=True))
-    sha256: str = field(metadata=dict(static=True))
-    link_exclusion: np.ndarray | None = field(default=None, metadata=dict(static=True))
+    point_geom: np.ndarray = pytree.static()
+    point_link: np.ndarray = pytree.static()
+    geom_ids: np.ndarray = pytree.static()
+    geom_type: np.ndarray = pytree.static()
+    geom_hull: np.ndarray = pytree.static()
+    geom_link: np.ndarray = pytree.static()
+    geom_point_start: tuple[int, ...] = pytree.static()
+    link_parent: tuple[int, ...] = pytree.static()
+    joint_names: tuple[str, ...] = pytree.static()
+    coupling: np.ndarray = pytree.static()
+    dof_names: tuple[str, ...] = pytree.static()
+    link_names: tuple[str, ...] = pytree.static()
+    finger_of_link: tuple[int, ...] = pytree.static()
+    fingertip_links: tuple[int, ...] = pytree.static()
+    thumb_link: int = pytree.static()
+    grasp_points_path: str = pytree.static()
+    export_joint_names: tuple[str, ...] = pytree.static()
+    root_body: str = pytree.static()
+    path: str = pytree.static()
+    sha256: str = pytree.static()
+    link_exclusion: np.ndarray | None = pytree.static(default=None)
     sphere_local: jax.Array | None = None
     self_hull_planes: jax.Array | None = None
     sphere_radius: jax.Array | None = None
-    sphere_geom: np.ndarray | None = field(default=None, metadata=dict(static=True))
-    self_pair_sphere: np.ndarray | None = field(default=None, metadata=dict(static=True))
-    self_pair_geom: np.ndarray | None = field(default=None, metadata=dict(static=True))
+    sphere_geom: np.ndarray | None = pytree.static(default=None)
+    self_pair_sphere: np.ndarray | None = pytree.static(default=None)
+    self_pair_geom: np.ndarray | None = pytree.static(default=None)
     probe_local: jax.Array | None = None
-    probe_blocks: tuple[tuple[int, int, int], ...] = field(default=(),
-                                                           metadata=dict(static=True))
-    probe_tip_start: tuple[int, ...] = field(default=(0,), metadata=dict(static=True))
+    probe_blocks: tuple[tuple[int, int, int], ...] = pytree.static(default=())
+    probe_tip_start: tuple[int, ...] = pytree.static(default=(0,))
 
     @property
     def num_joints(self) -> int:
@@ -193,29 +170,6 @@ class Hand:
     def num_links(self) -> int:
         """L, the number of links."""
         return len(self.link_names)
-
-
-_DATA_FIELDS = tuple(f.name for f in dataclasses.fields(Hand) if not f.metadata.get("static"))
-_STATIC_FIELDS = tuple(f.name for f in dataclasses.fields(Hand) if f.metadata.get("static"))
-
-
-def _flatten_with_keys(hand: Hand):
-    children = tuple((jax.tree_util.GetAttrKey(n), getattr(hand, n)) for n in _DATA_FIELDS)
-    meta = tuple(
-        _StaticArray(v) if isinstance(v, np.ndarray) else v
-        for v in (getattr(hand, n) for n in _STATIC_FIELDS)
-    )
-    return children, meta
-
-
-def _unflatten(meta, children) -> Hand:
-    static = {
-        n: (m.array if isinstance(m, _StaticArray) else m) for n, m in zip(_STATIC_FIELDS, meta)
-    }
-    return Hand(**dict(zip(_DATA_FIELDS, children)), **static)
-
-
-jax.tree_util.register_pytree_with_keys(Hand, _flatten_with_keys, _unflatten)
 
 
 def _allocate_points(areas: np.ndarray, total: int, minimum: int) -> np.ndarray:
@@ -367,8 +321,9 @@ def resolve_hand_path(path=None) -> Path:
 
 
 def load_hand(
-    path=None, *, num_points: int = 1024, seed: int = 0, hull_tolerance: float = HULL_TOLERANCE,
-    fingertip_density: float = FINGERTIP_DENSITY,
+    path=None, *, num_points: int = HandConfig.num_points, seed: int = HandConfig.point_seed,
+    hull_tolerance: float = HULL_TOLERANCE,
+    fingertip_density: float = HandConfig.fingertip_density,
 ) -> Hand:
     """Load an MJCF hand, put it in MJX, read its description and sample its surfaces.
 
@@ -381,7 +336,9 @@ def load_hand(
         non-zero) must be spheres, capsules, cylinders, boxes or meshes. ``hand.toml`` beside
         it (optional) describes the hand; see ``docs/CONTRACTS.md``.
       num_points: P, total surface samples, split over geoms in proportion to area (the
-        fingertip links' area counted `fingertip_density` times).
+        fingertip links' area counted `fingertip_density` times). The defaults of
+        `num_points`, `seed` and `fingertip_density` are `config.HandConfig`'s, so
+        ``load_hand()`` is the hand the sweep loads for a default `Config`.
       seed: seed of the (deterministic) surface sampling.
       hull_tolerance: m. The SDF of a mesh geom uses the subset of its hull's face planes
         (`geometry.reduce_planes`) whose polytope sticks out of the hull by at most this: the
@@ -698,7 +655,7 @@ def _describe(hand: Hand, m: mujoco.MjModel, toml_path: Path, doc: dict) -> Hand
     if gp_path and not Path(gp_path).is_file():
         raise _fail(toml_path, f"[grasp_points] file '{gp}' does not exist")
     if gp_path:
-        from graspd_jax.liu_losses import read_grasp_points
+        from graspd_jax.objectives.liu2020 import read_grasp_points
 
         labels, bodies, _, _ = read_grasp_points(Path(gp_path))  # one-line ValueError
         for label, b in zip(labels, bodies):

@@ -2,26 +2,24 @@
 
 The finger variables are the hand's D actuated degrees of freedom (`Hand.dof_names`; the
 Shadow Hand's tendon-coupled J1 + J2 is one), reparameterised as
-`dof_lower + (dof_upper - dof_lower) * sigmoid(z)` (002, §F), so the hand never leaves its
-limits while the gradient never vanishes at a limit; the J joints are `coupling @ dof`. The
-wrist rotation is a 6D rotation (first two matrix columns, Zhou et al. 2019). The Grasp'D
-relaxation adds desired contact-force variables per task wrench and per hand sample point.
+`dof_lower + (dof_upper - dof_lower) * sigmoid(z)` (Liu et al. 2020, §F), so the hand never
+leaves its limits while the gradient never vanishes at a limit; the J joints are
+`coupling @ dof`. The wrist rotation is a 6D rotation (first two matrix columns, Zhou et al.
+2019). The Grasp'D relaxation adds desired contact-force variables per task wrench and per
+hand sample point.
 """
 
 from __future__ import annotations
-
-from dataclasses import dataclass
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from graspd_jax import rotations
+from graspd_jax import pytree, rotations
 from graspd_jax.hand import Hand
 
 
-@jax.tree_util.register_dataclass
-@dataclass(frozen=True)
+@pytree.dataclass
 class GraspParams:
     """Unconstrained variables of one grasp (object frame = the internal, centred frame).
 
