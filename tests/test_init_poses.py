@@ -9,8 +9,9 @@ import pytest
 import trimesh
 
 import graspd_jax as gj
-from graspd_jax import execution, init_poses
+from graspd_jax import execution
 from graspd_jax import params as params_lib
+from graspd_jax.optim import init_poses
 
 EXTENTS = np.array([0.16, 0.12, 0.05])
 
