@@ -249,6 +249,15 @@ class ObjectResult:
         return out
 
 
+def metrics_from_result(result: ObjectResult):
+    """The ``graspd_jax.evaluate.Metrics`` stored in an :class:`ObjectResult`: its
+    ``METRIC_FIELDS`` and thresholds (what the summary table is built from)."""
+    from graspd_jax.evaluate import Metrics
+
+    return Metrics(**{f: np.asarray(result[f]) for f in METRIC_FIELDS},
+                   thresholds=result.thresholds)
+
+
 def pack_object(
     *,
     object_id: str,

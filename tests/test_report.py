@@ -96,7 +96,7 @@ def folder(tmp_path_factory):
     try:
         load_mesh(bad)
     except ValueError as e:
-        results.write_error(out, sweep._error_record(sweep.ObjectEntry("broken", bad), "load", e))
+        results.write_error(out, sweep.error_record(sweep.ObjectEntry("broken", bad), "load", e))
     else:
         raise AssertionError("the bad mesh loaded")
     sweep.finalize(out)

@@ -1,0 +1,151 @@
+"""The work done for one object, stage by stage: load (mesh, convex pieces, SDF grid; cached),
+optimise, evaluate and write. :mod:`graspd_jax.sweep.pipeline` decides where and when each
+stage runs; each function here is the same whichever thread or process calls it.
+"""
+
+from __future__ import annotations
+
+import datetime
+import os
+import time
+import traceback
+from pathlib import Path
+
+import numpy as np
+
+from graspd_jax import results as results_lib
+from graspd_jax.sweep.discovery import ObjectEntry, object_seed
+from graspd_jax.sweep.settings import Settings
+
+
+class AllInvalidError(RuntimeError):
+    """Every grasp of an object is non-finite: the object failed."""
+
+
+def error_record(entry: ObjectEntry, stage: str, exc: BaseException) -> dict:
+    """The ``errors/<id>.json`` record of an object that failed in ``stage``: one-line reason
+    (a ``MeshError``'s own message, else ``"<path>: <stage> failed: <type>: <message>"``) and,
+    for failures that are not the mesh file's, the traceback."""
+    from graspd_jax.objects import MeshError
+
+    if isinstance(exc, MeshError):
+        reason = str(exc)
+        detail = None
+    else:
+        reason = f"{entry.path}: {stage} failed: {type(exc).__name__}: {exc}"
+        reason = " ".join(reason.split())
+        detail = "".join(traceback.format_exception(exc))
+    record = {"object": entry.object_id, "path": str(entry.path), "stage": stage,
+              "reason": reason,
+              "time": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")}
+    if detail:
+        record["traceback"] = detail
+    return record
+
+
+def _raw_diagonal(path: Path) -> float | None:
+    """Bounding-box diagonal of a mesh file's referenced vertices in file units (None when it
+    does not parse: loading then reports why)."""
+    import trimesh
+
+    try:
+        m = trimesh.load(str(path), force="mesh", process=False)
+        v = np.asarray(m.vertices, np.float64)[np.unique(np.asarray(m.faces))]
+        d = float(np.linalg.norm(v.max(axis=0) - v.min(axis=0)))
+    except Exception:  # trimesh raises many types on junk input
+        return None
+    return d if np.isfinite(d) and d > 0 else None
+
+
+def load_object_of(entry: ObjectEntry, scale: float, resolution: int, num_surface: int):
+    """The entry's GraspObject: at ``scale``, or rescaled so that its bounding-box diagonal is
+    ``entry.size`` (scale = size / diagonal in file units). Builds (or reads from the cache)
+    its convex pieces and SDF grid."""
+    from graspd_jax.objects import load_object
+
+    if entry.size is not None:
+        diagonal = _raw_diagonal(entry.path)
+        if diagonal is not None:
+            scale = entry.size / diagonal
+    return load_object(entry.path, scale, resolution=resolution, num_surface=num_surface)
+
+
+def load_entry(entry: ObjectEntry, settings: Settings):
+    """:func:`load_object_of` with the sweep's scale and object settings."""
+    obj_cfg = settings.config.object
+    return load_object_of(entry, settings.scale, obj_cfg.resolution, obj_cfg.num_surface)
+
+
+def build_ahead(entry: ObjectEntry, scale: float, resolution: int, num_surface: int) -> float:
+    """Process-pool task: loads the entry once so that its convex pieces and SDF grid are in
+    the on-disk cache when the sweep loads it (any failure is left for that load to report).
+
+    Returns:
+      the seconds it took.
+    """
+    t0 = time.perf_counter()
+    try:
+        load_object_of(entry, scale, resolution, num_surface)
+    except Exception:  # the sweep's own load of this entry records the error
+        pass
+    return time.perf_counter() - t0
+
+
+def optimize_one(hand, obj, entry, settings, console, recorder, stats):
+    """Optimises one object. Returns (grasps, wall time, history or None)."""
+    from graspd_jax import batching
+
+    steps = settings.config.optim.steps
+    history = recorder.history() if recorder is not None else None
+    plan = batching.plan_batches(hand, obj, settings.optimised, settings.config)
+    if stats.batch_plan is None:
+        stats.batch_plan = plan.describe()
+        console.message(f"optimiser: {stats.batch_plan}")
+
+    def on_chunk(batch, steps_done, params, losses):
+        where = f" batch {batch + 1}/{plan.batches}" if plan.batches > 1 else ""
+        console.step(f"{entry.object_id}{where} step {steps_done}/{steps}")
+        if history is not None and batch == 0:  # the tracked grasps are the first ones
+            history.on_chunk(steps_done, params, losses)
+
+    t0 = time.perf_counter()
+    grasps = batching.optimize_in_batches(
+        hand, obj, key=object_seed(settings.seed, entry.object_id), num_grasps=settings.grasps,
+        config=settings.config, plan=plan, on_chunk=on_chunk, candidates=settings.candidates)
+    return grasps, time.perf_counter() - t0, history
+
+
+def evaluate_and_write(hand, obj, entry, grasps, opt_s, settings, out, fp, config_json,
+                       result_versions, mesh_sha, claimer, clock=None):
+    """Evaluates one object's grasps and writes its npz. Returns the evaluation time, or None
+    when the claim was taken over meanwhile (the new owner writes the result).
+
+    Args:
+      clock: a :class:`graspd_jax.sweep.pipeline.StageClock` that gets the ``evaluate`` and
+        ``write`` times (None: not recorded).
+    """
+    from graspd_jax.evaluate import evaluate
+
+    t0 = time.perf_counter()
+    truth = getattr(obj, "ground_truth", None)  # sensed objects: score on the true mesh
+    metrics = evaluate(hand, obj if truth is None else truth, grasps,
+                       config=settings.eval_config)
+    t1 = time.perf_counter()
+    eval_s = t1 - t0
+    arrays = results_lib.pack_object(
+        object_id=entry.object_id, mesh=obj.mesh, grasps=grasps, metrics=metrics,
+        seed=object_seed(settings.seed, entry.object_id), sweep_seed=settings.seed,
+        hand_path=hand.path, hand_sha256=hand.sha256, config=config_json, fingerprint=fp,
+        versions=result_versions, mesh_sha256=mesh_sha, size=entry.size,
+        optimize_s=opt_s, evaluate_s=eval_s)
+    arrays["written_by"] = np.asarray(f"{results_lib.HOST}:{os.getpid()}")
+    try:
+        if not claimer.owns(entry.object_id):
+            return None
+        results_lib.write_npz(results_lib.object_path(out, entry.object_id), arrays)
+        results_lib.clear_error(out, entry.object_id)
+    finally:
+        if clock is not None:
+            clock.add("evaluate", eval_s)
+            clock.add("write", time.perf_counter() - t1)
+    return eval_s
