@@ -65,6 +65,7 @@ from graspd_jax.sweep.settings import (
 )
 from graspd_jax.sweep.stages import (
     AllInvalidError,
+    build_ahead,
     error_record,
     evaluate_and_write,
     load_entry,
@@ -72,7 +73,7 @@ from graspd_jax.sweep.stages import (
 )
 
 __all__ = [
-    "AllInvalidError", "Context", "DEFAULT_CANDIDATES", "DEFAULT_GRASPS", "EPILOG",
+    "AllInvalidError", "Context", "build_ahead", "DEFAULT_CANDIDATES", "DEFAULT_GRASPS", "EPILOG",
     "MAX_PENDING_EVALUATIONS", "MAX_TABLE_OBJECTS", "ObjectEntry", "Prefetcher",
     "RESULT_PACKAGES", "SWEEP_RULES", "Settings", "SettingsError", "StageClock", "SweepOptions",
     "SweepStats", "build_parser", "cache_info", "check_folder", "check_hand",
