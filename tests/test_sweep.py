@@ -300,6 +300,25 @@ def test_simulation_on_a_tiny_count(corpus, first, tmp_path):
     np.testing.assert_array_equal(r["joints"], _arrays(first["out"], "cube")["joints"])
 
 
+def test_stage_clock_fractions():
+    """Busy fraction = busy seconds / (workers x wall); stages in pipeline order."""
+    clock = sweep.StageClock()
+    clock.workers["prefetch"] = 2
+    clock.add("evaluate", 3.0)
+    clock.add("prefetch", 4.0)
+    with clock.timing("optimize"):
+        pass
+    clock.add("optimize", 9.0)
+    report = clock.report(10.0)
+    assert list(report) == ["prefetch", "optimize", "evaluate"]
+    assert report["prefetch"] == {"busy_s": 4.0, "workers": 2, "busy_fraction": 0.2}
+    assert report["evaluate"]["busy_fraction"] == 0.3
+    assert 0.9 <= report["optimize"]["busy_fraction"] < 0.91
+    line = sweep.format_stages(report, 10.0)
+    assert line.startswith("stages (busy fraction of 10.0 s, sweep start to summary): ")
+    assert "prefetch 0.20 (2 processes), optimize 0.90, evaluate 0.30" in line
+
+
 def test_pipeline_equals_sequential(corpus, first, tmp_path, monkeypatch):
     """The pipelined sweep (a process pool building convex pieces and SDF grids ahead into an
     empty cache; loading, optimisation and evaluation with rollouts overlapping) gives the

@@ -170,9 +170,13 @@ class Prefetcher:
         for e in list(entries)[: self.depth]:
             if e.object_id in self.futures:
                 continue
-            if self.pool is None:  # spawn: a fresh interpreter, no copy of JAX's threads
-                self.pool = cf.ProcessPoolExecutor(
-                    self.processes, mp_context=multiprocessing.get_context("spawn"))
+            if self.pool is None:
+                # forkserver: workers fork from a clean server that imported the stages once
+                # (no fork of the multithreaded JAX parent; unlike spawn, the caller's
+                # __main__ is not re-run in the workers)
+                ctx = multiprocessing.get_context("forkserver")
+                ctx.set_forkserver_preload([stages.__name__])
+                self.pool = cf.ProcessPoolExecutor(self.processes, mp_context=ctx)
             try:
                 f = self.pool.submit(stages.build_ahead, e, self.settings.scale,
                                      cfg.resolution, cfg.num_surface)
