@@ -16,9 +16,12 @@ What it prints, on the bundled objects (the first ``--objects`` by name):
    call (run) apart.
 3. **sweep**: ``python -m graspd_jax.sweep`` in this process (the optimiser is compiled by then:
    the sweep's wall time is run time; the figure "with compile" adds step 1's compile time),
-   pipelined and, with ``--sequential-too``, sequential. Sim-validated grasps/s = grasps that
-   held in simulation / wall seconds from the sweep's start to its summary. The busy fraction
-   of every stage is the sweep's own (``run.json`` ``stages``).
+   pipelined and, with ``--sequential-too``, sequential. With both, a warm-up sweep (sequential,
+   not reported) runs first: the first sweep of a process also pays the evaluation's
+   compilations (one per object shape) and fills its in-process object caches, which would
+   favour whichever mode runs second. Sim-validated grasps/s = grasps that held in simulation /
+   wall seconds from the sweep's start to its summary. The busy fraction of every stage is the
+   sweep's own (``run.json`` ``stages``).
 
 The machine's load average at the start and end is printed: figures taken while other work
 runs on the same cores are slower than the machine can do.
@@ -172,6 +175,10 @@ def main(argv=None) -> int:
     sweeps = []
     work = Path(tempfile.mkdtemp(prefix="pipeline_bench_"))
     try:
+        if args.sequential_too:
+            w = bench_sweep(paths, work / "warmup", args, True)
+            print(f"warm-up sweep (sequential, not compared): {w['sweep_wall_s']:.1f} s",
+                  flush=True)
         for sequential in ([False, True] if args.sequential_too else [False]):
             s = bench_sweep(paths, work / ("seq" if sequential else "pipe"), args, sequential)
             s["sim_validated_per_s_with_compile"] = s["held"] / (s["sweep_wall_s"]
