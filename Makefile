@@ -20,8 +20,15 @@ $(STAMP): pyproject.toml $(LOCK)
 	$(PY) -m pip install -q --no-deps --no-build-isolation -e .
 	touch $(STAMP)
 
+# `make run` keeps its compiled steps in this checkout (JAX's persistent compilation cache: the
+# same executables, so the same results); a second run skips the ~3 min of compilation on
+# 2 cores. TF_CPP_MIN_LOG_LEVEL=3 drops XLA:CPU's spurious "machine type" error lines on every
+# cache hit (jax 0.8.3; the folder is only read on the machine that wrote it).
+JAX_CACHE ?= .cache/jax
+
 run: $(STAMP)
-	$(PY) -m graspd_jax.sweep --bundled --out results/bundled --grasps 8 --steps 300
+	JAX_COMPILATION_CACHE_DIR=$(JAX_CACHE) TF_CPP_MIN_LOG_LEVEL=3 \
+	  $(PY) -m graspd_jax.sweep --bundled --out results/bundled --grasps 8 --steps 300
 
 test: $(STAMP) lint
 	$(PY) -m pytest -q -n 2 --dist loadfile --durations=25
@@ -39,4 +46,4 @@ lock: $(STAMP)
 	  --index-url https://pypi.org/simple -o $(LOCK)
 
 clean:
-	rm -rf $(VENV) results .pytest_cache
+	rm -rf $(VENV) results .pytest_cache $(JAX_CACHE)
