@@ -323,28 +323,32 @@ def test_pipeline_equals_sequential(corpus, first, tmp_path, monkeypatch):
     """The pipelined sweep (a process pool building convex pieces and SDF grids ahead into an
     empty cache; loading, optimisation and evaluation with rollouts overlapping) gives the
     sequential sweep's results, object for object; the busy fraction of every stage is printed
-    and recorded in run.json."""
+    and recorded in run.json. Convex objects only (hulls, no CoACD: cheap)."""
     from graspd_jax import cache as cache_lib
 
+    src = tmp_path / "in"
+    src.mkdir()
+    shutil.copy(corpus / "good" / "cube.obj", src / "cube.obj")
+    shutil.copy(corpus / "good" / "sub" / "ball.stl", src / "ball.stl")
+    ids = ("ball", "cube")
     runs = {}
     for mode, flags in (("pipeline", ["--prefetch", "2"]), ("sequential", ["--sequential"])):
         cache = tmp_path / f"cache_{mode}"  # each builds its own grids and pieces
         monkeypatch.setenv(cache_lib.CACHE_ENV_VAR, str(cache))
         out = tmp_path / mode
-        code, stdout, stderr = _sweep([corpus / "good", "--out", out, *FAST, "--no-report",
-                                       *flags])
+        code, stdout, stderr = _sweep([src, "--out", out, *FAST, "--no-report", *flags])
         assert code == 0, stderr
         run = json.loads((out / "run.json").read_text())
         assert "stages (busy fraction of" in stdout
         assert run["pipeline"]["sequential"] is (mode == "sequential")
         for name in ("load", "optimize", "evaluate", "write", "summary"):
             assert 0 < run["stages"][name]["busy_fraction"] <= 1, (mode, name, run["stages"])
-        assert len(list((cache / "sdf").glob("*.npz"))) == len(GOOD)
+        assert len(list((cache / "sdf").glob("*.npz"))) == len(ids)
         runs[mode] = (out, run)
     pipe, seq = runs["pipeline"][1], runs["sequential"][1]
     assert pipe["pipeline"]["prefetch_processes"] == 2 and pipe["stages"]["prefetch"]["busy_s"] > 0
     assert "prefetch" not in seq["stages"]
-    for oid in GOOD:
+    for oid in ids:
         a, b = _arrays(runs["pipeline"][0], oid), _arrays(runs["sequential"][0], oid)
         assert np.all(np.isfinite(a["sim_displacement_cm_mean"]))  # rollouts ran
         _assert_same(a, b)

@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from graspd_jax import results as results_lib
+from graspd_jax.cache import cache_root
 from graspd_jax.sweep import stages
 from graspd_jax.sweep.console import Console
 from graspd_jax.sweep.discovery import ObjectEntry
@@ -179,7 +180,7 @@ class Prefetcher:
                 self.pool = cf.ProcessPoolExecutor(self.processes, mp_context=ctx)
             try:
                 f = self.pool.submit(stages.build_ahead, e, self.settings.scale,
-                                     cfg.resolution, cfg.num_surface)
+                                     cfg.resolution, cfg.num_surface, str(cache_root()))
             except RuntimeError:  # a broken pool: the loads simply build in-process
                 self.processes = 0
                 return

@@ -76,14 +76,23 @@ def load_entry(entry: ObjectEntry, settings: Settings):
     return load_object_of(entry, settings.scale, obj_cfg.resolution, obj_cfg.num_surface)
 
 
-def build_ahead(entry: ObjectEntry, scale: float, resolution: int, num_surface: int) -> float:
+def build_ahead(entry: ObjectEntry, scale: float, resolution: int, num_surface: int,
+                cache_root: str | None = None) -> float:
     """Process-pool task: loads the entry once so that its convex pieces and SDF grid are in
     the on-disk cache when the sweep loads it (any failure is left for that load to report).
+
+    Args:
+      cache_root: the sweep's :func:`graspd_jax.cache.cache_root` (a pool worker's environment
+        is the one its pool started with, which the caller may have changed since).
 
     Returns:
       the seconds it took.
     """
     t0 = time.perf_counter()
+    if cache_root is not None:
+        from graspd_jax import cache as cache_lib
+
+        os.environ[cache_lib.CACHE_ENV_VAR] = cache_root  # this worker's own environment
     try:
         load_object_of(entry, scale, resolution, num_surface)
     except Exception:  # the sweep's own load of this entry records the error
