@@ -218,6 +218,10 @@ class ExecConfig:
     pregrasp_mode: str = "normals"
     open_distance: float = 0.02
     close_gap: bool = True
+    # also close the thumb's tip and the `contact.opposition_fingers` closest other tips
+    # (their closest samples) however far they are: a thumb 5-30 mm off the surface
+    # (10 of 16 bowl grasps at 16 cm) is otherwise left out of the squeeze
+    close_tips: bool = False
     # 5 mm: on MuJoCo's geometry, closing every contact 5 mm (or 10) past the surface held 3 of
     # 8 bottle grasps (16 cm) against 2 of 8 for the gap alone, 1 of 8 for 20 mm or more
     press_depth: float = 0.005

@@ -404,8 +404,11 @@ def squeeze_deltas(hand: hand_lib.Hand, obj: sdf_lib.ObjectSDF, params: params_l
     pressing = jnp.where(has_force, pressing, -0.05 * pose.away)
     closing = jnp.zeros_like(pressing)
     if config.execution.close_gap:
-        closing = jnp.where(has_force, _gap_closing(pose, f,
-                                                    config.execution.press_depth), 0.0)
+        extra = None
+        if config.execution.close_tips:
+            extra = opposed_tip_samples(hand, pose.dist, config.contact.opposition_fingers)
+        closing = jnp.where(has_force, _gap_closing(pose, f, config.execution.press_depth,
+                                                    extra), 0.0)
     return SqueezeDeltas(closing=jax.lax.stop_gradient(closing), pressing=pressing)
 
 
@@ -430,14 +433,27 @@ def _normal_motion(pose: GraspPose, mask: jax.Array, target: jax.Array,
     return jnp.clip(jnp.where(jnp.isfinite(x), x, 0.0), -limit, limit)
 
 
-def _gap_closing(pose: GraspPose, f: jax.Array, depth: float = 0.0) -> jax.Array:
+def opposed_tip_samples(hand: hand_lib.Hand, dist: jax.Array, others: int) -> jax.Array:
+    """(P,) bool: the closest sample of the thumb's fingertip and of the `others` fingertips
+    closest to the object (dist (P,) the samples' signed distances; no gradient)."""
+    tips, thumb = fingertip_links(hand)
+    best = fingertip_samples(hand, dist)  # (T,)
+    gap = jnp.where(jnp.arange(len(tips)) == thumb, -jnp.inf, jax.lax.stop_gradient(dist[best]))
+    chosen = best[jnp.argsort(gap)[: min(others, len(tips) - 1) + 1]]
+    return jnp.zeros(dist.shape, bool).at[chosen].set(True)
+
+
+def _gap_closing(pose: GraspPose, f: jax.Array, depth: float = 0.0,
+                 extra: jax.Array | None = None) -> jax.Array:
     """(D,) the `_normal_motion` that brings every sample carrying planned force or within
-    `CLOSING_BAND_M` of the surface `depth` (m) past it (t_c = -(gap_c + depth)), clipped to
-    +-_MAX_CLOSING rad."""
+    `CLOSING_BAND_M` of the surface (or in `extra` (P,) bool) `depth` (m) past it
+    (t_c = -(gap_c + depth)), clipped to +-_MAX_CLOSING rad."""
     # every sample near the surface, not only those the plan loads: a link that touches
     # without planned force would otherwise stay put while the others press (on MuJoCo's
     # geometry, pressing all links within 4 mm held 3 of 8 bottle grasps, the loaded ones 2)
     mask = (jnp.sum(jnp.abs(f), axis=-1) > 0) | (pose.dist < CLOSING_BAND_M)
+    if extra is not None:
+        mask = mask | extra
     gap = jnp.maximum(pose.dist, 0.0) + depth
     return _normal_motion(pose, mask, -gap, _MAX_CLOSING)
 

@@ -254,3 +254,16 @@ def test_normals_pregrasp_backs_every_contact_off_together(setup):
         if mode == "normals":
             assert 0.007 < np.median(moved) < 0.013, np.median(moved)
     assert spread["normals"] < 0.5 * spread["open_pose"], spread
+
+
+def test_opposed_tip_samples_pick_the_thumb_and_the_closest_tips():
+    """`execution.close_tips`: the closest sample of the thumb's tip and of the k fingertips
+    nearest the object, whatever their distance (numpy oracle on random distances)."""
+    hand = gj.load_hand(num_points=256)
+    dist = np.random.default_rng(3).uniform(0.0, 0.05, hand.points_local.shape[0])
+    mask = np.asarray(execution.opposed_tip_samples(hand, jnp.asarray(dist), 2))
+    tips, thumb = execution.fingertip_links(hand)
+    link = np.asarray(hand.point_link)
+    best = [np.flatnonzero(link == t)[np.argmin(dist[link == t])] for t in tips]
+    others = sorted((dist[b], b) for i, b in enumerate(best) if i != thumb)[:2]
+    assert set(np.flatnonzero(mask)) == {best[thumb]} | {b for _, b in others}
