@@ -13,6 +13,7 @@ object displacement.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import pickle
 import time
@@ -82,7 +83,8 @@ def main() -> None:
               f"{m.sim_directions_held[i]:.0f}/6 tips-touching {m.fingertips_in_contact[i]:.0f}"
               f" mujoco depth {m.sim_penetration_mm[i]:.2f} self {m.self_penetration_mm[i]:.2f}"
               f" mm, displacement {m.sim_displacement_cm_max[i]:.1f} cm")
-    print(f"overall: success {np.mean(m.sim_success):.3f}, >= 3 fingertips touching "
+    print(f"overall: success {np.mean(m.sim_success):.3f}, pregrasp touching in MuJoCo "
+          f"{int(np.sum(m.pregrasp_penetration_mm > 0))}/{len(g)}, >= 3 fingertips touching "
           f"{np.mean(m.fingertips_in_contact >= 3):.3f}, directions held "
           f"{np.mean(m.sim_directions_held):.2f}/6, mujoco depth p50/p95 "
           f"{np.percentile(m.sim_penetration_mm, 50):.2f}/"
@@ -101,11 +103,28 @@ def main() -> None:
         print(f"g{i} desired force {fn[i].sum():.2f} N, {share:.0%} within 5 mm; 90 % on "
               f"{k90} samples, their distance p50/p90 {far.tolist()} mm; task "
               f"{g.terms['task'][i]:.3f}")
+    # is the squeeze's plan balanced? net force and net torque of the planned forces (on the
+    # object, about its centre) over their total normal force; 0 is an internal grip, 1 a push
+    def balance(p, c):
+        pose = execution.grasp_pose(hand, obj.sdf, p)
+        f = execution.planned_forces(p, c, pose)
+        total = jnp.maximum(jnp.sum(jnp.linalg.norm(f, axis=-1)), 1e-9)
+        torque = jnp.sum(jnp.cross(pose.points, f), axis=0)
+        return (jnp.linalg.norm(jnp.sum(f, axis=0)) / total,
+                jnp.linalg.norm(torque) / total / 0.05)
+
+    for plan in ("relaxation", "balanced"):
+        c = cfg.replace(execution={"squeeze_plan": plan})
+        net_f, net_t = (np.asarray(x) for x in jax.vmap(functools.partial(balance, c=c))(
+            last["params"]))
+        print(f"{plan} squeeze plan: net force / total", np.round(net_f, 2).tolist())
+        print(f"{plan} squeeze plan: net torque / (total x 5 cm)", np.round(net_t, 2).tolist())
     for v in json.loads(a.variants):
         gv = optimizer.grasps_from_params(hand, obj, last["params"], config=cfg.replace(**v))
         mv = gj.evaluate(hand, obj, gv, config=EvalConfig())
         print(f"variant {json.dumps(v)}: success {np.mean(mv.sim_success):.3f} "
-              f"({int(np.sum(mv.sim_success))}/{len(gv)}), held "
+              f"({int(np.sum(mv.sim_success))}/{len(gv)}), pregrasp touching in MuJoCo "
+              f"{int(np.sum(mv.pregrasp_penetration_mm > 0))}/{len(gv)}, held "
               f"{np.asarray(mv.sim_directions_held, int).tolist()}, tips-touching "
               f"{np.asarray(mv.fingertips_in_contact, int).tolist()}")
 

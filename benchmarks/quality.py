@@ -17,6 +17,8 @@ capped at the 5 cm success threshold, median beside mean).
 Ablations (`--ablations`): each switches one change off alone —
   no_final       final zero-penetration stage off (final.fraction = 0)
   no_pregrasp    pregrasp wrist kept at the grasp pose, fingers only opened
+  no_path_probes the approach path checked on the hand's samples alone, not also on its
+                 clearance probes (execution.path_probes = False)
   open_pose_pregrasp  fingers opened towards the open pose (the old rule) instead of every
                  contact backed off its normal by the same distance
   mirror_squeeze squeeze = 2 grasp - pregrasp (the old rule) instead of planned forces
@@ -50,7 +52,8 @@ from graspd_jax import assets, objects
 from graspd_jax.config import Config
 from graspd_jax.evaluate import EvalConfig
 
-ABLATIONS = ("none", "no_final", "no_pregrasp", "open_pose_pregrasp", "mirror_squeeze",
+ABLATIONS = ("none", "no_final", "no_pregrasp", "no_path_probes", "open_pose_pregrasp",
+             "mirror_squeeze",
              "no_press", "no_fingertips", "mesh_sdf", "self_points", "no_sphere_penetration",
              "legacy_eval", "enclosure", "no_opposition", "no_antipodal",
              "unlimited_task_forces")
@@ -67,6 +70,8 @@ def ablation_settings(name: str, base: Config) -> tuple[Config, EvalConfig, dict
         cfg = base.replace(final={"fraction": 0.0})
     elif name == "no_pregrasp":
         cfg = base.replace(execution={"backoff": (0.0,)})
+    elif name == "no_path_probes":
+        cfg = base.replace(execution={"path_probes": False})
     elif name == "open_pose_pregrasp":
         cfg = base.replace(execution={"pregrasp_mode": "open_pose"})
     elif name == "mirror_squeeze":

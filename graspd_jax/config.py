@@ -208,9 +208,16 @@ class ExecConfig:
     open: tuple[float, ...] = (0.3, 0.6, 1.0)
     path_samples: int = 8
     path_clearance: float = 0.002  # m; above the ~1.5 mm the samples miss between them
+    # the path check also reads the collision geoms' clearance probes (capsule axes, box and
+    # cylinder grids, pad hull vertices: the gap to ~0.1-0.5 mm); False: the samples alone
+    path_probes: bool = True
     path_contact_frac: float = 0.1
     squeeze_force: float = 10.0
     squeeze_mode: str = "planned"
+    # the planned forces: "relaxation" (the optimiser's desired forces near the surface, their
+    # mean over the task wrenches) or "balanced" (`execution.balanced_forces`: the cone
+    # forces on the samples within 4 mm whose net wrench is smallest)
+    squeeze_plan: str = "relaxation"
     # "normals": every near-contact sample backed off `open_distance` along its normal (least
     # squares over the finger dofs), so on the straight way back they touch together; on the
     # same optimised grasps (16 cm, 8 each) it held sphere 2/8 and bottle 4/8, the open-pose
@@ -504,6 +511,7 @@ type; loss weights: >= 0)."""
 CHOICES: dict[str, dict[str, tuple[str, ...]]] = {
     "hand": {"self_collision_model": ("spheres", "points")},
     "execution": {"squeeze_mode": ("planned", "mirror"),
+                  "squeeze_plan": ("relaxation", "balanced"),
                   "pregrasp_mode": ("open_pose", "normals")},
     "object": {"geometry": ("union", "mesh", "parts")},
     "init": {"roll": ("random", "narrow")},

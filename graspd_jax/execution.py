@@ -297,16 +297,22 @@ class Pregrasp(NamedTuple):
 def path_clearance(hand: hand_lib.Hand, obj: sdf_lib.ObjectSDF, rot: jax.Array,
                    start_pos: jax.Array, start_q: jax.Array, end_pos: jax.Array,
                    end_q: jax.Array, config: Config) -> jax.Array:
-    """() smallest hand-sample signed distance on the straight path start -> end (wrist
+    """() the hand's smallest signed distance on the straight path start -> end (wrist
     position and joints interpolated linearly, fixed rotation), at `path_samples` points of
-    the path's first `1 - path_contact_frac`."""
+    the path's first `1 - path_contact_frac`: of its samples, and with `path_probes` of its
+    clearance probes (`hand.clearance_probes`: the collision geoms' gaps to ~0.1-0.5 mm,
+    where the samples read a fingertip pad's up to ~3 mm long)."""
     e = config.execution
     s = jnp.linspace(0.0, 1.0 - e.path_contact_frac, e.path_samples)
 
     def at(si):
         hs = losses_lib.hand_state_at(hand, start_pos + si * (end_pos - start_pos), rot,
                                       start_q + si * (end_q - start_q))
-        return jnp.min(_sample_dist(obj, hs.points))
+        gap = jnp.min(_sample_dist(obj, hs.points))
+        if not e.path_probes:
+            return gap
+        probes, radius = hand_lib.clearance_probes(hand, hs.geom_pos, hs.geom_mat)
+        return jnp.minimum(gap, jnp.min(_sample_dist(obj, probes) - radius))
 
     return jnp.min(jax.vmap(at)(s))
 
@@ -364,6 +370,10 @@ def planned_forces(params: params_lib.GraspParams, config: Config,
     n = numerics.safe_normalize(pose.grad)
     fhat, _ = contact_lib.desired_forces(n, params.force_normal, params.force_tangent,
                                          mu=config.contact.friction)
+    if config.execution.squeeze_plan == "balanced":
+        f, _ = balanced_forces(pose.points, n, pose.dist < CLOSING_BAND_M,
+                               config.contact.friction, config.execution.squeeze_force)
+        return f
     f = jnp.mean(fhat, axis=0)  # (P, 3)
     near = pose.dist < CONTACT_BAND_M
     f = jnp.where(near[:, None], f, 0.0)
@@ -371,6 +381,72 @@ def planned_forces(params: params_lib.GraspParams, config: Config,
     scale = jnp.where(normal > 1e-9, config.execution.squeeze_force / jnp.maximum(normal, 1e-9),
                       0.0)
     return f * scale
+
+
+_CONE_EDGES = 4  # friction-cone edges per contact sample of the balanced squeeze
+_BALANCE_ITERS = 500
+
+
+def _project_simplex(v: jax.Array, active: jax.Array) -> jax.Array:
+    """(N,) Euclidean projection of v onto {x >= 0, sum x = 1, x = 0 off `active` (N,)}."""
+    v = jnp.where(active, v, -1e9)
+    u = jnp.sort(v)[::-1]
+    css = jnp.cumsum(u) - 1.0
+    k = jnp.arange(1, v.shape[0] + 1, dtype=v.dtype)
+    rho = jnp.sum((u - css / k) > 0)
+    tau = css[jnp.maximum(rho - 1, 0)] / jnp.maximum(rho, 1).astype(v.dtype)
+    return jnp.where(active, jnp.maximum(v - tau, 0.0), 0.0)
+
+
+def balanced_forces(points: jax.Array, normals: jax.Array, contact: jax.Array, mu: float,
+                    total: float) -> tuple[jax.Array, jax.Array]:
+    """The most balanced grip the contacts allow: forces on the object at the contact samples,
+    inside their friction cones, total normal force `total` N, whose net wrench is smallest.
+
+    The forces are a convex combination of the cones' edge forces (`_CONE_EDGES` per sample,
+    unit normal part) scaled to `total`: lambda = argmin |W lambda|^2 over the simplex (W the
+    edge wrenches, torques about the object's origin over the contacts' RMS radius), by
+    accelerated projected gradient (FISTA, `_BALANCE_ITERS` steps). The residual |W lambda|
+    is 0 when the contacts can squeeze the free object without moving it (force closure
+    within the cones), ~1 when every contact pushes the same way.
+
+    Args:
+      points: (P, 3) hand samples, object frame (origin at the object's centre), m.
+      normals: (P, 3) unit outward object normals there.
+      contact: (P,) bool, the samples that may carry force.
+      mu: friction coefficient of the cones.
+      total: N, total normal force.
+
+    Returns:
+      forces (P, 3) N (zero off `contact`), residual () the net wrench per unit normal force.
+    """
+    dtype = points.dtype
+    t1, t2 = numerics.tangent_basis(normals)
+    ang = 2.0 * np.pi * np.arange(_CONE_EDGES) / _CONE_EDGES
+    edges = (-normals[:, None, :] + mu * (np.cos(ang)[None, :, None] * t1[:, None, :]
+                                          + np.sin(ang)[None, :, None] * t2[:, None, :]))
+    w = contact.astype(dtype)
+    radius = jnp.sqrt(jnp.sum(w * jnp.sum(points**2, -1)) / jnp.maximum(jnp.sum(w), 1.0))
+    radius = jnp.maximum(radius, 1e-3)
+    torque = jnp.cross(points[:, None, :], edges) / radius
+    wrench = jnp.concatenate([edges, torque], -1).reshape(-1, 6)  # (P * E, 6)
+    active = jnp.repeat(contact, _CONE_EDGES)
+    wa = jnp.where(active[:, None], wrench, 0.0)
+    # step 1 / L, L the largest eigenvalue of the (6, 6) Gram matrix (= that of W W^T)
+    step = 1.0 / jnp.maximum(jnp.linalg.eigvalsh(wa.T @ wa)[-1], 1e-12)
+    lam0 = active.astype(dtype) / jnp.maximum(jnp.sum(active), 1).astype(dtype)
+
+    def body(i, state):  # FISTA: accelerated projected gradient
+        lam, y, t = state
+        nxt = _project_simplex(y - step * (wa @ (wa.T @ y)), active)
+        t_next = 0.5 * (1.0 + jnp.sqrt(1.0 + 4.0 * t * t))
+        return nxt, nxt + ((t - 1.0) / t_next) * (nxt - lam), t_next
+
+    lam, _, _ = jax.lax.fori_loop(0, _BALANCE_ITERS, body,
+                                  (lam0, lam0, jnp.asarray(1.0, dtype)))
+    residual = jnp.where(jnp.any(contact), jnp.linalg.norm(wrench.T @ lam), 1.0)
+    forces = total * jnp.sum(lam.reshape(-1, _CONE_EDGES, 1) * edges, axis=1)
+    return forces, residual
 
 
 class SqueezeDeltas(NamedTuple):

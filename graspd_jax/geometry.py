@@ -367,3 +367,76 @@ def farthest_point_subset(points: np.ndarray, n: int) -> np.ndarray:
         chosen[i] = int(np.argmax(dist))
         dist = np.minimum(dist, np.linalg.norm(points - points[chosen[i]], axis=1))
     return chosen
+
+
+# --------------------------------------------------------------------------------------------
+# Clearance probes: read a convex geom's gap to a surface from above, near exactly
+# --------------------------------------------------------------------------------------------
+
+CLEARANCE_SPACING = 0.002
+"""m, spacing of the clearance probes along a capsule's axis."""
+CLEARANCE_FACE_SPACING = 0.006
+"""m, spacing of the clearance probes on box faces and cylinder sides and caps."""
+
+
+def _axis(half: float, spacing: float) -> np.ndarray:
+    return np.linspace(-half, half, max(2, int(np.ceil(2 * half / spacing)) + 1))
+
+
+def clearance_probes(geom_type: int, size: np.ndarray, hull_vertices: np.ndarray | None = None,
+                     spacing: float = CLEARANCE_SPACING,
+                     face_spacing: float = CLEARANCE_FACE_SPACING
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """Points and radii whose ``min(d(points) - radii)`` reads a convex geom's signed distance
+    to a surface ``d`` (numpy, once per hand).
+
+    Every probe lies inside the geom (a sphere of ``radius`` around it does), so the reading
+    is never below the geom's true gap; it is above it by at most the sag between probes:
+    ~0.06 mm on a capsule (spheres every ``spacing`` along the axis); on a box or a
+    cylinder the sag of a ``face_spacing`` grid (0.1-0.5 mm against a surface of 2-8 cm
+    curvature radius; more against an edge, which the hand's samples also read); the
+    distance to the
+    nearest hull vertex on a mesh (exact against a locally flat surface, where a convex
+    body's closest point is a vertex). Samples spread over the area read a pad's gap 1-3 mm
+    long (`benchmarks/results/tip_probes.md`).
+
+    Args:
+      geom_type: mujoco.mjtGeom value.
+      size: (3,) MuJoCo geom_size.
+      hull_vertices: (V, 3) a mesh geom's convex-hull vertices (geom frame); mesh only.
+      spacing: m, probe spacing along a capsule's axis.
+      face_spacing: m, probe spacing on box faces and cylinders.
+
+    Returns:
+      points (n, 3) geom frame, radius (n,), float64.
+    """
+    if geom_type == SPHERE:
+        return np.zeros((1, 3)), np.array([float(size[0])])
+    if geom_type == CAPSULE:
+        z = _axis(float(size[1]), spacing)
+        return np.stack([0 * z, 0 * z, z], axis=1), np.full(z.size, float(size[0]))
+    if geom_type == CYLINDER:
+        r, h = float(size[0]), float(size[1])
+        theta = np.linspace(0.0, 2 * np.pi, max(16, int(np.ceil(2 * np.pi * r / face_spacing))),
+                            endpoint=False)
+        z = _axis(h, face_spacing)
+        side = np.stack([np.repeat(r * np.cos(theta), z.size), np.repeat(r * np.sin(theta), z.size),
+                         np.tile(z, theta.size)], axis=1)
+        u = _axis(r, face_spacing)
+        cap = np.stack(np.meshgrid(u, u, indexing="ij"), -1).reshape(-1, 2)
+        cap = cap[np.linalg.norm(cap, axis=1) <= r]
+        caps = np.concatenate([np.c_[cap, np.full(len(cap), s * h)] for s in (-1.0, 1.0)])
+        return np.concatenate([side, caps]), np.zeros(len(side) + len(caps))
+    if geom_type == BOX:
+        half = np.asarray(size[:3], np.float64)
+        grid = np.stack(np.meshgrid(*(_axis(float(x), face_spacing) for x in half),
+                                    indexing="ij"),
+                        -1).reshape(-1, 3)
+        on_face = np.any(np.isclose(np.abs(grid), half), axis=1)
+        return grid[on_face], np.zeros(int(on_face.sum()))
+    if geom_type == MESH:
+        if hull_vertices is None:
+            raise ValueError("a mesh geom's clearance probes need its hull vertices")
+        v = np.asarray(hull_vertices, np.float64)
+        return v, np.zeros(len(v))
+    raise ValueError(f"unsupported geom type {geom_type}; use {_PRIMITIVES} or mesh")

@@ -155,6 +155,9 @@ class Hand:
     probe_local: jax.Array | None = None
     probe_blocks: tuple[tuple[int, int, int], ...] = pytree.static(default=())
     probe_tip_start: tuple[int, ...] = pytree.static(default=(0,))
+    clearance_local: jax.Array | None = None
+    clearance_radius: jax.Array | None = None
+    clearance_geom: np.ndarray | None = pytree.static(default=None)
 
     @property
     def num_joints(self) -> int:
@@ -516,7 +519,32 @@ def load_hand(
         sphere_radius=jnp.asarray(sphere_radius, jnp.float32),
         sphere_geom=sphere_geom, self_pair_sphere=pair_sphere, self_pair_geom=pair_geom)
     hand = _describe(hand, m, path.parent / DESCRIPTION_NAME, doc)
-    return _with_tip_probes(hand, hulls, np.random.default_rng(seed))
+    hand = _with_tip_probes(hand, hulls, np.random.default_rng(seed))
+    return _with_clearance_probes(hand, hulls)
+
+
+def _with_clearance_probes(hand: Hand, hulls: list) -> Hand:
+    """The hand with the clearance probes of every collision geom
+    (`geometry.clearance_probes`; `Hand.clearance_local`, `clearance_radius`,
+    `clearance_geom`); a mesh's are `TIP_PROBES_PER_GEOM` of its hull vertices (farthest-point
+    subset, as the fingertip probes); hulls: (vertices, faces) of each distinct mesh."""
+    local, radius, owner = [], [], []
+    for g, (t, size, h) in enumerate(zip(hand.geom_type, np.asarray(hand.geom_size),
+                                         hand.geom_hull)):
+        verts = None
+        if h >= 0:
+            v, f = hulls[int(h)]
+            verts = np.asarray(v, np.float64)[np.unique(f)]
+            verts = verts[geometry.farthest_point_subset(verts, min(TIP_PROBES_PER_GEOM,
+                                                                    len(verts)))]
+        p, r = geometry.clearance_probes(int(t), np.asarray(size, np.float64), verts)
+        local.append(p)
+        radius.append(r)
+        owner.append(np.full(len(r), g, np.int32))
+    return dataclasses.replace(
+        hand, clearance_local=jnp.asarray(np.concatenate(local), jnp.float32),
+        clearance_radius=jnp.asarray(np.concatenate(radius), jnp.float32),
+        clearance_geom=np.concatenate(owner))
 
 
 def _with_tip_probes(hand: Hand, hulls: list, rng: np.random.Generator) -> Hand:
@@ -765,6 +793,20 @@ def tip_probes(hand: Hand, xpos: jax.Array, xmat: jax.Array) -> jax.Array:
             return jnp.zeros((0, 3), xpos.dtype)
         return jnp.concatenate([hand.probe_local[a:b] @ xmat[g].T + xpos[g]
                                 for g, a, b in hand.probe_blocks])
+
+
+def clearance_probes(hand: Hand, xpos: jax.Array, xmat: jax.Array
+                     ) -> tuple[jax.Array, jax.Array]:
+    """The clearance probes of every collision geom placed by geom poses xpos (G, 3), xmat
+    (G, 3, 3): points (C, 3) in their frame and radii (C,). ``min(d(points) - radii)`` over
+    a signed distance d reads the hand's gap to that surface from above, to ~0.1-0.5 mm
+    (`geometry.clearance_probes`), where the surface samples read it up to ~3 mm long."""
+    with jax.named_scope("hand.clearance_probes"):
+        if hand.clearance_local is None:
+            raise ValueError("this Hand has no clearance probes (built by load_hand)")
+        g = hand.clearance_geom
+        points = jnp.einsum("cij,cj->ci", xmat[g], hand.clearance_local) + xpos[g]
+        return points, hand.clearance_radius
 
 
 def surface_points(hand: Hand, qpos: jax.Array) -> tuple[jax.Array, jax.Array]:

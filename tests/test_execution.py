@@ -267,3 +267,61 @@ def test_opposed_tip_samples_pick_the_thumb_and_the_closest_tips():
     best = [np.flatnonzero(link == t)[np.argmin(dist[link == t])] for t in tips]
     others = sorted((dist[b], b) for i, b in enumerate(best) if i != thumb)[:2]
     assert set(np.flatnonzero(mask)) == {best[thumb]} | {b for _, b in others}
+
+
+def _on_sphere(directions, radius=0.05):
+    d = np.asarray(directions, np.float64)
+    d = d / np.linalg.norm(d, axis=1, keepdims=True)
+    return jnp.asarray(radius * d, jnp.float32), jnp.asarray(d, jnp.float32)
+
+
+@pytest.mark.parametrize("directions, residual", [
+    ([[1, 0, 0], [-1, 0, 0]], 0.0),                          # antipodal: an internal grip
+    ([[1, 0, 0], [-0.5, 0.866, 0], [-0.5, -0.866, 0]], 0.0),  # three at 120 degrees
+    # 90 degrees apart, mu 0.6: each pushes along its cone edge tilted to the other, the net
+    # force per unit normal force is |0.5 (mu - 1, mu - 1)| = 0.5 sqrt(2) (1 - mu)
+    ([[1, 0, 0], [0, 1, 0]], 0.5 * np.sqrt(2) * 0.4),
+])
+def test_balanced_forces_known_grips(directions, residual):
+    """Analytic cases on a 5 cm sphere, mu 0.6: the residual, the forces' total normal force
+    (10 N), every force inside its friction cone."""
+    p, n = _on_sphere(directions)
+    f, r = execution.balanced_forces(p, n, jnp.ones(len(p), bool), 0.6, 10.0)
+    f, n = np.asarray(f, np.float64), np.asarray(n, np.float64)
+    fn = -np.sum(f * n, axis=1)
+    ft = np.linalg.norm(f + fn[:, None] * n, axis=1)
+    assert float(r) == pytest.approx(residual, abs=2e-3)
+    assert fn.sum() == pytest.approx(10.0, rel=1e-4)
+    assert np.all(fn >= -1e-5) and np.all(ft <= 0.6 * fn + 1e-4)
+
+
+def test_balanced_forces_match_a_general_solver():
+    """40 random contacts on one side of a sphere (plus masked-out ones elsewhere), against
+    scipy's SLSQP on the same min-norm problem over the simplex of cone-edge wrenches."""
+    from scipy.optimize import minimize
+
+    rng = np.random.default_rng(0)
+    d = rng.normal(size=(60, 3))
+    d[:40, 0] = np.abs(d[:40, 0]) + 1.5  # the contacts: within ~40 deg of +x, not balanced
+    p, n = _on_sphere(d)
+    contact = np.arange(60) < 40
+    f, r = execution.balanced_forces(p, n, jnp.asarray(contact), 0.6, 1.0)
+    assert np.all(np.asarray(f)[~contact] == 0)
+    # the same problem in numpy
+    p64, n64 = np.asarray(p, np.float64)[contact], np.asarray(n, np.float64)[contact]
+    t1, t2 = (np.asarray(t, np.float64) for t in
+              jax.vmap(lambda v: jnp.stack(execution.numerics.tangent_basis(v)))(
+                  jnp.asarray(n64)).transpose(1, 0, 2))
+    ang = 2 * np.pi * np.arange(4) / 4
+    edges = -n64[:, None] + 0.6 * (np.cos(ang)[None, :, None] * t1[:, None]
+                                   + np.sin(ang)[None, :, None] * t2[:, None])
+    radius = np.sqrt(np.mean(np.sum(p64**2, axis=1)))
+    w = np.concatenate([edges, np.cross(p64[:, None], edges) / radius], -1).reshape(-1, 6)
+    k = len(w)
+    res = minimize(lambda x: np.sum((w.T @ x) ** 2), np.full(k, 1 / k), method="SLSQP",
+                   jac=lambda x: 2 * w @ (w.T @ x), bounds=[(0, None)] * k,
+                   constraints=[{"type": "eq", "fun": lambda x: x.sum() - 1}],
+                   options={"maxiter": 500, "ftol": 1e-12})
+    exact = np.sqrt(res.fun)
+    assert 0.05 < exact < 1.0
+    assert float(r) == pytest.approx(exact, abs=0.01)

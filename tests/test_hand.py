@@ -737,3 +737,46 @@ def test_load_minimal_other_hand(tmp_path):
     assert h.fingertip_links == (1, 2) and h.thumb_link == 2 and h.grasp_points_path == ""
     np.testing.assert_allclose(h.palm_normal_local, [0.0, -1.0, 0.0], atol=1e-6)
     np.testing.assert_allclose(h.palm_center_local, [0.0, -0.01, 0.0], atol=1e-5)
+
+
+def test_clearance_probes_read_every_geoms_gap_as_mujoco_does(hand):
+    """Oracle: MuJoCo C's own distance between each collision geom of the open hand and a
+    5 cm ball beside it (`mj_geomDistance`; a mesh through its convex hull, as MuJoCo collides
+    it), 16 directions a geom. Every probe lies inside its geom, so the reading
+    min(|probe - c| - probe radius) - R is never below that distance; it is above it by
+    < 0.1 mm on spheres and capsules and by < 0.6 mm (p95 < 0.35 mm) on boxes, cylinders
+    and the pads' hulls."""
+    radius = 0.05
+    spec = mujoco.MjSpec.from_file(str(H.DEFAULT_HAND_PATH))
+    ball = spec.worldbody.add_body(name="clearance_ball", mocap=True)
+    ball.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[radius, 0, 0])
+    m = spec.compile()
+    d = mujoco.MjData(m)
+    qpos = np.concatenate([[0, 0, 0, 1, 0, 0, 0], np.asarray(hand.open_joints)])
+    d.qpos[:len(qpos)] = qpos
+    ball_id = m.ngeom - 1
+    xpos, xmat = H.geom_poses(hand, jnp.asarray(qpos, jnp.float32))
+    probes, pr = (np.asarray(x, np.float64) for x in H.clearance_probes(hand, xpos, xmat))
+    assert probes.shape == (len(hand.clearance_geom), 3) and pr.shape == (len(probes),)
+    rng = np.random.default_rng(3)
+    excess = {t: [] for t in geometry.SUPPORTED_GEOM_TYPES}
+    fromto = np.zeros(6)
+    for g, gid in enumerate(hand.geom_ids):
+        own = np.asarray(hand.clearance_geom) == g
+        assert own.any()
+        mine, mine_r = probes[own], pr[own]
+        for _ in range(16):
+            u = rng.normal(size=3)
+            u /= np.linalg.norm(u)
+            d.mocap_pos[0] = np.asarray(xpos[g]) + u * (
+                radius + m.geom_rbound[gid] + rng.uniform(0.001, 0.01))
+            mujoco.mj_forward(m, d)
+            exact = mujoco.mj_geomDistance(m, d, int(gid), ball_id, 1.0, fromto)
+            read = np.min(np.linalg.norm(mine - d.mocap_pos[0], axis=1) - mine_r) - radius
+            assert read >= exact - 2e-5, (g, read, exact)
+            excess[int(hand.geom_type[g])].append(read - exact)
+    for t in (geometry.SPHERE, geometry.CAPSULE):
+        assert excess[t] and max(excess[t]) < 1e-4, (t, max(excess[t]))
+    for t in (geometry.BOX, geometry.CYLINDER, geometry.MESH):
+        e = np.asarray(excess[t])
+        assert e.size and e.max() < 6e-4 and np.percentile(e, 95) < 3.5e-4, (t, e.max())
