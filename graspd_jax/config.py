@@ -204,7 +204,10 @@ class ExecConfig:
     rule squeeze = 2 grasp - pregrasp (kept for ablations).
     """
 
-    backoff: tuple[float, ...] = (0.0, 0.01, 0.02, 0.03, 0.05)
+    # up to 8 cm: on the cylinder at 24 cm (16 grasps, same grasps) the pregrasp touched the
+    # object in MuJoCo in 2 of 16 with at most 5 cm (no clear path), 0 of 16 with 8 cm; held
+    # 5 -> 6 (benchmarks/results/squeeze_plan.md)
+    backoff: tuple[float, ...] = (0.0, 0.01, 0.02, 0.03, 0.05, 0.08)
     open: tuple[float, ...] = (0.3, 0.6, 1.0)
     path_samples: int = 8
     path_clearance: float = 0.002  # m; above the ~1.5 mm the samples miss between them
@@ -225,6 +228,9 @@ class ExecConfig:
     pregrasp_mode: str = "normals"
     open_distance: float = 0.02
     close_gap: bool = True
+    # the executed grasp is the optimised one with the final stage's gap closed
+    # (`execution.touching_joints`): the contacts touch at the end of the approach
+    touch_grasp: bool = False
     # also close the thumb's tip and the `contact.opposition_fingers` closest other tips
     # (their closest samples) however far they are: a thumb 5-30 mm off the surface
     # (10 of 16 bowl grasps at 16 cm) is otherwise left out of the squeeze

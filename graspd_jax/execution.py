@@ -534,6 +534,23 @@ def _gap_closing(pose: GraspPose, f: jax.Array, depth: float = 0.0,
     return _normal_motion(pose, mask, -gap, _MAX_CLOSING)
 
 
+def touching_joints(hand: hand_lib.Hand, obj: sdf_lib.ObjectSDF,
+                    params: params_lib.GraspParams, config: Config,
+                    pose: GraspPose | None = None) -> jax.Array:
+    """(J,) the grasp's joints with the gap the final stage leaves closed: the squeeze's
+    closing motion (`_gap_closing`) with no press, so every sample it closes touches the
+    surface. With `execution.touch_grasp` this is the grasp that is executed: the approach
+    ends with the contacts touching together (the pregrasp backs them off alike), and the
+    squeeze only presses, where a 1.5 mm gap closed in the squeeze lets the first finger
+    that arrives push the free object alone."""
+    pose = grasp_pose(hand, obj, params) if pose is None else pose
+    f = jax.lax.stop_gradient(planned_forces(params, config, pose))
+    has_force = jnp.sum(jnp.abs(f)) > 0
+    closing = jnp.where(has_force, _gap_closing(pose, f, 0.0), 0.0)
+    lower, upper = _dofs(hand, hand.lower), _dofs(hand, hand.upper)
+    return dof_joints(hand, jnp.clip(pose.dofs + jax.lax.stop_gradient(closing), lower, upper))
+
+
 def squeeze(hand: hand_lib.Hand, obj: sdf_lib.ObjectSDF, params: params_lib.GraspParams,
             config: Config, pose: GraspPose | None = None) -> jax.Array:
     """(J,) squeeze joints: position targets at which the servos exert the planned forces.

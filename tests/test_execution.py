@@ -325,3 +325,37 @@ def test_balanced_forces_match_a_general_solver():
     exact = np.sqrt(res.fun)
     assert 0.05 < exact < 1.0
     assert float(r) == pytest.approx(exact, abs=0.01)
+
+
+def test_touching_grasp_closes_the_final_stage_gap(setup):
+    """`touching_joints` brings the samples the squeeze closes onto the surface (gap ~0, none
+    pressed in), and with `execution.touch_grasp` it is the grasp the outputs carry."""
+    hand, obj, cfg, params, grasps = setup
+
+    @jax.jit
+    def gaps(p):
+        pose = execution.grasp_pose(hand, obj.sdf, p)
+        f = execution.planned_forces(p, cfg, pose)
+        q = execution.touching_joints(hand, obj.sdf, p, cfg, pose)
+        hs = losses_lib.hand_state_at(hand, p.wrist_pos, pose.rot, q)
+        after = jax.vmap(lambda x: sdf_lib.sdf_value(obj.sdf, x))(hs.points)
+        movable = jnp.sum(jnp.abs(pose.normal_jac), axis=-1) > 1e-6
+        closed = ((jnp.sum(jnp.abs(f), -1) > 0) | (pose.dist < execution.CLOSING_BAND_M))
+        return q, pose.dist, after, closed & movable
+
+    checked = 0
+    for i in range(len(grasps)):
+        q, before, after, closed = (np.asarray(x, np.float64) for x in gaps(_one(params, i)))
+        closed = closed.astype(bool)
+        if closed.sum() < 2:
+            continue
+        assert np.mean(np.abs(after[closed])) < 0.5 * np.mean(np.abs(before[closed]))
+        assert np.min(after[closed]) > -2e-3
+        checked += 1
+    assert checked >= 1
+    touch = opt.grasps_from_params(hand, obj, params,
+                                   config=cfg.replace(execution={"touch_grasp": True}))
+    for i in range(len(grasps)):
+        q = np.asarray(gaps(_one(params, i))[0], np.float64)
+        np.testing.assert_allclose(touch.joints[i], q, atol=1e-5)
+    np.testing.assert_allclose(touch.squeeze_joints, grasps.squeeze_joints, atol=1e-6)

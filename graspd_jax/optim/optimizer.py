@@ -223,19 +223,24 @@ def _finalize(params, hand, obj, open_q, *, config: Config):
             squeeze = jnp.clip(2.0 * q - pre.joints, hand.lower, hand.upper)
         else:
             squeeze = execution.squeeze(hand, obj, p, config, pose)
-        feats = grasp_features(hand, obj, p, pose, pre, terms)
+        feats = grasp_features(hand, obj, p, pose, pre, terms, config.contact.friction)
+        if config.execution.touch_grasp:
+            q = execution.touching_joints(hand, obj, p, config, pose)
         return loss, terms, params_lib.wrist_quat(p), q, pre.wrist_pos, pre.joints, squeeze, feats
 
     return jax.vmap(one)(params)
 
 
-def grasp_features(hand, obj, params, pose, pre, terms) -> dict[str, jax.Array]:
+def grasp_features(hand, obj, params, pose, pre, terms, friction: float = 0.6
+                   ) -> dict[str, jax.Array]:
     """What predicts whether ONE grasp holds, each (): fingertips within 3 mm of the surface,
     whether the thumb's is, deepest penetration in the object (mm: of a hand sample, or of a
     sphere inscribed in a geom, which sees an edge between the samples), deepest self-penetration
     (mm: of a hand sample, or of a sphere inscribed in a geom (`self_collision`), in another
     link), the pregrasp path's clearance (mm), the task
-    residual of the relaxation, the escape margin of the contacts (`execution.escape_margin`).
+    residual of the relaxation, the escape margin of the contacts (`execution.escape_margin`),
+    and the net wrench per unit force of the most balanced squeeze the samples within 4 mm
+    allow (`execution.balanced_forces`, friction `friction`; 0: they can grip the free object).
     `pose` is `execution.grasp_pose` of the grasp."""
     from graspd_jax.objectives import liu2020
 
@@ -260,6 +265,9 @@ def grasp_features(hand, obj, params, pose, pre, terms) -> dict[str, jax.Array]:
         "task": terms.get("task", jnp.zeros(())),
         "escape_margin": execution.escape_margin(
             numerics.safe_normalize(pose.grad), d < execution.ENCLOSURE_BAND_M),
+        "balance_residual": execution.balanced_forces(
+            pose.points, numerics.safe_normalize(pose.grad), d < execution.CLOSING_BAND_M,
+            friction, 1.0)[1],
     }
 
 
