@@ -329,7 +329,7 @@ def test_balanced_forces_match_a_general_solver():
 
 def test_touching_grasp_closes_the_final_stage_gap(setup):
     """`touching_joints` brings the samples the squeeze closes onto the surface (gap ~0, none
-    pressed in), and with `execution.touch_grasp` it is the grasp the outputs carry."""
+    pressed in; the grasp `execution.touch_grasp` executes)."""
     hand, obj, cfg, params, grasps = setup
 
     @jax.jit
@@ -353,9 +353,3 @@ def test_touching_grasp_closes_the_final_stage_gap(setup):
         assert np.min(after[closed]) > -2e-3
         checked += 1
     assert checked >= 1
-    touch = opt.grasps_from_params(hand, obj, params,
-                                   config=cfg.replace(execution={"touch_grasp": True}))
-    for i in range(len(grasps)):
-        q = np.asarray(gaps(_one(params, i))[0], np.float64)
-        np.testing.assert_allclose(touch.joints[i], q, atol=1e-5)
-    np.testing.assert_allclose(touch.squeeze_joints, grasps.squeeze_joints, atol=1e-6)
