@@ -531,12 +531,7 @@ def _with_clearance_probes(hand: Hand, hulls: list) -> Hand:
     local, radius, owner = [], [], []
     for g, (t, size, h) in enumerate(zip(hand.geom_type, np.asarray(hand.geom_size),
                                          hand.geom_hull)):
-        verts = None
-        if h >= 0:
-            v, f = hulls[int(h)]
-            verts = np.asarray(v, np.float64)[np.unique(f)]
-            verts = verts[geometry.farthest_point_subset(verts, min(TIP_PROBES_PER_GEOM,
-                                                                    len(verts)))]
+        verts = _hull_vertex_probes(hulls[int(h)]) if h >= 0 else None
         p, r = geometry.clearance_probes(int(t), np.asarray(size, np.float64), verts)
         local.append(p)
         radius.append(r)
@@ -545,6 +540,14 @@ def _with_clearance_probes(hand: Hand, hulls: list) -> Hand:
         hand, clearance_local=jnp.asarray(np.concatenate(local), jnp.float32),
         clearance_radius=jnp.asarray(np.concatenate(radius), jnp.float32),
         clearance_geom=np.concatenate(owner))
+
+
+def _hull_vertex_probes(hull: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    """(k, 3) `TIP_PROBES_PER_GEOM` (or all, if fewer) of a mesh hull's vertices, farthest-point
+    subset (deterministic); hull: (vertices, faces) in the geom frame."""
+    verts, faces = hull
+    cand = np.asarray(verts, np.float64)[np.unique(faces)]
+    return cand[geometry.farthest_point_subset(cand, min(TIP_PROBES_PER_GEOM, len(cand)))]
 
 
 def _with_tip_probes(hand: Hand, hulls: list, rng: np.random.Generator) -> Hand:
@@ -557,14 +560,14 @@ def _with_tip_probes(hand: Hand, hulls: list, rng: np.random.Generator) -> Hand:
         for g in np.flatnonzero(geom_link == t):
             h = int(hand.geom_hull[g])
             if h >= 0:
-                verts, faces = hulls[h]
-                cand = np.asarray(verts, np.float64)[np.unique(faces)]
+                probes = _hull_vertex_probes(hulls[h])
             else:
                 cand, _ = geometry.sample_primitive_surface(
                     int(hand.geom_type[g]), np.asarray(hand.geom_size[g], np.float64),
                     _OVERSAMPLE * TIP_PROBES_PER_GEOM, rng)
-            k = min(TIP_PROBES_PER_GEOM, len(cand))
-            local.append(cand[geometry.farthest_point_subset(cand, k)])
+                probes = cand[geometry.farthest_point_subset(cand, TIP_PROBES_PER_GEOM)]
+            k = len(probes)
+            local.append(probes)
             blocks.append((int(g), n, n + k))
             n += k
         tip_start.append(n)
