@@ -275,6 +275,12 @@ class HandConfig:
     `self_collision_stride`-th surface sample against the other links (P / k x G distances;
     misses overlaps between samples: a 13 mm thumb-in-index overlap read 0 at 384 samples).
 
+    object_in_hand_points: the `object_in_hand` term reads the this many object surface
+    samples deepest in the hand (`hand.deepest_sdf`: ranked without gradient, each mesh geom
+    against its this many nearest samples; 0: every sample, exact). Exact while at most this
+    many samples are inside the hand; the gradient of every geom at every sample was most of
+    the optimiser step's cost.
+
     fingertip_density: samples per unit area on the fingertip links relative to the other
     links, at the same P (`hand.load_hand`). At 1 the Shadow Hand's distal pads get 11-15 of
     768 samples, ~10 mm apart: a pad's closest sample to a 9.2 cm sphere reads 1.66 mm (p50)
@@ -287,6 +293,7 @@ class HandConfig:
     fingertip_density: float = 1.0
     self_collision_model: str = "spheres"
     self_collision_stride: int = 4
+    object_in_hand_points: int = 64
 
 
 @dataclass(frozen=True)
@@ -501,6 +508,7 @@ RULES: dict[str, dict[str, Rule]] = {
     "object": {"resolution": (RESOLUTION_RANGE[0], RESOLUTION_RANGE[1], True),
                "num_surface": _AT_LEAST_1},
     "hand": {"num_points": _AT_LEAST_1, "self_collision_stride": _AT_LEAST_1,
+             "object_in_hand_points": _NONNEG,
              "fingertip_density": _POS},
     "contact": {"stiffness": _POS, "friction": _NONNEG, "dilation_start": _NONNEG,
                 "dilation_end_frac": _FRACTION, "leak_start": _FRACTION, "leak_end": _FRACTION,

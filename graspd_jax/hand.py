@@ -77,6 +77,8 @@ class Hand:
       hull_planes: (H, F, 4) face planes (n, d) of each mesh geom's convex hull in its geom
         frame, ``n . x <= d`` inside (the subset of `load_hand`'s ``hull_tolerance``); padded
         to F by repeating a plane. (0, 1, 4) if no mesh.
+      hull_radius: (H,) largest distance of each hull's vertices from its geom origin, m
+        (every point inside the hull lies within it: `hand_sdf`'s ``mesh_nearest``).
       palm_center_local: (3,) palm centre in the root frame, m (``hand.toml`` [palm]).
       palm_normal_local: (3,) outward unit palm normal, root frame.
       open_joints: (J,) relaxed open posture, rad, coupled joints equal.
@@ -158,6 +160,7 @@ class Hand:
     clearance_local: jax.Array | None = None
     clearance_radius: jax.Array | None = None
     clearance_geom: np.ndarray | None = pytree.static(default=None)
+    hull_radius: jax.Array | None = None
 
     @property
     def num_joints(self) -> int:
@@ -482,6 +485,8 @@ def load_hand(
         point_area=jnp.asarray((areas / counts)[point_geom], jnp.float32),
         geom_size=jnp.asarray(geom_size, jnp.float32),
         hull_planes=jnp.asarray(_stack_planes(planes), jnp.float32),
+        hull_radius=jnp.asarray([np.max(np.linalg.norm(v, axis=1)) + hull_tolerance
+                                 for v, _ in hulls] or np.zeros(0), jnp.float32),
         palm_center_local=jnp.zeros(3, jnp.float32),  # set from the description below
         palm_normal_local=jnp.zeros(3, jnp.float32),
         open_joints=jnp.zeros(len(joint_ids), jnp.float32),
@@ -850,7 +855,8 @@ def surface_points_from_poses(
         return jnp.concatenate(points), jnp.concatenate(normals)
 
 
-def geom_sdf(hand: Hand, xpos: jax.Array, xmat: jax.Array, x: jax.Array) -> jax.Array:
+def geom_sdf(hand: Hand, xpos: jax.Array, xmat: jax.Array, x: jax.Array,
+             mesh_nearest: int = 0) -> jax.Array:
     """Signed distance of each query point to each collision geom.
 
     Primitives are exact; a mesh geom is its convex hull (exact inside, a lower bound of the
@@ -861,6 +867,12 @@ def geom_sdf(hand: Hand, xpos: jax.Array, xmat: jax.Array, x: jax.Array) -> jax.
       xpos: (G, 3) geom positions (from geom_poses).
       xmat: (G, 3, 3) geom orientations.
       x: (M, 3) world query points.
+      mesh_nearest: k > 0: a mesh geom's hull is evaluated only at the k query points nearest
+        its origin (one (k, F) product instead of (M, F): the hulls' hundreds of planes are
+        most of the cost); the other points read their distance to the hull's bounding ball
+        (`Hand.hull_radius`), floored at 0: a lower bound, and never inside. Exact for every
+        point inside a hull whenever at most k points lie in its bounding ball
+        (`mesh_nearest_misses` counts those it can miss). 0: every point (exact).
 
     Returns:
       (M, G) signed distances, negative inside, our geom order.
@@ -869,16 +881,21 @@ def geom_sdf(hand: Hand, xpos: jax.Array, xmat: jax.Array, x: jax.Array) -> jax.
         per_point = jax.vmap(geometry.primitive_sdf, in_axes=(None, None, 0))
         per_geom = jax.vmap(per_point, in_axes=(None, 0, 1), out_axes=1)
         local = jnp.einsum("mgi,gij->mgj", x[:, None, :] - xpos[None], xmat)  # R^T (x - p)
+        m = x.shape[0]
+        nearest = mesh_nearest if 0 < mesh_nearest < m else 0
         blocks, order = [], []
         for t in np.unique(hand.geom_type):
             idx = np.flatnonzero(hand.geom_type == t)
-            if t == geometry.MESH:  # one (M k, 3) @ (3, F) product per distinct hull
+            if t == geometry.MESH and nearest:
+                blocks.append(jnp.stack([_mesh_sdf_nearest(hand, local[:, g], int(g), nearest)
+                                         for g in idx], axis=1))
+            elif t == geometry.MESH:  # one (M k, 3) @ (3, F) product per distinct hull
                 cols_of = [np.flatnonzero(hand.geom_hull[idx] == h)
                            for h in np.unique(hand.geom_hull[idx])]
                 parts = [
                     geometry.convex_sdf_points(
                         local[:, idx[c]].reshape(-1, 3), hand.hull_planes[hand.geom_hull[idx[c[0]]]]
-                    ).reshape(x.shape[0], c.size)
+                    ).reshape(m, c.size)
                     for c in cols_of
                 ]
                 blocks.append(jnp.concatenate(parts, axis=1))
@@ -890,7 +907,31 @@ def geom_sdf(hand: Hand, xpos: jax.Array, xmat: jax.Array, x: jax.Array) -> jax.
         return dist[:, np.argsort(np.concatenate(order))]
 
 
-def hand_sdf(hand: Hand, xpos: jax.Array, xmat: jax.Array, x: jax.Array) -> jax.Array:
+def _mesh_sdf_nearest(hand: Hand, local: jax.Array, g: int, k: int) -> jax.Array:
+    """(M,) `geom_sdf`'s column of mesh geom g with ``mesh_nearest`` k, from the query
+    points in its frame, local (M, 3)."""
+    h = int(hand.geom_hull[g])
+    r = jnp.sqrt(jnp.sum(local**2, axis=-1) + 1e-12)  # (M,)
+    _, near = jax.lax.top_k(-jax.lax.stop_gradient(r), k)  # (k,)
+    ball = jnp.maximum(r - hand.hull_radius[h], 0.0)
+    return ball.at[near].set(geometry.convex_sdf_points(local[near], hand.hull_planes[h]))
+
+
+def mesh_nearest_misses(hand: Hand, xpos: jax.Array, xmat: jax.Array, x: jax.Array,
+                        mesh_nearest: int) -> jax.Array:
+    """() int: query points inside some mesh geom's bounding ball but not among that geom's
+    ``mesh_nearest`` nearest, summed over the mesh geoms (0: `geom_sdf` with ``mesh_nearest``
+    is exact at every point inside the hand). Args as `geom_sdf`."""
+    idx = np.flatnonzero(hand.geom_type == geometry.MESH)
+    if idx.size == 0 or not 0 < mesh_nearest < x.shape[0]:
+        return jnp.zeros((), jnp.int32)
+    local = jnp.einsum("mgi,gij->mgj", x[:, None, :] - xpos[None, idx], xmat[idx])
+    inside = jnp.sum(local**2, axis=-1) < hand.hull_radius[hand.geom_hull[idx]] ** 2  # (M, H)
+    return jnp.sum(jnp.maximum(jnp.sum(inside, axis=0) - mesh_nearest, 0))
+
+
+def hand_sdf(hand: Hand, xpos: jax.Array, xmat: jax.Array, x: jax.Array,
+             mesh_nearest: int = 0) -> jax.Array:
     """Signed distance to the union of the hand's collision geoms.
 
     Args:
@@ -898,12 +939,39 @@ def hand_sdf(hand: Hand, xpos: jax.Array, xmat: jax.Array, x: jax.Array) -> jax.
       xpos: (G, 3) geom positions (from geom_poses).
       xmat: (G, 3, 3) geom orientations.
       x: (M, 3) world query points.
+      mesh_nearest: see `geom_sdf` (0: exact).
 
     Returns:
       (M,) signed distances, negative inside the hand.
     """
     with jax.named_scope("hand.hand_sdf"):
-        return jnp.min(geom_sdf(hand, xpos, xmat, x), axis=1)
+        return jnp.min(geom_sdf(hand, xpos, xmat, x, mesh_nearest), axis=1)
+
+
+def deepest_sdf(hand: Hand, xpos: jax.Array, xmat: jax.Array, x: jax.Array,
+                k: int) -> jax.Array:
+    """Signed distances to the hand of the k query points deepest in it, differentiable,
+    chosen by a pass without gradient. The backward pass of `hand_sdf` over every point and
+    geom is most of its cost, and only points inside the hand have a gradient in a
+    penetration term: a sum of ``max(0, -d)`` over the result equals the one over every point
+    whenever at most k points are inside the hand, no mesh geom has more than k points in its
+    bounding ball (the ranking pass tests each mesh geom against its k nearest points,
+    `geom_sdf`'s ``mesh_nearest``; `mesh_nearest_misses`) and at most k / 4 of the k in it
+    (the exact pass tests each against its k / 4 nearest of them).
+
+    Args:
+      hand: the hand. xpos: (G, 3) geom positions. xmat: (G, 3, 3) geom orientations.
+      x: (M, 3) world query points. k: how many; k <= 0 or k >= M: every point.
+
+    Returns:
+      (min(k, M),) signed distances, negative inside the hand (any order).
+    """
+    if not 0 < k < x.shape[0]:
+        return hand_sdf(hand, xpos, xmat, x)
+    with jax.named_scope("hand.deepest_sdf"):
+        rank = jax.lax.stop_gradient(hand_sdf(hand, xpos, xmat, x, mesh_nearest=k))
+        _, deep = jax.lax.top_k(-rank, k)
+        return hand_sdf(hand, xpos, xmat, x[deep], mesh_nearest=max(k // 4, 1))
 
 
 def link_sdf(hand: Hand, xpos: jax.Array, xmat: jax.Array, x: jax.Array) -> jax.Array:

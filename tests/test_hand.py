@@ -619,6 +619,49 @@ def test_hand_sdf_sign_inside_outside(mjx_outputs, sdf_value_and_grad):
     assert np.all(d[2] > 0.01)
 
 
+def test_deepest_sdf_gives_every_points_penetration_and_its_gradient(hand, mjx_outputs):
+    """`deepest_sdf` (the k deepest of M, the object_in_hand term's): its penetration sum and
+    that sum's gradient in the geom poses equal `hand_sdf`'s over every point while at most k
+    points are inside; `geom_sdf` with ``mesh_nearest`` is exact at the hull points it tests,
+    which include every point inside a hull, and >= 0 elsewhere."""
+    k = 64
+    rng = np.random.default_rng(5)
+
+    def pen(d):
+        return jnp.sum(jnp.maximum(0.0, -d / 1e-3) ** 2)
+
+    @jax.jit
+    def both(xpos, xmat, x):
+        exact = jax.value_and_grad(lambda p, m: pen(H.hand_sdf(hand, p, m, x)), (0, 1))
+        deep = jax.value_and_grad(lambda p, m: pen(H.deepest_sdf(hand, p, m, x, k)), (0, 1))
+        culled = H.geom_sdf(hand, xpos, xmat, x, mesh_nearest=k)
+        return (exact(xpos, xmat), deep(xpos, xmat), H.geom_sdf(hand, xpos, xmat, x), culled,
+                H.mesh_nearest_misses(hand, xpos, xmat, x, k))
+
+    mesh = np.flatnonzero(hand.geom_type == geometry.MESH)
+    sdf = jax.jit(lambda p, m, x: H.hand_sdf(hand, p, m, x))
+    for i in range(3):
+        pts, nrm = mjx_outputs["points"][i], mjx_outputs["normals"][i]
+        xpos, xmat = (jnp.asarray(mjx_outputs[n][i], jnp.float32) for n in ("xpos", "xmat"))
+        # 24 points 1-3 mm inside the hand, the others outside it (1-12 mm off the surface)
+        out = pts + rng.uniform(1e-3, 1.2e-2, len(pts))[:, None] * nrm
+        out = out[np.asarray(sdf(xpos, xmat, jnp.asarray(out, jnp.float32))) > 0]
+        j = rng.choice(len(pts), 24, replace=False)
+        x = np.concatenate([pts[j] - rng.uniform(1e-3, 3e-3, (24, 1)) * nrm[j], out])
+        x = jnp.asarray(x, jnp.float32)
+        (v0, (gp0, gm0)), (v1, (gp1, gm1)), exact, culled, misses = both(xpos, xmat, x)
+        inside = int(np.sum(np.asarray(exact).min(axis=1) < 0))
+        assert 24 <= inside <= k and int(misses) == 0
+        np.testing.assert_allclose(float(v1), float(v0), rtol=1e-5)
+        np.testing.assert_allclose(np.asarray(gp1), np.asarray(gp0), rtol=1e-4, atol=1e-3)
+        np.testing.assert_allclose(np.asarray(gm1), np.asarray(gm0), rtol=1e-4, atol=1e-3)
+        e, c = np.asarray(exact)[:, mesh], np.asarray(culled)[:, mesh]
+        tested = np.isclose(c, e, atol=1e-6)
+        assert np.all(tested[e < 0])  # every point inside a pad was tested
+        assert np.all(c[~tested] >= 0) and np.all(e[~tested] > 0)  # ball distance, outside
+        assert np.sum(tested, axis=0).min() >= k  # k tested per pad (or more, by tie)
+
+
 def test_sdf_gradients_finite_at_geom_centres(hand, mjx_outputs):
     """At each geom's centre (sphere centre, capsule axis, box centre) gradients are finite."""
     xpos, xmat = (jnp.asarray(mjx_outputs[k][0], jnp.float32) for k in ("xpos", "xmat"))

@@ -138,8 +138,10 @@ def surface(ctx: Context) -> jax.Array:
 
 @registry.term("object_in_hand", METHOD)
 def object_in_hand(ctx: Context) -> jax.Array:
-    """Object surface samples inside the hand's geoms, mm^2."""
-    d = hand_lib.hand_sdf(ctx.hand, ctx.hs.geom_pos, ctx.hs.geom_mat, ctx.obj.surface)
+    """Object surface samples inside the hand's geoms, mm^2: the
+    `config.hand.object_in_hand_points` deepest (`hand.deepest_sdf`)."""
+    d = hand_lib.deepest_sdf(ctx.hand, ctx.hs.geom_pos, ctx.hs.geom_mat, ctx.obj.surface,
+                             ctx.config.hand.object_in_hand_points)
     return jnp.sum(jnp.maximum(0.0, -d / _MM) ** 2)
 
 
