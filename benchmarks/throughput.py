@@ -6,7 +6,9 @@
 For each batch size n: the chunk function is lowered and compiled once (`compile_s`), one
 warm chunk is timed with `block_until_ready` (`step_ms` per optimiser step for the whole
 batch), and `grasps_per_s` = n / (steps * step time) is the rate of fully optimised grasps at
-the configured step count (compilation excluded; it is paid once per sweep). A profile of one
+the configured step count (compilation excluded; it is paid once per sweep; with
+``--final-stage`` the final stage's step is timed too and grasps/s counts both stages' steps).
+``--set JSON`` overrides the Config (e.g. an optimisation switched off). A profile of one
 step's stages (FK, SDF contact, losses, Adam) is printed for the largest batch. Quality of the
 optimised grasps (contact area, fingers in contact, penetration) is reported next to speed
 for a full run at the first batch size.
@@ -128,9 +130,13 @@ def main(argv=None) -> None:
     ap.add_argument("--object", default=None, help="mesh file (default: bundled mug)")
     ap.add_argument("--quality-n", type=int, default=16, help="grasps of the quality run; 0: skip")
     ap.add_argument("--json", default=None, help="write the results here")
+    ap.add_argument("--set", default="{}", metavar="JSON",
+                    help='Config overrides, e.g. \'{"hand": {"object_in_hand_points": 0}}\'')
+    ap.add_argument("--final-stage", action="store_true",
+                    help="also time the final stage's step (its own terms and weights)")
     args = ap.parse_args(argv)
 
-    config = Config()
+    config = Config().replace(**json.loads(args.set))
     if args.steps:
         config = config.replace(optim={"steps": args.steps})
     path = args.object or str(next(p for p in assets.bundled_paths() if "mug" in p.name))
@@ -148,8 +154,16 @@ def main(argv=None) -> None:
         except Exception as e:  # out of memory on large batches
             print(f"{n:>6} failed: {type(e).__name__}: {str(e).splitlines()[0][:80]}")
             break
+        if args.final_stage:
+            f = bench_batch(hand, obj, config.final_stage(), n, args.chunk)
+            r["final_compile_s"], r["final_step_ms"] = f["compile_s"], f["step_ms"]
+            m, k = config.main_steps, config.final_steps
+            r["grasps_per_s"] = n / (1e-3 * (m * r["step_ms"] + k * f["step_ms"]))
         rows.append(r)
-        print(f"{n:>6} {r['compile_s']:>10.1f} {r['step_ms']:>9.2f} {r['grasps_per_s']:>9.1f}")
+        final = (f"  final stage: compile {r['final_compile_s']:.1f} s, step "
+                 f"{r['final_step_ms']:.2f} ms" if args.final_stage else "")
+        print(f"{n:>6} {r['compile_s']:>10.1f} {r['step_ms']:>9.2f} {r['grasps_per_s']:>9.1f}"
+              + final)
     prof = stage_profile(hand, obj, config, rows[-1]["batch"]) if rows else {}
     if prof:
         print(f"stages at batch {rows[-1]['batch']} (ms per call): "
@@ -166,6 +180,7 @@ def main(argv=None) -> None:
                     "python": platform.python_version(),
                     "jax": jax.__version__,
                     "config_steps": config.optim.steps,
+                    "settings": json.loads(args.set),
                     "batches": rows,
                     "stages": prof,
                     "quality": qual,
