@@ -8,10 +8,11 @@ warm chunk is timed with `block_until_ready` (`step_ms` per optimiser step for t
 batch), and `grasps_per_s` = n / (steps * step time) is the rate of fully optimised grasps at
 the configured step count (compilation excluded; it is paid once per sweep; with
 ``--final-stage`` the final stage's step is timed too and grasps/s counts both stages' steps).
-``--set JSON`` overrides the Config (e.g. an optimisation switched off). A profile of one
-step's stages (FK, SDF contact, losses, Adam) is printed for the largest batch. Quality of the
-optimised grasps (contact area, fingers in contact, penetration) is reported next to speed
-for a full run at the first batch size.
+Memory per grasp: XLA's peak buffer size of the compiled chunk (arguments, outputs and
+temporaries) over the batch. ``--set JSON`` overrides the Config (e.g. an optimisation
+switched off). A profile of one step's stages (FK, SDF contact, losses, Adam) is printed for
+the largest batch. Quality of the optimised grasps (contact area, fingers in contact,
+penetration) is reported next to speed for a full run at the first batch size.
 """
 
 from __future__ import annotations
@@ -54,6 +55,9 @@ def bench_batch(hand, obj, config: Config, n: int, chunk: int) -> dict:
         params, state, valid, start, hand, obj.sdf, config=config, length=chunk
     ).compile()
     compile_s = time.perf_counter() - t
+    mem = compiled.memory_analysis()  # XLA's buffers of the compiled chunk, whole batch
+    peak = getattr(mem, "peak_memory_in_bytes", 0) or (
+        mem.temp_size_in_bytes + mem.argument_size_in_bytes + mem.output_size_in_bytes)
     run = lambda: compiled(params, state, valid, start, hand, obj.sdf)  # noqa: E731
     jax.block_until_ready(run())
     chunk_s = _time(run, repeats=2)
@@ -63,6 +67,8 @@ def bench_batch(hand, obj, config: Config, n: int, chunk: int) -> dict:
         "compile_s": compile_s,
         "step_ms": 1e3 * step_s,
         "grasps_per_s": n / (config.optim.steps * step_s),
+        "temp_mib": mem.temp_size_in_bytes / 2**20,
+        "memory_per_grasp_kib": peak / n / 2**10,
     }
 
 
@@ -147,7 +153,7 @@ def main(argv=None) -> None:
     print(f"P={hand.points_local.shape[0]} hand samples, SDF {config.object.resolution}^3, "
           f"{config.optim.steps} steps per grasp")
     rows = []
-    print(f"{'batch':>6} {'compile s':>10} {'step ms':>9} {'grasps/s':>9}")
+    print(f"{'batch':>6} {'compile s':>10} {'step ms':>9} {'grasps/s':>9} {'KiB/grasp':>9}")
     for n in args.batches:
         try:
             r = bench_batch(hand, obj, config, n, args.chunk)
@@ -162,8 +168,8 @@ def main(argv=None) -> None:
         rows.append(r)
         final = (f"  final stage: compile {r['final_compile_s']:.1f} s, step "
                  f"{r['final_step_ms']:.2f} ms" if args.final_stage else "")
-        print(f"{n:>6} {r['compile_s']:>10.1f} {r['step_ms']:>9.2f} {r['grasps_per_s']:>9.1f}"
-              + final)
+        print(f"{n:>6} {r['compile_s']:>10.1f} {r['step_ms']:>9.2f} {r['grasps_per_s']:>9.1f} "
+              f"{r['memory_per_grasp_kib']:>9.0f}" + final)
     prof = stage_profile(hand, obj, config, rows[-1]["batch"]) if rows else {}
     if prof:
         print(f"stages at batch {rows[-1]['batch']} (ms per call): "
