@@ -281,6 +281,10 @@ class HandConfig:
     many samples are inside the hand; the gradient of every geom at every sample was most of
     the optimiser step's cost.
 
+    self_collision_mesh_nearest: the "spheres" self-collision tests each mesh geom (a distal
+    pad's hull) against the this many of its paired spheres nearest it only
+    (`self_collision.pair_depths`' ``mesh_nearest``; 0: all, ~214 a pad).
+
     fingertip_density: samples per unit area on the fingertip links relative to the other
     links, at the same P (`hand.load_hand`). At 1 the Shadow Hand's distal pads get 11-15 of
     768 samples, ~10 mm apart: a pad's closest sample to a 9.2 cm sphere reads 1.66 mm (p50)
@@ -294,6 +298,7 @@ class HandConfig:
     self_collision_model: str = "spheres"
     self_collision_stride: int = 4
     object_in_hand_points: int = 64
+    self_collision_mesh_nearest: int = 48
 
 
 @dataclass(frozen=True)
@@ -508,7 +513,7 @@ RULES: dict[str, dict[str, Rule]] = {
     "object": {"resolution": (RESOLUTION_RANGE[0], RESOLUTION_RANGE[1], True),
                "num_surface": _AT_LEAST_1},
     "hand": {"num_points": _AT_LEAST_1, "self_collision_stride": _AT_LEAST_1,
-             "object_in_hand_points": _NONNEG,
+             "object_in_hand_points": _NONNEG, "self_collision_mesh_nearest": _NONNEG,
              "fingertip_density": _POS},
     "contact": {"stiffness": _POS, "friction": _NONNEG, "dilation_start": _NONNEG,
                 "dilation_end_frac": _FRACTION, "leak_start": _FRACTION, "leak_end": _FRACTION,

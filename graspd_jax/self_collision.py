@@ -21,8 +21,8 @@ For a capsule or a sphere that is the exact depth between the two geoms; for a b
 cylinder or a mesh pad it is a lower bound that misses only what sticks out of the
 inscribed spheres (corners). The pairs are the geom pairs of links MuJoCo's collision filter
 lets collide (`Hand.link_exclusion`), each tested from the side whose spheres are exact
-(sphere, capsule), or from both sides when neither is. The Shadow Hand: 36 geoms, ~160
-spheres, ~1.5k pairs — a fifth of the primitive distances of 768 samples x 36 geoms.
+(sphere, capsule), or from both sides when neither is. The Shadow Hand: 36 geoms, 539
+spheres, 5885 pairs (1069 against the five mesh pads: `pair_depths`' ``mesh_nearest``).
 """
 
 from __future__ import annotations
@@ -217,13 +217,18 @@ def object_depths(hand, obj: sdf_lib.ObjectSDF, xpos: jax.Array, xmat: jax.Array
     return hand.sphere_radius - sdf_lib.sdf_values(obj, sphere_centres(hand, xpos, xmat))
 
 
-def pair_depths(hand, xpos: jax.Array, xmat: jax.Array) -> jax.Array:
+def pair_depths(hand, xpos: jax.Array, xmat: jax.Array, mesh_nearest: int = 0) -> jax.Array:
     """Overlap of every tested (sphere, geom) pair, m.
 
     Args:
       hand: a `hand.Hand` with its spheres (`load_hand` builds them).
       xpos: (G, 3) geom positions (`hand.geom_poses`).
       xmat: (G, 3, 3) geom orientations.
+      mesh_nearest: k > 0: a mesh geom (its hull's ~100 planes are most of the cost) is
+        tested only against the k of its paired spheres nearest its bounding ball
+        (`Hand.hull_radius`); the others read 0. Exact while at most k of them reach the ball
+        (in 8192 random joint vectors of the Shadow Hand, fingers crossed through each other
+        included, at most 63 did, p99 39; far fewer at a grasp). 0: every pair (exact).
 
     Returns:
       (K,) max(0, r_s - sdf_b(c_s)) per pair, in the order of the pairs (sorted by geom).
@@ -236,6 +241,10 @@ def pair_depths(hand, xpos: jax.Array, xmat: jax.Array) -> jax.Array:
             s = ps[pg == b]
             local = (centres[s] - xpos[b]) @ xmat[b]  # R^T (c - p)
             t = int(hand.geom_type[b])
+            if t == geometry.MESH and 0 < mesh_nearest < s.size:
+                depths.append(_mesh_pair_depths(hand, local, s, int(hand.geom_hull[b]),
+                                                mesh_nearest))
+                continue
             if t == geometry.MESH:
                 sdf = geometry.convex_sdf_points(
                     local, hand.self_hull_planes[int(hand.geom_hull[b])])
@@ -246,3 +255,15 @@ def pair_depths(hand, xpos: jax.Array, xmat: jax.Array) -> jax.Array:
         if not depths:
             return jnp.zeros((0,), xpos.dtype)
         return jnp.concatenate(depths)
+
+
+def _mesh_pair_depths(hand, local: jax.Array, spheres: np.ndarray, hull: int,
+                      k: int) -> jax.Array:
+    """(n,) `pair_depths` of one mesh geom's pairs with ``mesh_nearest`` k: local (n, 3) the
+    spheres' centres in its frame, spheres (n,) their indices, hull its row of the hulls."""
+    radius = hand.sphere_radius[spheres]
+    gap = jnp.sqrt(jnp.sum(local**2, axis=-1) + 1e-12) - radius  # to the geom origin
+    _, near = jax.lax.top_k(-jax.lax.stop_gradient(gap), k)
+    sdf = geometry.convex_sdf_points(local[near], hand.self_hull_planes[hull])
+    return jnp.zeros(spheres.size, local.dtype).at[near].set(
+        jnp.maximum(0.0, radius[near] - sdf))

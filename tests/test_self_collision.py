@@ -244,3 +244,35 @@ def test_sphere_penetration_term_is_the_spheres_depth_in_an_analytic_ball(hand, 
     step = dataclasses.replace(step, wrist_pos=step.wrist_pos - 1e-4 * g.wrist_pos
                                / (jnp.linalg.norm(g.wrist_pos) + 1e-12))
     assert float(term(step)) < float(got[0])
+
+
+def test_mesh_nearest_keeps_every_overlap_of_the_pads(hand, configs, depths):
+    """``mesh_nearest`` k (the loss's setting): each pad tested against its k nearest paired
+    spheres gives the exact pair depths wherever at most k of them reach its bounding ball
+    (the random joint vectors here: fingers through each other, so deep overlaps)."""
+    k = 48
+    mesh = [b for b in np.unique(hand.self_pair_geom) if hand.geom_type[b] == geometry.MESH]
+
+    @jax.jit
+    def culled(q):
+        xpos, xmat = H.geom_poses(hand, q)
+        c = sc.sphere_centres(hand, xpos, xmat)
+        reach = []
+        for b in mesh:
+            s = hand.self_pair_sphere[hand.self_pair_geom == b]
+            gap = jnp.linalg.norm(c[s] - xpos[b], axis=1) - hand.sphere_radius[s]
+            reach.append(jnp.sum(gap < hand.hull_radius[int(hand.geom_hull[b])]))
+        return sc.pair_depths(hand, xpos, xmat, mesh_nearest=k), jnp.stack(reach)
+
+    on_pads = np.isin(hand.self_pair_geom, mesh)
+    checked = overlapping = 0
+    for q in configs:
+        q = jnp.asarray(q, jnp.float32)
+        got, reach = culled(q)
+        if int(np.max(reach)) > k:
+            continue
+        want = np.asarray(depths(q))
+        np.testing.assert_allclose(np.asarray(got), want, atol=1e-7)
+        checked += 1
+        overlapping += int(np.any(want[on_pads] > 0))
+    assert checked >= 0.8 * len(configs) and overlapping >= 5

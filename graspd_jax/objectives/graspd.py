@@ -152,7 +152,8 @@ def self_collision(ctx: Context) -> jax.Array:
 
     hand, hs = ctx.hand, ctx.hs
     if ctx.config.hand.self_collision_model == "spheres":
-        return jnp.sum(self_collision_lib.pair_depths(hand, hs.geom_pos, hs.geom_mat)) / _MM
+        return jnp.sum(self_collision_lib.pair_depths(
+            hand, hs.geom_pos, hs.geom_mat, ctx.config.hand.self_collision_mesh_nearest)) / _MM
     k = ctx.config.hand.self_collision_stride
     return liu2020.l_self(hand, hs.geom_pos, hs.geom_mat, hs.points[::k],
                           hand.point_link[::k]) / _MM
