@@ -58,7 +58,7 @@ MAX_TABLE_OBJECTS = 40
 EPILOG = """\
 examples:
   # grasps for the bundled household objects (what `make run` does)
-  python -m graspd_jax.sweep --bundled --out results/bundled --grasps 8 --steps 300
+  python -m graspd_jax.sweep --bundled --out results/bundled --grasps 8 --steps 600
 
   # a dataset folder (searched recursively), millimetre meshes, no rollouts, a viewer file
   python -m graspd_jax.sweep data/meshes --scale 0.001 --out results/meshes \\
