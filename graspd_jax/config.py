@@ -135,7 +135,10 @@ class OptimConfig:
     `graspd_jax.batching.optimize_in_batches`; it changes memory use, not results.
     """
 
-    steps: int = 400
+    # 800: on cylinder, torus, bowl, banana x 16 / 24 cm x 16 grasps, 400 -> 800 steps held
+    # 62 -> 81 of 128 (top-5 0.625 -> 0.800; benchmarks/results/step_speed.md), affordable
+    # since the step became 3.6x faster
+    steps: int = 800
     chunk: int = 50
     lr_translation: float = 2e-3
     lr_rotation: float = 1e-2

@@ -176,7 +176,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="optimise K x N grasps per object and keep the N with the highest "
                         f"predicted-success score (default {DEFAULT_CANDIDATES}; 1 keeps all)")
     p.add_argument("--steps", type=_positive_int, metavar="S",
-                   help="optimisation steps per grasp (default: the preset's, 400)")
+                   help="optimisation steps per grasp (default: the preset's, 800)")
     p.add_argument("--seed", type=int, metavar="K", help="random seed (default 0)")
     p.add_argument("--scale", type=_positive_float, metavar="X",
                    help="factor from mesh file units to metres, e.g. 0.001 for mm (default 1)")
