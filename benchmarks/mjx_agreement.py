@@ -17,6 +17,18 @@ rollouts/s of each simulator (MJX with and without its first call's compilation:
 ``--warm`` every object's MJX rollouts run twice and the second is timed). ``--quick`` uses
 a short schedule (phases of 0.08 / 0.2 s, 0.4 s of pull) for a smoke test. The JSON (``--out``)
 has every grasp's flags and displacements and the totals.
+
+The two simulators can run on different machines, on the same grasps:
+
+    python benchmarks/mjx_agreement.py --objects all --sizes 0.12,0.16,0.2,0.24 --size-cycle \
+        --grasps 80 --grasps-file g.npz --simulators mujoco --out c.json   # CPU: optimise + C
+    python benchmarks/mjx_agreement.py ... --grasps-file g.npz --simulators mjx --out x.json
+    python benchmarks/mjx_agreement.py --merge c.json x.json --out agreement.json
+
+``--grasps-file`` holds every (object, size)'s grasps (written when missing, read when
+present: no optimisation then); ``--size-cycle`` gives each object one size, in turn, instead of
+every size; ``--merge`` joins a MuJoCo-only and an MJX-only run grasp by grasp and prints the
+report.
 """
 
 from __future__ import annotations
@@ -24,6 +36,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 import time
 
 import jax
@@ -42,6 +55,28 @@ def _grasps(hand, obj, n, steps, candidates, seed):
     cfg = Config().replace(optim={"steps": steps})
     return gj.optimize(hand, obj, key=jax.random.key(seed), num_grasps=n, config=cfg,
                        candidates=candidates)
+
+
+POSE_FIELDS = ("pos", "quat", "pre_pos", "pre_quat", "pre", "gra", "squ")
+
+
+def _load_poses(path: str) -> dict:
+    """{(object, size): {field: array}} from a ``--grasps-file``."""
+    out = {}
+    with np.load(path) as z:
+        for key in z.files:
+            pair, field = key.rsplit("/", 1)
+            name, size = pair.rsplit("@", 1)
+            out.setdefault((name, round(float(size), 4)), {})[field] = z[key]
+    return out
+
+
+def _save_poses(path: str, poses: dict) -> None:
+    arrays = {f"{name}@{size:.4f}/{k}": v for (name, size), d in poses.items()
+              for k, v in d.items()}
+    tmp = f"{path}.tmp.npz"
+    np.savez(tmp, **arrays)
+    os.replace(tmp, path)
 
 
 def _timed(fn):
@@ -67,79 +102,154 @@ def main() -> None:
     ap.add_argument("--warm", action="store_true",
                     help="run MJX twice per object and time the second (no compilation)")
     ap.add_argument("--out", default="mjx_agreement.json", help="JSON output")
+    ap.add_argument("--size-cycle", action="store_true",
+                    help="each object at one size, the sizes in turn (not every size)")
+    ap.add_argument("--grasps-file", default=None, metavar="NPZ",
+                    help="grasps per (object, size): read when present, else written")
+    ap.add_argument("--simulators", default="mujoco,mjx",
+                    help="'mujoco,mjx' (compare), 'mujoco' or 'mjx' (one; join with --merge)")
+    ap.add_argument("--merge", nargs="+", metavar="JSON", default=None,
+                    help="join runs on the same grasps (e.g. MuJoCo-only and MJX-only) "
+                         "and report")
     a = ap.parse_args()
 
+    if a.merge:
+        report(*_merge(a.merge), a.out, vars(a))
+        return
     paths = {p.stem: p for p in assets.bundled_paths()}
     names = sorted(paths) if a.objects == "all" else a.objects.split(",")
     sizes = [float(s) for s in a.sizes.split(",")]
+    pairs = ([(n, sizes[i % len(sizes)]) for i, n in enumerate(names)] if a.size_cycle
+             else [(n, s) for n in names for s in sizes])
+    sims = a.simulators.split(",")
     base = EvalConfig()
     if a.quick:
         base = dataclasses.replace(base, grasp_time_s=0.08, squeeze_time_s=0.2,
                                    force_time_s=0.4)
     extra = {} if a.hull_vertices is None else {"mjx_hull_vertices": a.hull_vertices}
-    c_cfg = base
-    x_cfg = dataclasses.replace(base, simulator="mjx", mjx_batch=a.mjx_batch,
-                                mjx_float64=a.float64, **extra)
+    configs = {"mujoco": base,
+               "mjx": dataclasses.replace(base, simulator="mjx", mjx_batch=a.mjx_batch,
+                                          mjx_float64=a.float64, **extra)}
     cfg = Config()
     hand = gj.load_hand(**gj.hand.hand_kwargs(cfg.hand))
-    print(f"devices: {jax.devices()}  protocol: {'quick' if a.quick else 'full'}")
+    saved = _load_poses(a.grasps_file) if a.grasps_file and os.path.exists(a.grasps_file) else {}
+    print(f"devices: {jax.devices()}  protocol: {'quick' if a.quick else 'full'}  "
+          f"simulators: {sims}  grasps: {'from ' + a.grasps_file if saved else 'optimised'}")
     rows, per_object = [], []
-    tot = dict(c_s=0.0, x_s=0.0, x_warm_s=0.0, x_compile_s=0.0, rollouts=0, warm_rollouts=0)
-    for name in names:
-        for size in sizes:
-            obj = load_sized(paths[name], size, **objects.object_kwargs(cfg.object))
+    tot = dict(c_s=0.0, x_s=0.0, x_warm_s=0.0, x_compile_s=0.0, rollouts=0, warm_rollouts=0,
+               protocol="quick" if a.quick else "full",
+               mjx_config={k: getattr(configs["mjx"], k) for k in (
+                   "mjx_hull_vertices", "mjx_cylinder_sides", "mjx_batch", "mjx_float64")})
+    for name, size in pairs:
+        obj = load_sized(paths[name], size, **objects.object_kwargs(cfg.object))
+        opt_s = 0.0
+        key = (name, round(size, 4))
+        if key in saved:
+            p = {k: v[: a.grasps] for k, v in saved[key].items()}
+        else:
             t0 = time.perf_counter()
             g = _grasps(hand, obj, a.grasps, a.steps, a.candidates, a.seed)
             opt_s = time.perf_counter() - t0
             _, pos, quat, pre_pos, pre_quat, (pre, gra, squ) = core.internal_poses(
                 g, hand, obj.mesh.offset)
-            scene = simulate.build_scene(hand.path, hand.joint_names, obj.collision_parts,
-                                         obj.mesh.vertices, obj.mesh.faces,
-                                         obj.mesh.watertight, x_cfg,
-                                         fingertip_bodies=core.fingertip_names(hand))
+            p = dict(zip(POSE_FIELDS, (pos, quat, pre_pos, pre_quat, pre, gra, squ),
+                         strict=True))
+            if a.grasps_file:
+                saved[key] = p
+                _save_poses(a.grasps_file, saved)
+        scene = simulate.build_scene(hand.path, hand.joint_names, obj.collision_parts,
+                                     obj.mesh.vertices, obj.mesh.faces,
+                                     obj.mesh.watertight, configs["mjx"],
+                                     fingertip_bodies=core.fingertip_names(hand))
 
-            def run(config, scene=scene, pos=pos, quat=quat, pre=pre, gra=gra, squ=squ,
-                    pre_pos=pre_pos, pre_quat=pre_quat):
-                return simulate.simulate(scene, pos, quat, pre, gra, squ, config=config,
-                                         pregrasp_wrist_pos=pre_pos,
-                                         pregrasp_wrist_quat=pre_quat)
+        def run(config, scene=scene, p=p):
+            return simulate.simulate(scene, p["pos"], p["quat"], p["pre"], p["gra"], p["squ"],
+                                     config=config, pregrasp_wrist_pos=p["pre_pos"],
+                                     pregrasp_wrist_quat=p["pre_quat"])
 
-            print(f"{name} {size:.2f}: optimised {len(pos)} grasps in {opt_s:.1f} s; "
-                  f"{len(obj.collision_parts)} collision parts", flush=True)
-            c, c_s = _timed(lambda: run(c_cfg))
-            print(f"  MuJoCo C: {c_s:.1f} s", flush=True)
-            x, x_s = _timed(lambda: run(x_cfg))
-            print(f"  MJX: {x_s:.1f} s", flush=True)
-            warm_s = None
-            if a.warm:
-                x2, warm_s = _timed(lambda: run(x_cfg))
-                assert np.array_equal(x2.success, x.success)
-            n = len(pos)
-            ag = simulate.agreement(x, c)
-            tot["c_s"] += c_s
-            tot["x_s"] += x_s
-            tot["rollouts"] += 6 * n
-            if warm_s is not None:
-                tot["x_warm_s"] += warm_s
-                tot["warm_rollouts"] += 6 * n
-                tot["x_compile_s"] += max(0.0, x_s - warm_s)
-            per_object.append(dict(object=name, size=size, grasps=n, optimize_s=opt_s,
-                                   mujoco_s=c_s, mjx_s=x_s, mjx_warm_s=warm_s,
-                                   collision_parts=len(obj.collision_parts), **ag))
-            print(f"{name} {size:.2f}: {n} grasps, C {int(c.success.sum())} held, MJX "
-                  f"{int(x.success.sum())} held, agree {ag['success_agree']}/{n}; "
-                  f"C {c_s:.1f} s, MJX {x_s:.1f} s"
-                  + (f" ({warm_s:.1f} s warm)" if warm_s is not None else ""), flush=True)
-            for i in range(n):
-                rows.append(dict(
-                    object=name, size=size, grasp=i, mujoco_success=bool(c.success[i]),
-                    mjx_success=bool(x.success[i]), start_fail=bool(c.start_fail[i]),
-                    mujoco_held=c.held[i].tolist(), mjx_held=x.held[i].tolist(),
-                    mujoco_displacement_cm=np.round(c.displacement_cm[i], 4).tolist(),
-                    mjx_displacement_cm=np.round(x.displacement_cm[i], 4).tolist(),
-                    mujoco_rotation_deg=np.round(c.rotation_deg[i], 3).tolist(),
-                    mjx_rotation_deg=np.round(x.rotation_deg[i], 3).tolist()))
+        n = len(p["pos"])
+        print(f"{name} {size:.2f}: {n} grasps (optimised in {opt_s:.1f} s); "
+              f"{len(obj.collision_parts)} collision parts", flush=True)
+        res, secs, warm_s = {}, {}, None
+        for sim in sims:
+            res[sim], secs[sim] = _timed(lambda sim=sim: run(configs[sim]))
+            print(f"  {sim}: {secs[sim]:.1f} s, {int(res[sim].success.sum())} held", flush=True)
+        if a.warm and "mjx" in sims:
+            x2, warm_s = _timed(lambda: run(configs["mjx"]))
+            assert np.array_equal(x2.success, res["mjx"].success)
+        tot["c_s"] += secs.get("mujoco", 0.0)
+        tot["x_s"] += secs.get("mjx", 0.0)
+        tot["rollouts"] += 6 * n
+        if warm_s is not None:
+            tot["x_warm_s"] += warm_s
+            tot["warm_rollouts"] += 6 * n
+            tot["x_compile_s"] += max(0.0, secs["mjx"] - warm_s)
+        entry = dict(object=name, size=size, grasps=n, optimize_s=opt_s,
+                     mujoco_s=secs.get("mujoco"), mjx_s=secs.get("mjx"), mjx_warm_s=warm_s,
+                     collision_parts=len(obj.collision_parts))
+        if len(res) == 2:
+            entry.update(simulate.agreement(res["mjx"], res["mujoco"]))
+        per_object.append(entry)
+        for i in range(n):
+            row = dict(object=name, size=size, grasp=i)
+            for sim, r in res.items():
+                row.update({f"{sim}_success": bool(r.success[i]),
+                            f"{sim}_start_fail": bool(r.start_fail[i]),
+                            f"{sim}_held": r.held[i].tolist(),
+                            f"{sim}_displacement_cm": np.round(r.displacement_cm[i], 4).tolist(),
+                            f"{sim}_rotation_deg": np.round(r.rotation_deg[i], 3).tolist()})
+            rows.append(row)
+        _dump(a.out, dict(simulators=sims, totals=tot, command=vars(a)), per_object, rows)
+    if len(sims) < 2:
+        print(f"wrote {a.out} ({len(rows)} grasps, {sims[0]} only)")
+        return
+    report(rows, per_object, tot, a.warm, a.out, vars(a))
 
+
+def _dump(out: str, summary: dict, per_object: list, rows: list) -> None:
+    """Write the run so far (atomically: a killed run leaves every finished object)."""
+    tmp = f"{out}.tmp"
+    with open(tmp, "w") as f:
+        json.dump(dict(summary=summary, objects=per_object, grasps=rows), f, indent=1)
+    os.replace(tmp, out)
+
+
+def _merge(paths: list[str]):
+    """Rows of runs on the same grasps (a MuJoCo-only and an MJX-only run, or one run cut
+    short), joined grasp by grasp."""
+    runs = [json.load(open(p)) for p in paths]
+    by_key = {}
+    for run in runs:
+        for r in run["grasps"]:
+            by_key.setdefault((r["object"], round(r["size"], 4), r["grasp"]), {}).update(r)
+    rows = [r for r in by_key.values() if "mujoco_success" in r and "mjx_success" in r]
+    if not rows:
+        raise SystemExit(f"{', '.join(paths)}: no grasp has both simulators' results")
+    per_object, tot = [], dict(c_s=0.0, x_s=0.0, x_warm_s=0.0, x_compile_s=0.0, rollouts=0,
+                               warm_rollouts=0)
+    objs = {}
+    for run in runs:
+        for o in run["objects"]:
+            objs.setdefault((o["object"], round(o["size"], 4)), {}).update(
+                {k: v for k, v in o.items() if v is not None})
+        t = run["summary"].get("totals", {})
+        tot["c_s"] += t.get("c_s", 0.0)
+        tot["x_s"] += t.get("x_s", 0.0)
+        tot["x_warm_s"] += t.get("x_warm_s", 0.0)
+        tot["x_compile_s"] += t.get("x_compile_s", 0.0)
+        tot["warm_rollouts"] += t.get("warm_rollouts", 0)
+        tot.setdefault("protocol", t.get("protocol"))
+        if "mjx" in run["summary"].get("simulators", []):
+            tot["mjx_config"] = t.get("mjx_config")
+    tot["rollouts"] = 6 * len(rows)
+    per_object = list(objs.values())
+    warm = tot["warm_rollouts"] > 0
+    return rows, per_object, tot, warm
+
+
+def report(rows, per_object, tot, warm, out, command) -> None:
+    """Print the confusion table, the disagreements and the per-direction figures; write
+    every grasp's flags and the totals to ``out``."""
     cs = np.array([r["mujoco_success"] for r in rows], bool)
     xs = np.array([r["mjx_success"] for r in rows], bool)
     ch = np.array([r["mujoco_held"] for r in rows], bool).reshape(-1, 6)
@@ -176,12 +286,9 @@ def main() -> None:
         mjx_rollouts_per_s_incl_compile=tot["rollouts"] / tot["x_s"] if tot["x_s"] else None,
         mjx_rollouts_per_s_warm=(tot["warm_rollouts"] / tot["x_warm_s"]
                                  if tot["x_warm_s"] else None),
-        mjx_compile_s_total=tot["x_compile_s"] if a.warm else None,
+        mjx_compile_s_total=tot["x_compile_s"] if warm else None,
         mujoco_s=tot["c_s"], mjx_s=tot["x_s"], devices=[str(d) for d in jax.devices()],
-        protocol="quick" if a.quick else "full", mjx_config={
-            k: getattr(x_cfg, k) for k in ("mjx_hull_vertices", "mjx_cylinder_sides",
-                                           "mjx_batch", "mjx_float64")},
-        command=vars(a))
+        protocol=tot.get("protocol"), mjx_config=tot.get("mjx_config"), command=command)
     print(f"\nsuccess flags, {n} grasps on {len(per_object)} (object, size):")
     print(f"{'':>12} {'MJX held':>9} {'MJX failed':>11}")
     print(f"{'C held':>12} {confusion['C held, MJX held']:>9} "
@@ -209,9 +316,9 @@ def main() -> None:
     print(f"rollouts/s: MuJoCo C {fmt(summary['mujoco_rollouts_per_s'])}, MJX "
           f"{fmt(summary['mjx_rollouts_per_s_incl_compile'])} incl. compilation, "
           f"{fmt(summary['mjx_rollouts_per_s_warm'])} warm")
-    with open(a.out, "w") as f:
+    with open(out, "w") as f:
         json.dump(dict(summary=summary, objects=per_object, grasps=rows), f, indent=1)
-    print(f"wrote {a.out}")
+    print(f"wrote {out}")
 
 
 if __name__ == "__main__":
