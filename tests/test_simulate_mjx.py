@@ -129,3 +129,75 @@ def test_agreement_and_run_totals(monkeypatch, tmp_path):
     t = sweep.verification_totals(tmp_path)
     assert t["grasps"] == 3 and t["objects"] == 1 and t["disagree"] == [["mug", 4]]
     assert t["success_agreement"] == pytest.approx(2 / 3)
+
+
+def test_cull_hand_pairs_drops_only_pairs_that_never_touch():
+    """The Shadow Hand closing in mid-air: every hand–hand body pair the cull excludes is
+    farther apart than the margin at every sampled configuration (``mj_geomDistance``, an
+    independent distance), the culled model's MuJoCo C rollouts equal the full model's state
+    for state (the excluded pairs never touch), and MJX gets far fewer contact slots."""
+    import graspd_jax as gj
+    from graspd_jax.config import Config
+
+    hand = gj.load_hand(**gj.hand.hand_kwargs(Config().hand))
+    ball = trimesh.creation.icosphere(2, radius=0.03)
+    scene = S.build_scene(hand.path, hand.joint_names, [np.asarray(ball.vertices)],
+                          ball.vertices, ball.faces, True, MJX)
+    m = scene.mjx_model
+    lo, hi = np.array([m.jnt_range[m.joint(n).id] for n in hand.joint_names]).T
+    rng = np.random.default_rng(0)
+    pre = np.clip(np.zeros((3, len(lo))), lo, hi)
+    gra = lo + (hi - lo) * rng.uniform(0.2, 0.8, size=(3, len(lo)))
+    squ = np.clip(gra + 0.15, lo, hi)
+    sets = S.path_joint_sets(pre, gra, squ)
+    margin = 0.01
+    culled = S.cull_hand_pairs(scene, sets, margin)
+    near = S.near_hand_pairs(scene, m, sets, margin)
+    hand_bodies = [b for b in range(m.nbody) if scene.hand_body[b]]
+    geoms = {b: [g for g in range(m.ngeom) if m.geom_bodyid[g] == b
+                 and (m.geom_contype[g] or m.geom_conaffinity[g])] for b in hand_bodies}
+    d = mujoco.MjData(m)
+    w, parent = m.body_weldid, m.body_parentid
+    own = {tuple(sorted((int(e >> 16), int(e & 0xFFFF)))) for e in m.exclude_signature}
+
+    def collides(a, b):  # MuJoCo's own filters: same weld, parent-child, <exclude>
+        return not (w[a] == w[b] or w[a] == w[w[parent[b]]] or w[b] == w[w[parent[a]]]
+                    or (a, b) in own)
+
+    excluded = [(a, b) for i, a in enumerate(hand_bodies) for b in hand_bodies[i + 1:]
+                if (a, b) not in near and collides(a, b)]
+    assert 0 < len(near) < len(excluded)
+    for q in np.concatenate(sets)[::3]:
+        mujoco.mj_resetData(m, d)
+        d.qpos[scene.hand_qposadr] = q
+        mujoco.mj_kinematics(m, d)
+        for a, b in excluded:
+            for g1 in geoms[a]:
+                for g2 in geoms[b]:
+                    if (m.geom_contype[g1] & m.geom_conaffinity[g2]) or (
+                            m.geom_contype[g2] & m.geom_conaffinity[g1]):
+                        assert mujoco.mj_geomDistance(m, d, g1, g2, margin, None) >= margin
+
+    # closing from pre through gra to squ (targets ramped), full model and culled: same states
+    data = mujoco.MjData(m)
+    u = [S.controls(dataclasses.replace(scene, model=m), data, q) for q in (pre, gra, squ)]
+    ramp = np.linspace(0.0, 1.0, 150)[None, :, None]
+    ctrl = np.concatenate([u[0][:, None] + ramp * (u[1] - u[0])[:, None],
+                           u[1][:, None] + ramp * (u[2] - u[1])[:, None]], axis=1)
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    init = np.empty((3, mujoco.mj_stateSize(m, spec)))
+    for i in range(3):
+        mujoco.mj_resetData(m, data)
+        data.qpos[scene.hand_qposadr] = pre[i]
+        mujoco.mj_forward(m, data)
+        mujoco.mj_getState(m, data, init[i], spec)
+    from mujoco import rollout
+
+    full, _ = rollout.rollout(m, mujoco.MjData(m), init, ctrl)
+    cut, _ = rollout.rollout(culled, mujoco.MjData(culled), init, ctrl)
+    joints = 1 + scene.hand_qposadr  # the state: time, then qpos
+    moved = np.abs(full[:, -1, joints] - full[:, 0, joints]).max(axis=1)
+    assert np.all(moved > 0.3), moved  # the fingers did close
+    np.testing.assert_allclose(cut, full, atol=1e-9)
+    slots = [mjx.make_data(mjx.put_model(x))._impl.contact.dist.shape[0] for x in (m, culled)]
+    assert slots[1] < slots[0] / 2, slots

@@ -127,6 +127,11 @@ class EvalConfig:
         function per object); ``None``: the object's grasp count (each grasp's closing runs
         once, its state is copied into its six pulls).
       mjx_float64: run MJX in float64 (``jax.enable_x64`` around the rollouts).
+      mjx_self_margin_m: hand–hand body pairs that stay farther apart than this (m) at every
+        finger configuration of the object's grasps' paths (pregrasp → grasp → squeeze,
+        sampled; MuJoCo C distances on the MJX geometry) are excluded from the MJX model:
+        MJX tests every pair at every step, and the Shadow Hand's ~1000 hand–hand contact
+        slots are ~10× its hand–object ones. ``None``: keep every hand–hand pair.
       verify_fraction: with MJX, re-simulate this random fraction of each object's grasps
         (at least one when > 0) with MuJoCo C and record the agreement
         (``thresholds["sim_verification"]``: grasps, agreeing success flags, confusion
@@ -186,6 +191,7 @@ class EvalConfig:
     mjx_cylinder_sides: int = 16
     mjx_batch: int | None = None
     mjx_float64: bool = False
+    mjx_self_margin_m: float | None = 0.01
     verify_fraction: float = 0.0
     verify_seed: int = 0
 

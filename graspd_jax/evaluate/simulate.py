@@ -48,6 +48,7 @@ lists how its model deviates from this one), the measurements above staying in M
 from __future__ import annotations
 
 import concurrent.futures as cf
+import copy
 import dataclasses
 import multiprocessing as mp
 import pickle
@@ -164,6 +165,7 @@ class SimScene:
       mjx_model: the same scene adapted to MJX (:func:`mjx_variant`; same bodies, joints,
         actuators and qpos layout, collision geometry as listed there), built when
         ``config.simulator == "mjx"``; else None.
+      mjx_spec: the spec ``mjx_model`` was compiled from (for :func:`cull_hand_pairs`).
     """
 
     model: mujoco.MjModel
@@ -176,6 +178,7 @@ class SimScene:
     hand_body: np.ndarray
     fingertip_bodies: np.ndarray
     mjx_model: mujoco.MjModel | None = None
+    mjx_spec: mujoco.MjSpec | None = dataclasses.field(default=None, repr=False, compare=False)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -382,7 +385,71 @@ def build_scene(
                     mocap_id=int(model.body_mocapid[mocap_body]),
                     object_qposadr=int(model.jnt_qposadr[model.body_jntadr[obj]]),
                     object_body=obj, object_com=com, hand_body=hand_body,
-                    fingertip_bodies=np.asarray(tips, np.int64), mjx_model=mjx_model)
+                    fingertip_bodies=np.asarray(tips, np.int64), mjx_model=mjx_model,
+                    mjx_spec=mjx_spec)
+
+
+def near_hand_pairs(scene: SimScene, model: mujoco.MjModel, joint_sets: Sequence[np.ndarray],
+                    margin: float) -> set[tuple[int, int]]:
+    """Hand–hand body pairs that come within ``margin`` m at any of the finger configurations.
+
+    Args:
+      scene: gives the hand's joint addresses and bodies.
+      model: the scene's model to measure on (``scene.model`` or ``scene.mjx_model``).
+      joint_sets: arrays (n, J) of finger joints, hand joint order (every row is measured).
+      margin: distance, m.
+
+    Returns:
+      {(body a, body b)} with a < b, both hand bodies, some of their geoms closer than
+      ``margin`` (MuJoCo C's collision with every geom's margin set to ``margin``: its
+      broadphase, bit masks and ``<exclude>`` s apply as in the rollouts).
+    """
+    m = copy.deepcopy(model)
+    m.geom_margin[:] = margin
+    d = mujoco.MjData(m)
+    hand = scene.hand_body
+    near: set[tuple[int, int]] = set()
+    for joints in joint_sets:
+        for q in np.asarray(joints, np.float64):
+            mujoco.mj_resetData(m, d)
+            d.qpos[scene.hand_qposadr] = q
+            a = scene.object_qposadr
+            d.qpos[a:a + 3] = 1e3  # the object far away: hand–hand pairs alone
+            mujoco.mj_kinematics(m, d)
+            mujoco.mj_collision(m, d)
+            for k in range(d.ncon):
+                b1, b2 = (int(m.geom_bodyid[g]) for g in (d.contact[k].geom1,
+                                                          d.contact[k].geom2))
+                if hand[b1] and hand[b2] and b1 != b2:
+                    near.add((min(b1, b2), max(b1, b2)))
+    return near
+
+
+def path_joint_sets(pregrasp: np.ndarray, grasp: np.ndarray, squeeze: np.ndarray,
+                    samples: int = 4) -> list[np.ndarray]:
+    """Finger configurations along the protocol's straight pregrasp → grasp → squeeze path:
+    ``samples`` + 1 points of each leg, (n, J) each."""
+    u = np.linspace(0.0, 1.0, samples + 1)
+    return ([pregrasp + t * (grasp - pregrasp) for t in u]
+            + [grasp + t * (squeeze - grasp) for t in u[1:]])
+
+
+def cull_hand_pairs(scene: SimScene, joint_sets: Sequence[np.ndarray],
+                    margin: float) -> mujoco.MjModel:
+    """``scene.mjx_model`` with every hand–hand body pair that :func:`near_hand_pairs` does
+    not find excluded (``<exclude>``); bodies, joints, qpos layout and every other pair as
+    before. The unnamed bodies' pairs stay."""
+    if scene.mjx_spec is None:
+        raise ValueError("the scene has no MJX spec: build it with simulator='mjx'")
+    m = scene.mjx_model
+    near = near_hand_pairs(scene, m, joint_sets, margin)
+    spec = scene.mjx_spec.copy()
+    bodies = [b for b in range(m.nbody) if scene.hand_body[b] and m.body(b).name]
+    for i, a in enumerate(bodies):
+        for b in bodies[i + 1:]:
+            if (a, b) not in near:
+                spec.add_exclude(bodyname1=m.body(a).name, bodyname2=m.body(b).name)
+    return spec.compile()
 
 
 def _prism(radius: float, half_length: float, sides: int) -> np.ndarray:
@@ -689,8 +756,12 @@ def simulate(
     elif config.simulator_used == "mjx":
         from graspd_jax.evaluate import simulate_mjx  # JAX: only here (workers stay JAX-free)
 
-        outs = [simulate_mjx.rollouts(scene, sch, init, u_pre, u_gra, u_squ, pos_pre, quat_pre,
-                                      pos, quat, config.force, config)]
+        mscene = scene
+        if config.mjx_self_margin_m is not None:
+            mscene = dataclasses.replace(scene, mjx_model=cull_hand_pairs(
+                scene, path_joint_sets(pre, gra, squ), config.mjx_self_margin_m))
+        outs = [simulate_mjx.rollouts(mscene, sch, init, u_pre, u_gra, u_squ, pos_pre,
+                                      quat_pre, pos, quat, config.force, config)]
     elif config.backend == "rollout":
         outs = [_rollout_chunk(m, workers, *task(g)) for g in groups]
     else:
