@@ -98,6 +98,9 @@ def main() -> None:
     ap.add_argument("--float64", action="store_true", help="MJX in float64")
     ap.add_argument("--hull-vertices", type=int, default=None,
                     help="EvalConfig.mjx_hull_vertices (default: its default)")
+    ap.add_argument("--self-margin", default=None, metavar="M|none|off",
+                    help="EvalConfig.mjx_self_margin_m (m; 'none': every hand-hand pair; "
+                         "'off': no hand-hand pair, mjx_hand_hand=False)")
     ap.add_argument("--quick", action="store_true", help="short protocol (smoke test)")
     ap.add_argument("--warm", action="store_true",
                     help="run MJX twice per object and time the second (no compilation)")
@@ -127,6 +130,12 @@ def main() -> None:
         base = dataclasses.replace(base, grasp_time_s=0.08, squeeze_time_s=0.2,
                                    force_time_s=0.4)
     extra = {} if a.hull_vertices is None else {"mjx_hull_vertices": a.hull_vertices}
+    if a.self_margin == "none":
+        extra["mjx_self_margin_m"] = None
+    elif a.self_margin == "off":
+        extra["mjx_hand_hand"] = False
+    elif a.self_margin is not None:
+        extra["mjx_self_margin_m"] = float(a.self_margin)
     configs = {"mujoco": base,
                "mjx": dataclasses.replace(base, simulator="mjx", mjx_batch=a.mjx_batch,
                                           mjx_float64=a.float64, **extra)}
@@ -139,7 +148,8 @@ def main() -> None:
     tot = dict(c_s=0.0, x_s=0.0, x_warm_s=0.0, x_compile_s=0.0, rollouts=0, warm_rollouts=0,
                protocol="quick" if a.quick else "full",
                mjx_config={k: getattr(configs["mjx"], k) for k in (
-                   "mjx_hull_vertices", "mjx_cylinder_sides", "mjx_batch", "mjx_float64")})
+                   "mjx_hull_vertices", "mjx_cylinder_sides", "mjx_batch", "mjx_float64",
+                   "mjx_self_margin_m", "mjx_hand_hand")})
     for name, size in pairs:
         obj = load_sized(paths[name], size, **objects.object_kwargs(cfg.object))
         opt_s = 0.0

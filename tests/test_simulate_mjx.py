@@ -199,5 +199,8 @@ def test_cull_hand_pairs_drops_only_pairs_that_never_touch():
     moved = np.abs(full[:, -1, joints] - full[:, 0, joints]).max(axis=1)
     assert np.all(moved > 0.3), moved  # the fingers did close
     np.testing.assert_allclose(cut, full, atol=1e-9)
-    slots = [mjx.make_data(mjx.put_model(x))._impl.contact.dist.shape[0] for x in (m, culled)]
-    assert slots[1] < slots[0] / 2, slots
+    no_self = S.cull_hand_pairs(scene, [], 0.0)  # mjx_hand_hand=False: no hand-hand pair
+    assert S.near_hand_pairs(scene, no_self, sets, margin) == set()
+    slots = [mjx.make_data(mjx.put_model(x))._impl.contact.dist.shape[0]
+             for x in (m, culled, no_self)]
+    assert slots[2] < slots[1] < slots[0] / 2, slots

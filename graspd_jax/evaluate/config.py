@@ -132,6 +132,9 @@ class EvalConfig:
         sampled; MuJoCo C distances on the MJX geometry) are excluded from the MJX model:
         MJX tests every pair at every step, and the Shadow Hand's ~1000 hand–hand contact
         slots are ~10× its hand–object ones. ``None``: keep every hand–hand pair.
+      mjx_hand_hand: False drops every hand–hand pair from the MJX model (a deviation from
+        the protocol, which simulates them; measured against MuJoCo C by
+        ``benchmarks/mjx_agreement.py --self-margin off``).
       verify_fraction: with MJX, re-simulate this random fraction of each object's grasps
         (at least one when > 0) with MuJoCo C and record the agreement
         (``thresholds["sim_verification"]``: grasps, agreeing success flags, confusion
@@ -192,6 +195,7 @@ class EvalConfig:
     mjx_batch: int | None = None
     mjx_float64: bool = False
     mjx_self_margin_m: float | None = 0.01
+    mjx_hand_hand: bool = True
     verify_fraction: float = 0.0
     verify_seed: int = 0
 

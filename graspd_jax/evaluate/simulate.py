@@ -757,7 +757,9 @@ def simulate(
         from graspd_jax.evaluate import simulate_mjx  # JAX: only here (workers stay JAX-free)
 
         mscene = scene
-        if config.mjx_self_margin_m is not None:
+        if not config.mjx_hand_hand:  # no configuration measured: no pair kept
+            mscene = dataclasses.replace(scene, mjx_model=cull_hand_pairs(scene, [], 0.0))
+        elif config.mjx_self_margin_m is not None:
             mscene = dataclasses.replace(scene, mjx_model=cull_hand_pairs(
                 scene, path_joint_sets(pre, gra, squ), config.mjx_self_margin_m))
         outs = [simulate_mjx.rollouts(mscene, sch, init, u_pre, u_gra, u_squ, pos_pre,

@@ -27,6 +27,11 @@ Deviations from the MuJoCo C rollouts (the reference):
   * MJX's collision functions give up to 4 contacts per convex pair (a contact manifold), where
     MuJoCo C's convex–convex test gives one (no multiccd); every pair is tested at every
     step (no broadphase), so the cost grows with hand geoms × object pieces;
+  * hand–hand body pairs that stay farther apart than ``mjx_self_margin_m`` (1 cm) at every
+    sampled configuration of the grasps' paths are excluded
+    (:func:`~graspd_jax.evaluate.simulate.cull_hand_pairs`; on the Shadow Hand 1167 → ~370
+    contact slots), or every hand–hand pair with ``mjx_hand_hand=False`` (~115 slots left):
+    the hand–hand mesh pairs (pads, prisms) dominate MJX's compilation and step time;
   * float32 unless ``mjx_float64`` (MuJoCo C is float64);
   * everything else (Newton solver, its iterations and tolerance, elliptic cones, condim 4,
     impratio, implicitfast, the weld, actuators, solref / solimp, friction) is the same model.
