@@ -1,0 +1,36 @@
+#!/usr/bin/env bash
+# One GPU lease's figures for issue 10, most needed first, each step time-boxed so that a
+# 10-minute call returns what finished (every script writes its file as it goes).
+#   OUT=out bash benchmarks/gpu_round.sh [agree|pipeline|profile|throughput ...]
+# (default: agree pipeline). mujoco, mujoco-mjx, trimesh, clarabel, coacd, libigl, websockets
+# must be importable (on a bare GPU machine: pip install --target from carried wheels, then
+# PYTHONPATH). Learned on one H200 (2026-12-21): the optimiser compiles in ~25-30 s a batch
+# size; the first object of a sweep or agreement run pays ~130-160 s (both stages, evaluation);
+# MJX with every hand-hand pair did not finish one sphere (12 grasps, quick protocol) in 250 s,
+# hence --self-margin off first (no hand-hand pair: ~10x fewer contact slots).
+set -u
+OUT=${OUT:-bench_out}; mkdir -p "$OUT"
+export PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_PREALLOCATE=false
+OBJ=${OBJ:-sphere,box,cylinder,capsule,cone,pyramid,wedge,torus,banana,bottle,plate,bowl,mug}
+log() { grep -v "Failed to import" | tee "$OUT/$1"; }
+python3 -c "import jax, mujoco; print('jax', jax.__version__, 'mujoco', mujoco.__version__, jax.devices())" | log env.txt
+for step in ${@:-agree pipeline}; do
+  case $step in
+    agree)  # MJX against MuJoCo C, the same grasps; each object one size in turn
+      (cd benchmarks && timeout "${T_AGREE:-420}" python3 mjx_agreement.py --objects "$OBJ" \
+        --sizes 0.12,0.16,0.2,0.24 --size-cycle --grasps "${GRASPS:-80}" --steps 400 \
+        --self-margin "${SELF_MARGIN:-off}" --grasps-file "$OUT/grasps.npz" \
+        --out "$OUT/agreement.json") 2>&1 | log agreement.log ;;
+    pipeline)
+      timeout "${T_PIPE:-300}" python3 benchmarks/pipeline.py --objects 13 --grasps 64 \
+        --candidates 1 --steps 400 --mjx "${MJX:-0}" --json "$OUT/pipeline.json" 2>&1 \
+        | log pipeline.log ;;
+    profile)
+      timeout "${T_PROF:-300}" python3 benchmarks/step_profile.py --batch 4096 \
+        --json "$OUT/step_profile.json" 2>&1 | log step_profile.log ;;
+    throughput)
+      timeout "${T_THR:-200}" python3 benchmarks/throughput.py --batches 1024 4096 8192 \
+        --steps 400 --chunk 20 --quality-n 0 --json "$OUT/throughput.json" 2>&1 \
+        | log throughput.log ;;
+  esac
+done
