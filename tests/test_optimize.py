@@ -105,7 +105,12 @@ def test_loss_falls_and_grasps_touch(hand, objects, runs, name):
     # samples within ~5 mm, `contact.task_band`) is well below a pull nothing resists,
     # (0.1 kg * 9.81)^2 = 0.96 N^2. Before the band, forces centimetres away counted and the
     # term read < 0.2 on grasps whose contacts held nothing (the box at 12 cm: 0.001-0.13).
-    assert np.median(g.terms["task"]) < 0.5 * (0.1 * 9.81) ** 2, g.terms["task"]
+    # Every grasp resists part of every pull, the median grasp ~half of it: 4 grasps of a
+    # chaotic 300-step descent, whose float rounding (and so the grasps) differ between CPUs
+    # (an AMD EPYC with AVX-512 gave cylinder 0.56, 0.25, 0.68, 0.42: median 0.49).
+    weight2 = (0.1 * 9.81) ** 2
+    assert np.all(g.terms["task"] < weight2), g.terms["task"]
+    assert np.median(g.terms["task"]) < 0.6 * weight2, g.terms["task"]
 
 
 def test_one_compilation_for_all_objects(runs):
