@@ -235,8 +235,7 @@ def _merge(paths: list[str]):
     rows = [r for r in by_key.values() if "mujoco_success" in r and "mjx_success" in r]
     if not rows:
         raise SystemExit(f"{', '.join(paths)}: no grasp has both simulators' results")
-    per_object, tot = [], dict(c_s=0.0, x_s=0.0, x_warm_s=0.0, x_compile_s=0.0, rollouts=0,
-                               warm_rollouts=0)
+    tot = dict(c_s=0.0, x_s=0.0, x_warm_s=0.0, x_compile_s=0.0, rollouts=0, warm_rollouts=0)
     objs = {}
     for run in runs:
         for o in run["objects"]:
