@@ -8,6 +8,8 @@
 # size; the first object of a sweep or agreement run pays ~130-160 s (both stages, evaluation);
 # MJX with every hand-hand pair did not finish one sphere (12 grasps, quick protocol) in 250 s,
 # hence --self-margin off first (no hand-hand pair: ~10x fewer contact slots).
+# The agreement's halves can run apart: SIMS=mujoco on a CPU writes GRASPS_FILE (grasps per
+# (object, size)); SIMS=mjx GRASPS_FILE=that on the GPU; SIZES keeps the (object, size) pairs.
 set -u
 OUT=${OUT:-bench_out}; mkdir -p "$OUT"
 export PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_PREALLOCATE=false
@@ -18,8 +20,9 @@ for step in ${@:-agree pipeline}; do
   case $step in
     agree)  # MJX against MuJoCo C, the same grasps; each object one size in turn
       (cd benchmarks && timeout "${T_AGREE:-420}" python3 mjx_agreement.py --objects "$OBJ" \
-        --sizes 0.12,0.16,0.2,0.24 --size-cycle --grasps "${GRASPS:-80}" --steps 400 \
-        --self-margin "${SELF_MARGIN:-off}" --grasps-file "$OUT/grasps.npz" \
+        --sizes "${SIZES:-0.12,0.16,0.2,0.24}" --size-cycle --grasps "${GRASPS:-80}" \
+        --steps 400 --self-margin "${SELF_MARGIN:-off}" --simulators "${SIMS:-mujoco,mjx}" \
+        ${WARM:+--warm} --grasps-file "${GRASPS_FILE:-$OUT/grasps.npz}" \
         --out "$OUT/agreement.json") 2>&1 | log agreement.log ;;
     pipeline)
       timeout "${T_PIPE:-300}" python3 benchmarks/pipeline.py --objects 13 --grasps 64 \

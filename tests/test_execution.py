@@ -192,6 +192,22 @@ def test_score_orders_by_requirements():
     assert s[0] > 0.9 and s[1] < 1e-3 and s[2] < 1e-3 and s[3] < 0.05, s
 
 
+def test_score_prefers_balanced_contacts_and_a_met_task():
+    # the same clean, surrounding grasp; its contacts can balance (residual ~0) or not (0.3,
+    # the box grasps with every contact on one face), its task term met (1e-3) or not (0.3)
+    feats = dict(escape_margin=np.full(4, -0.2), max_penetration_mm=np.full(4, 0.1),
+                 self_penetration_mm=np.zeros(4), pregrasp_clearance_mm=np.ones(4),
+                 fingertips_in_contact=np.full(4, 4.0), thumb_in_contact=np.ones(4),
+                 balance_residual=np.array([1e-8, 0.3, 1e-8, 0.3]),
+                 task=np.array([1e-3, 1e-3, 0.3, 0.3]))
+    s = opt.grasp_score(feats)
+    without = opt.grasp_score({k: v for k, v in feats.items()
+                               if k not in ("balance_residual", "task")})
+    assert s[0] > s[1] > s[3] and s[0] > s[2] > s[3], s
+    assert s[0] > 0.8 and s[1] < 0.5 * s[0], s
+    assert np.all(s <= without) and np.all(s > 0), (s, without)
+
+
 def test_grasps_take_keeps_new_fields(setup):
     *_, grasps = setup
     sub = grasps.take(np.array([2, 0]))

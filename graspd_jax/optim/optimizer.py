@@ -274,6 +274,12 @@ def grasp_features(hand, obj, params, pose, pre, terms, friction: float = 0.6
 ESCAPE_MARGIN_LIMIT = 0.05
 """Above this escape margin the contacts lie in one hemisphere (to within the ~0.04 the 2048
 directions of `execution.escape_margin` can miss) and a squeeze pushes the object out."""
+BALANCE_FACTOR = (0.94, 0.96)
+TASK_FACTOR = (2.81, 0.63)
+"""(a, b) of the score's factors sigmoid(a - b (log10(x + 1e-4) + 2)) on the balanced residual
+and the task residual: fitted by likelihood (score x factors as the probability of holding)
+on 640 held-out grasps of the cylinder, torus, bowl and banana at 16 / 24 cm, MuJoCo C
+verdicts (benchmarks/results/score29.md)."""
 
 
 def grasp_score(features: dict[str, np.ndarray]) -> np.ndarray:
@@ -285,14 +291,22 @@ def grasp_score(features: dict[str, np.ndarray]) -> np.ndarray:
     (benchmarks/results/score_escape.md): on 64 grasps of the sphere, box, mug and bottle at
     16 and 24 cm (9 held) every grasp that held had a margin <= 0.05, against 36 of the 55
     that failed above it; the margin ranked them with AUC 0.85, the earlier product of
-    fingertip and thumb contact and the task residual with 0.49 (chance). The fingertip count,
-    thumb contact and task residual stay features.
+    fingertip and thumb contact and the task residual with 0.49 (chance). Two soft factors
+    follow (`BALANCE_FACTOR`, `TASK_FACTOR`; skipped when the features lack them, as older
+    saved results do): the net wrench of the most balanced squeeze the contacts allow and the
+    relaxation's task residual, each sigmoid(a - b (log10(x + 1e-4) + 2)). On 192 grasps of
+    8 other objects (20 cm, not fitted on) they raised the AUC from 0.834 to 0.848 and the
+    held share of each pair's best quarter from 0.667 to 0.729 (benchmarks/results/score29.md).
+    The fingertip count and thumb contact stay features.
     """
     sig = lambda x: 1.0 / (1.0 + np.exp(-x))  # noqa: E731
     f = {k: np.asarray(v, np.float64) for k, v in features.items()}
     s = sig(-(f["escape_margin"] - ESCAPE_MARGIN_LIMIT) / 0.03)
     s = s * sig(4.0 * (1.0 - f["max_penetration_mm"])) * sig(4.0 * (1.0 - f["self_penetration_mm"]))
     s = s * sig(2.0 * (f["pregrasp_clearance_mm"] + 1.0))
+    if "balance_residual" in f and "task" in f:
+        for (a, b), x in ((BALANCE_FACTOR, f["balance_residual"]), (TASK_FACTOR, f["task"])):
+            s = s * sig(a - b * (np.log10(np.maximum(x, 0.0) + 1e-4) + 2.0))
     return np.where(np.isfinite(s), s, 0.0)
 
 
