@@ -259,6 +259,14 @@ class InitConfig:
     roll: str = "random"
     roll_candidates: int = 24
     roll_width_jitter: float = 0.01
+    # approach direction: "uniform" (on the sphere), or "compact": of `approach_candidates`
+    # uniform directions, one drawn with probability ~ exp(-(w - w_min) / approach_softness),
+    # w the object's narrowest plus widest extent across the approach (m), so the palm
+    # faces the object's ends rather than its broad sides (box at 16 cm, 104 grasps: palm on
+    # the 11.4 x 8.6 cm face 2 of 38 held, on the 8.6 x 7.2 cm end 11 of 24)
+    approach: str = "uniform"
+    approach_candidates: int = 8
+    approach_softness: float = 0.01
 
 
 @dataclass(frozen=True)
@@ -536,7 +544,7 @@ CHOICES: dict[str, dict[str, tuple[str, ...]]] = {
                   "squeeze_plan": ("relaxation", "balanced"),
                   "pregrasp_mode": ("open_pose", "normals")},
     "object": {"geometry": ("union", "mesh", "parts")},
-    "init": {"roll": ("random", "narrow")},
+    "init": {"roll": ("random", "narrow"), "approach": ("uniform", "compact")},
 }
 """Per section, per string field: the accepted values."""
 _DEFAULT_RULES = {"weights": _NONNEG}

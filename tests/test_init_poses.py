@@ -1,4 +1,4 @@
-"""Initial poses: the "narrow" roll against a box's analytic widths."""
+"""Initial poses: the "narrow" roll and the "compact" approach against a box's analytic widths."""
 
 from __future__ import annotations
 
@@ -68,3 +68,36 @@ def test_narrow_roll_spans_the_narrowest_width_across_the_approach(starts):
     assert max(excess) < init.roll_width_jitter + 0.015, max(excess)
     rand_axis, _ = out["random"]
     assert np.mean(_width(axis)) < np.mean(_width(rand_axis)) - 0.02
+
+
+def _cross_widths(u: np.ndarray) -> float:
+    """The box's narrowest plus widest width across unit u (3,), analytic (180 directions)."""
+    e1 = np.cross(u, [0.3, 0.5, 0.8])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(u, e1)
+    ang = np.linspace(0.0, np.pi, 180, endpoint=False)
+    w = _width(np.cos(ang)[:, None] * e1 + np.sin(ang)[:, None] * e2)
+    return float(w.min() + w.max())
+
+
+def test_compact_approach_faces_the_ends_of_a_box(tmp_path):
+    """Oracle: the analytic widths of a 16 x 12 x 5 cm box. Across x (the 12 x 5 end) they
+    sum to 0.05 + 0.13 m, across z (the broad 16 x 12 face) to 0.12 + 0.20 m. "compact" draws
+    directions whose widths are smaller on average than uniform ones, mostly near x; the
+    default stays uniform."""
+    path = tmp_path / "box.obj"
+    trimesh.creation.box(extents=EXTENTS).export(path)
+    obj = gj.load_object(path, scale=1.0, resolution=32)
+    keys = jax.random.split(jax.random.key(1), 200)
+    draws = {}
+    for mode in ("uniform", "compact"):
+        cfg = gj.Config().replace(init={"approach": mode})
+        u = jax.jit(jax.vmap(lambda k, c=cfg: init_poses.approach_direction(obj.sdf, k, c)))
+        draws[mode] = np.asarray(u(keys), np.float64)
+    assert gj.Config().init.approach == "uniform"
+    np.testing.assert_allclose(np.linalg.norm(draws["compact"], axis=1), 1.0, atol=1e-5)
+    w = {m: np.mean([_cross_widths(u) for u in d]) for m, d in draws.items()}
+    assert w["compact"] < w["uniform"] - 0.03, w
+    along_x = np.mean(np.argmax(np.abs(draws["compact"]), axis=1) == 0)
+    assert along_x > 0.6, along_x
+    assert np.mean(np.argmax(np.abs(draws["uniform"]), axis=1) == 0) < 0.5

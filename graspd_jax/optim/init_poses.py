@@ -5,8 +5,9 @@ from outside the object towards its centre along -u is found by sphere tracing t
 palm is placed `distance` off the surface along the blend of the surface normal and u, facing
 it (tilted by a random jitter), with a random roll about the approach axis (or, with
 `init.roll = "narrow"`, the roll that puts the hand's thumb-fingers axis along the object's
-narrowest width across the approach). Fingers start near the hand's relaxed open posture.
-Different keys give different starts, hence varied grasps.
+narrowest width across the approach). With `init.approach = "compact"` u favours the
+directions across which the object is least wide (its ends). Fingers start near the hand's
+relaxed open posture. Different keys give different starts, hence varied grasps.
 """
 
 from __future__ import annotations
@@ -87,6 +88,32 @@ def _narrow_direction(obj: sdf_lib.ObjectSDF, approach: jax.Array, key: jax.Arra
     return sign * v[pick]
 
 
+def _cross_widths(obj: sdf_lib.ObjectSDF, u: jax.Array, rolls: int) -> jax.Array:
+    """() the object's narrowest plus widest extent (m, its surface samples) across the
+    direction u (3,), over `rolls` evenly spaced directions perpendicular to it."""
+    e1 = _frame_with_axis(u, jnp.array([0.3, 0.5, 0.8]))[:, 0]
+    e2 = jnp.cross(u, e1)
+    ang = jnp.arange(rolls) * (jnp.pi / rolls)
+    v = jnp.cos(ang)[:, None] * e1 + jnp.sin(ang)[:, None] * e2  # (R, 3)
+    proj = obj.surface @ v.T  # (K, R)
+    width = jnp.max(proj, axis=0) - jnp.min(proj, axis=0)
+    return jnp.min(width) + jnp.max(width)
+
+
+def approach_direction(obj: sdf_lib.ObjectSDF, key: jax.Array, config: Config) -> jax.Array:
+    """(3,) unit direction the start's ray comes from: uniform on the sphere, or with
+    `init.approach = "compact"` one of `approach_candidates` uniform directions drawn with
+    probability ~ exp(-(w - w_min) / approach_softness), w = `_cross_widths`."""
+    ic = config.init
+    if ic.approach != "compact":
+        return safe_normalize(jax.random.normal(key, (3,)))
+    k_dir, k_pick = jax.random.split(key)
+    u = jax.vmap(safe_normalize)(jax.random.normal(k_dir, (ic.approach_candidates, 3)))
+    w = jax.vmap(lambda x: _cross_widths(obj, x, ic.roll_candidates))(u)
+    logits = -(w - jnp.min(w)) / max(ic.approach_softness, 1e-6)
+    return u[jax.random.categorical(k_pick, logits)]
+
+
 def sample_initial(
     hand: hand_lib.Hand,
     obj: sdf_lib.ObjectSDF,
@@ -111,7 +138,7 @@ def sample_initial(
     """
     ic = config.init
     k_dir, k_tilt, k_roll, k_pos, k_joint = jax.random.split(key, 5)
-    u = safe_normalize(jax.random.normal(k_dir, (3,)))
+    u = approach_direction(obj, k_dir, config)
     surf, n = _surface_hit(obj, u)
     approach = safe_normalize(n + u)
     tilt = ic.jitter_angle * jax.random.normal(k_tilt, (3,))
