@@ -263,7 +263,9 @@ class InitConfig:
     # uniform directions, one drawn with probability ~ exp(-(w - w_min) / approach_softness),
     # w the object's narrowest plus widest extent across the approach (m), so the palm
     # faces the object's ends rather than its broad sides (box at 16 cm, 104 grasps: palm on
-    # the 11.4 x 8.6 cm face 2 of 38 held, on the 8.6 x 7.2 cm end 11 of 24)
+    # the 11.4 x 8.6 cm face 2 of 38 held, on the 8.6 x 7.2 cm end 11 of 24); on 9 objects
+    # at 20 cm (24 grasps each) it held 108 of 216 against 103 for uniform, the box 2 of 24
+    # against 1: noise, so not the default (benchmarks/results/approach29.md)
     approach: str = "uniform"
     approach_candidates: int = 8
     approach_softness: float = 0.01
