@@ -294,9 +294,9 @@ def grasp_score(features: dict[str, np.ndarray]) -> np.ndarray:
     fingertip and thumb contact and the task residual with 0.49 (chance). Two soft factors
     follow (`BALANCE_FACTOR`, `TASK_FACTOR`; skipped when the features lack them, as older
     saved results do): the net wrench of the most balanced squeeze the contacts allow and the
-    relaxation's task residual, each sigmoid(a - b (log10(x + 1e-4) + 2)). On 192 grasps of
-    8 other objects (20 cm, not fitted on) they raised the AUC from 0.834 to 0.848 and the
-    held share of each pair's best quarter from 0.667 to 0.729 (benchmarks/results/score29.md).
+    relaxation's task residual, each sigmoid(a - b (log10(x + 1e-4) + 2)). On 216 grasps of
+    9 other objects (20 cm, not fitted on) they raised the AUC from 0.837 to 0.851 and the
+    held share of each pair's best quarter from 0.648 to 0.722 (benchmarks/results/score29.md).
     The fingertip count and thumb contact stay features.
     """
     sig = lambda x: 1.0 / (1.0 + np.exp(-x))  # noqa: E731
