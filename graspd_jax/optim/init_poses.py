@@ -68,6 +68,19 @@ def opposition_axis(hand: hand_lib.Hand, open_joints: jax.Array) -> jax.Array:
     return safe_normalize(axis - jnp.dot(axis, n) * n)
 
 
+def _widths_across(obj: sdf_lib.ObjectSDF, u: jax.Array, rolls: int,
+                   offset: jax.Array | float) -> tuple[jax.Array, jax.Array]:
+    """(R, 3) the `rolls` directions perpendicular to u (3,), evenly spaced over a half turn
+    from `offset` (a fraction of one spacing), and (R,) the object's extent along each (m, its
+    surface samples)."""
+    e1 = _frame_with_axis(u, jnp.array([0.3, 0.5, 0.8]))[:, 0]
+    e2 = jnp.cross(u, e1)
+    ang = (jnp.arange(rolls) + offset) * (jnp.pi / rolls)
+    v = jnp.cos(ang)[:, None] * e1 + jnp.sin(ang)[:, None] * e2  # (R, 3)
+    proj = obj.surface @ v.T  # (K, R)
+    return v, jnp.max(proj, axis=0) - jnp.min(proj, axis=0)
+
+
 def _narrow_direction(obj: sdf_lib.ObjectSDF, approach: jax.Array, key: jax.Array,
                       config: Config) -> jax.Array:
     """(3,) unit direction perpendicular to `approach` along which the object is narrowest
@@ -75,13 +88,7 @@ def _narrow_direction(obj: sdf_lib.ObjectSDF, approach: jax.Array, key: jax.Arra
     spaced directions within `init.roll_width_jitter` of the narrowest, random sign."""
     ic = config.init
     k_off, k_pick, k_sign = jax.random.split(key, 3)
-    e1 = _frame_with_axis(approach, jnp.array([0.3, 0.5, 0.8]))[:, 0]
-    e2 = jnp.cross(approach, e1)
-    ang = (jnp.arange(ic.roll_candidates) + jax.random.uniform(k_off)) * (
-        jnp.pi / ic.roll_candidates)
-    v = jnp.cos(ang)[:, None] * e1 + jnp.sin(ang)[:, None] * e2  # (C, 3)
-    proj = obj.surface @ v.T  # (K, C)
-    width = jnp.max(proj, axis=0) - jnp.min(proj, axis=0)
+    v, width = _widths_across(obj, approach, ic.roll_candidates, jax.random.uniform(k_off))
     ok = width <= jnp.min(width) + ic.roll_width_jitter
     pick = jnp.argmax(jnp.where(ok, jax.random.uniform(k_pick, width.shape), -1.0))
     sign = jnp.where(jax.random.bernoulli(k_sign), 1.0, -1.0)
@@ -91,12 +98,7 @@ def _narrow_direction(obj: sdf_lib.ObjectSDF, approach: jax.Array, key: jax.Arra
 def _cross_widths(obj: sdf_lib.ObjectSDF, u: jax.Array, rolls: int) -> jax.Array:
     """() the object's narrowest plus widest extent (m, its surface samples) across the
     direction u (3,), over `rolls` evenly spaced directions perpendicular to it."""
-    e1 = _frame_with_axis(u, jnp.array([0.3, 0.5, 0.8]))[:, 0]
-    e2 = jnp.cross(u, e1)
-    ang = jnp.arange(rolls) * (jnp.pi / rolls)
-    v = jnp.cos(ang)[:, None] * e1 + jnp.sin(ang)[:, None] * e2  # (R, 3)
-    proj = obj.surface @ v.T  # (K, R)
-    width = jnp.max(proj, axis=0) - jnp.min(proj, axis=0)
+    _, width = _widths_across(obj, u, rolls, 0.0)
     return jnp.min(width) + jnp.max(width)
 
 
