@@ -22,14 +22,14 @@ import json
 import jax
 import jax.numpy as jnp
 import numpy as np
-from mjx_agreement import POSE_FIELDS, _load_poses
+from mjx_agreement import _load_poses
 from quality import load_sized
 
 import graspd_jax as gj
 from graspd_jax import assets, execution, objects
 from graspd_jax import hand as hand_lib
 from graspd_jax.config import Config
-from graspd_jax.evaluate import EvalConfig, core, simulate
+from graspd_jax.evaluate import core
 
 CONTACT_M = 0.004
 
@@ -85,16 +85,9 @@ def main() -> None:
         held = np.array([r["mujoco_success"] for r in sorted(rows, key=lambda r: r["grasp"])])
     else:
         g = gj.optimize(hand, obj, key=jax.random.key(a.seed), num_grasps=a.grasps, config=cfg)
-        _, pos, quat, pre_pos, pre_quat, (pre, gra, squ) = core.internal_poses(
-            g, hand, obj.mesh.offset)
-        p = dict(zip(POSE_FIELDS, (pos, quat, pre_pos, pre_quat, pre, gra, squ), strict=True))
-        ev = EvalConfig()
-        scene = simulate.build_scene(hand.path, hand.joint_names, obj.collision_parts,
-                                     obj.mesh.vertices, obj.mesh.faces, obj.mesh.watertight,
-                                     ev, fingertip_bodies=core.fingertip_names(hand))
-        held = simulate.simulate(scene, pos, quat, pre, gra, squ, config=ev,
-                                 pregrasp_wrist_pos=pre_pos,
-                                 pregrasp_wrist_quat=pre_quat).success
+        _, pos, quat, *_, (_, gra, _) = core.internal_poses(g, hand, obj.mesh.offset)
+        p = dict(pos=pos, quat=quat, gra=gra)
+        held = gj.evaluate(hand, obj, g).sim_success
     counts = collections.Counter()
     for i in range(len(held)):
         k = kind_of(hand, centre, half, p["pos"][i], p["quat"][i], p["gra"][i])
