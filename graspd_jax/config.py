@@ -104,6 +104,10 @@ class LossWeights:
     # 80/256), sphere 16 / 24 cm 5/32 -> 16/16 and 0/32 -> 13/16, box 16 cm 0/32 -> 6/16
     # (benchmarks/results/antipodal.md); the held-out set at 10 / 30 / 100: 0.500 / 0.555 / 0.477
     antipodal: float = 30.0
+    # thumb-finger segments outside the contacts' friction cones (contact.friction;
+    # `graspd.tip_cone_violation`) [1]: 0 for antipodal contacts, 0.175 for the thumb on a box
+    # face adjacent to the fingers'
+    antipodal_cone: float = 0.0
 
 
 @dataclass(frozen=True)

@@ -297,6 +297,73 @@ def test_antipodality_closed_forms_on_a_sphere_and_a_box():
         assert float(graspd.antipodality(t, jnp.zeros(2), 0, 1, box)) == pytest.approx(1.0)
 
 
+def test_cone_violation_closed_forms_on_a_box_and_a_sphere():
+    from graspd_jax.objectives import graspd
+
+    mu = 0.5
+    c = 1.0 / np.sqrt(1.0 + mu * mu)  # cos(atan mu)
+    with jax.enable_x64(True):
+        h, e = 0.02, 1e-4  # a 4 cm cube; contacts 0.1 mm outside (the SDF's normal defined)
+
+        def box(x):
+            q = jnp.abs(x) - h
+            return (jnp.linalg.norm(jnp.maximum(q, 0.0))
+                    + jnp.minimum(jnp.max(q), 0.0))
+
+        z = jnp.zeros(2, jnp.float64)
+        # opposite faces, and anywhere on them within the cone: 0
+        t = jnp.array([[-h - e, 0.0, 0.0], [h + e, 0.0, 0.0]], jnp.float64)
+        assert float(graspd.cone_violation(t, z, 0, 1, box, mu)) == pytest.approx(0.0, abs=1e-12)
+        # opposite faces, offset 3 cm along them: u 36.7 degrees off the normals, outside
+        t = jnp.array([[-h - e, -0.015, 0.0], [h + e, 0.015, 0.0]], jnp.float64)
+        u = np.array([2 * (h + e), 0.03, 0.0]) / np.hypot(2 * (h + e), 0.03)
+        out = c - u[0]
+        assert out > 0.05
+        assert float(graspd.cone_violation(t, z, 0, 1, box, mu)) == pytest.approx(
+            (2 * out) ** 2 / c**2, rel=1e-6, abs=1e-12)
+        # adjacent faces 5 mm from their edge: the segment at 45 degrees to both normals
+        t = jnp.array([[-h - e, -h + 0.005, 0.0], [-h + 0.005, -h - e, 0.0]], jnp.float64)
+        assert float(graspd.cone_violation(t, z, 0, 1, box, mu)) == pytest.approx(
+            (2 * (c - 1 / np.sqrt(2))) ** 2 / c**2, rel=1e-6)
+        # both on one face: the segment along the face, 1 + 1 outside, 4
+        t = jnp.array([[-h - e, 0.0, 0.0], [-h - e, 0.01, 0.0]], jnp.float64)
+        assert float(graspd.cone_violation(t, z, 0, 1, box, mu)) == pytest.approx(4.0)
+        # a sphere: any diameter 0; k = 2 of 3 fingers, the far one (index 3) not counted
+        sphere = lambda x: jnp.linalg.norm(x) - 0.05  # noqa: E731
+        near = jnp.array([0.0, 0.0, 0.0, 0.02], jnp.float64)
+        p = _ring([0.0, np.pi, np.pi, 1.0])
+        assert float(graspd.cone_violation(p, near, 0, 2, sphere, mu)) == pytest.approx(
+            0.0, abs=1e-12)
+        # a chord at angle a apart: u at (pi - a) / 2 to each normal
+        a = np.pi / 2
+        p = _ring([0.0, a, a, 1.0])
+        out = max(c - np.cos((np.pi - a) / 2), 0.0)
+        assert float(graspd.cone_violation(p, near, 0, 2, sphere, mu)) == pytest.approx(
+            (2 * out) ** 2 / c**2, rel=1e-9)
+
+
+def test_cone_violation_float64_gradient_and_finite_at_coincident_contacts():
+    from graspd_jax.objectives import graspd
+
+    with jax.enable_x64(True):
+        d = jnp.array([0.0, 0.001, 0.002, 0.02], jnp.float64)
+        sphere = lambda x: jnp.linalg.norm(x) - 0.05  # noqa: E731
+
+        def f(p):
+            return graspd.cone_violation(p, d, 0, 2, sphere, 0.5)
+
+        p = _ring([0.3, 2.0, 2.5, 1.0]) + jnp.array([0.0, 0.0, 0.01])
+        g = np.asarray(jax.grad(f)(p))
+        assert np.abs(g[0]).max() > 1.0  # the thumb is pulled round
+        for i in range(4):
+            for j in range(3):
+                e = jnp.zeros((4, 3), jnp.float64).at[i, j].set(1e-7)
+                assert g[i, j] == pytest.approx(float((f(p + e) - f(p - e)) / 2e-7),
+                                                rel=1e-5, abs=1e-8)
+        same = _ring([0.5, 0.5, 0.5, 0.5])
+        assert np.all(np.isfinite(np.asarray(jax.grad(f)(same))))
+
+
 def test_antipodality_float64_gradient_and_finite_at_coincident_contacts():
     from graspd_jax.objectives import graspd
 

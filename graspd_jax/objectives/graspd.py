@@ -179,6 +179,14 @@ def antipodal(ctx: Context) -> jax.Array:
                             others=ctx.config.contact.opposition_fingers)
 
 
+@registry.term("antipodal_cone", METHOD)
+def antipodal_cone(ctx: Context) -> jax.Array:
+    """Thumb-finger segments outside the contacts' friction cones (`tip_cone_violation`), 1."""
+    return tip_cone_violation(ctx.hand, ctx.obj, ctx.hs.points, ctx.dist,
+                              others=ctx.config.contact.opposition_fingers,
+                              mu=ctx.config.contact.friction)
+
+
 @registry.term("enclosure", METHOD)
 def enclosure_term(ctx: Context) -> jax.Array:
     """Mean wrench of unit inward forces at the contacts (`enclosure`), 1."""
@@ -364,6 +372,64 @@ def antipodality(points: jax.Array, dist: jax.Array, thumb: int, others: int,
     half = 0.5 * jnp.sqrt(jnp.sum((t[None, :] - f) ** 2, axis=-1) + 1e-12)
     rho = depth / jnp.maximum(half, 1e-3)
     return jnp.mean((1.0 - jnp.minimum(rho, 1.0)) ** 2)
+
+
+def tip_cone_violation(hand: hand_lib.Hand, obj: sdf_lib.ObjectSDF, points: jax.Array,
+                       dist: jax.Array, others: int = 2, mu: float = 0.5) -> jax.Array:
+    """() the `cone_violation` of the thumb tip and the `others` closest other fingertips,
+    contacts chosen as in `tip_antipodality`.
+
+    Args:
+      hand: the hand. obj: the object SDF.
+      points: (P, 3) hand samples, object frame. dist: (P,) their signed distances, m.
+      others: k, the non-thumb fingertips (the closest ones). mu: friction coefficient.
+    """
+    from graspd_jax import execution
+
+    _, thumb = execution.fingertip_links(hand)
+    best = execution.fingertip_samples(hand, dist)  # (T,)
+    return cone_violation(points[best], dist[best], thumb, others,
+                          lambda x: sdf_lib.sdf_value(obj, x), mu)
+
+
+def cone_violation(points: jax.Array, dist: jax.Array, thumb: int, others: int, sdf,
+                   mu: float) -> jax.Array:
+    """() how far the segment from the thumb contact t to each of the `others` closest other
+    contacts f leaves the friction cones at its ends: mean over f of
+
+        (relu(c - (-n_t . u)) + relu(c - n_f . u))^2 / c^2,   c = cos(atan mu) = 1/sqrt(1+mu^2)
+
+    with u = (f - t) / |f - t| and n_t, n_f the outward unit normals (the SDF's gradient) at
+    t and f. Two fingers squeezing along u hold by friction alone exactly when u lies inside
+    both cones (the antipodal-grasp condition of Nguyen 1988), so the term is 0 there,
+    whatever else the grasp is, and positive only for the layouts that slide out: the thumb
+    on a box face adjacent to the fingers' (u at 45 degrees to both normals: (2 (c - 0.707))^2
+    / c^2 = 0.175 for mu 0.5), or both on one face (4). The midpoint `antipodality` term
+    cannot tell a segment through the middle at 45 degrees from one along the normals; this
+    one has a gradient on flat faces (through u) and none inside the cones.
+
+    Args:
+      points: (T, 3) contact point of each fingertip, object frame.
+      dist: (T,) their signed distances (choose the `others` closest; no gradient).
+      thumb: index of the thumb's tip in 0..T-1. others: k.
+      sdf: callable (3,) -> () the object's signed distance, m (differentiated once here, so
+        the loss's gradient differentiates it twice).
+      mu: friction coefficient of the cones.
+    """
+    n_tips = points.shape[0]
+    k = min(others, n_tips - 1)
+    if k < 1:
+        return jnp.zeros((), points.dtype)
+    f = points[_closest_others(dist, thumb, k)]  # (k, 3)
+    t = points[thumb]
+    normal = lambda x: numerics.safe_normalize(jax.grad(sdf)(x))  # noqa: E731
+    u = jax.vmap(numerics.safe_normalize)(f - t[None, :])  # (k, 3) thumb -> finger
+    n_t = normal(t)
+    n_f = jax.vmap(normal)(f)
+    c = 1.0 / np.sqrt(1.0 + mu * mu)
+    out_t = jax.nn.relu(c + u @ n_t)  # the thumb presses along +u: inward is -n_t
+    out_f = jax.nn.relu(c - jnp.sum(u * n_f, axis=-1))  # the finger along -u: inward is -n_f
+    return jnp.mean((out_t + out_f) ** 2) / (c * c)
 
 
 def enclosure(points: jax.Array, normals: jax.Array, dist: jax.Array, length: jax.Array, *,
