@@ -29,6 +29,11 @@ Terms (each a () scalar; the weight of the same name in `config.LossWeights`):
                 wrench of these forces. Unlike `enclosure` it does not need the fingertips
                 to touch, so its gradient (through the normals and lever arms) brings the
                 thumb round to the side opposite the fingers before they arrive         [1]
+  antipodal_cone how far the segment from the thumb tip's contact to each of the 2 closest
+                fingertips' leaves the friction cones (contact.friction) at its two ends:
+                (relu(c + u.n_t) + relu(c - u.n_f))^2 / c^2, c = cos(atan mu); 0 for any
+                antipodal pair, so it only moves grasps that would slide out (the thumb on a
+                box face adjacent to the fingers')                                     [1]
   enclosure     the mean wrench of unit inward forces, one per touching finger and the palm
                 (`contact.enclosure_by_finger`; else one per sample), DexGraspNet's E_fc
                 with equal forces: |mean f|^2 + |mean tau / L|^2. A position-servo
