@@ -586,8 +586,9 @@ def build_report(out: str | os.PathLike, *, best: int = BEST, backend: str = "au
 · <a href="{rel_out}/run.json">run.json</a></div>
 <h2>Counts</h2>{_kv_table(counts)}
 <h2>Summary</h2>
-<div class="note">top-k: each object's k best grasps by the predicted-success score; success rate
-and max penetration over all of its grasps; overall rows average the objects.</div>
+<div class="note">all: every grasp of the object; top-k: its k best grasps by the predicted-success
+score; each row's columns over that subset; overall rows average the objects (success rate and
+penetration pooled over the subset's grasps).</div>
 {_summary_table(summ.get('rows') or [])}
 <div class="note">thresholds: {_esc(', '.join(f'{k}={v}' for k, v in thresholds.items()))}</div>
 <h2>Plots</h2><div class="plots">{plot_html}</div>

@@ -157,7 +157,7 @@ def test_summary_numbers_equal_summary_json(folder):
     out, _, _, page, _ = folder
     rows = json.loads((out / "summary.json").read_text())["rows"]
     table = [r for r in page.rows if r]
-    assert len(table) == len(rows) == 2 * len(OBJECTS) + 2
+    assert len(table) == len(rows) == 3 * len(OBJECTS) + 3  # all, top-2, top-5
     for shown, expected in zip(table, rows):
         for col, value in shown:
             want = expected[col]

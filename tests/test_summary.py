@@ -51,12 +51,19 @@ def test_summary_rows_topk_and_overall():
     assert t2["SD_cm"] == 3.5  # grasps 4 and 3
     t5 = by[("a", "top5")]
     assert t5["n"] == 5 and t5["CA_cm2"] == 30.0  # the NaN-loss grasp is excluded
-    assert t5["success_rate"] == 0.5 and t5["max_pen_mm"] == 2.0  # all grasps
+    assert t5["success_rate"] == 0.6 and t5["max_pen_mm"] == 1.0  # of those 5 grasps
+    everything = by[("a", "all")]
+    assert everything["n"] == 6 and everything["CA_cm2"] == 35.0
+    assert everything["success_rate"] == 0.5 and everything["max_pen_mm"] == 2.0
     assert by[("b", "top5")]["n"] == 2 and math.isinf(by[("b", "top2")]["CA/IV_per_cm"])
     o2 = by[("overall", "top2")]
     assert o2["CA_cm2"] == pytest.approx((45.0 + 8.0) / 2)
-    assert o2["success_rate"] == pytest.approx(5 / 8)
-    assert o2["max_pen_mm"] == pytest.approx(12 / 8)
+    assert o2["success_rate"] == pytest.approx(3 / 4)  # a's grasps 4, 3 and b's two, pooled
+    assert o2["max_pen_mm"] == pytest.approx(2 / 4)
+    oa = by[("overall", "all")]
+    assert oa["n"] == 8 and oa["success_rate"] == pytest.approx(5 / 8)
+    assert oa["max_pen_mm"] == pytest.approx(12 / 8)
+    assert [r["subset"] for r in rows] == ["all", "top2", "top5"] * 3
     # SD beside its capped mean and median: grasps 4, 3, 2, 1, 0 have SD 4, 3, 2, 1, 0 cm
     c = _metrics(ca=[1] * 4, iv=[1] * 4, pen=[2, 2, 2, 2], success=[1, 1, 0, 0],
                  sd=[1.0, 3.0, 40.0, 400.0], sim_pen=[1, 2, 3, 6], self_pen=[0, 0, 0, 4])
@@ -65,7 +72,8 @@ def test_summary_rows_topk_and_overall():
     assert r["top4"]["SD_cm"] == 111.0
     assert r["top4"]["SD_capped_cm"] == (1 + 3 + 5 + 5) / 4  # failures count as the 5 cm cap
     assert r["top4"]["SD_median_cm"] == (3 + 40) / 2
-    assert r["top2"]["sim_pen_mm"] == 3.0 and r["top2"]["self_pen_mm"] == 1.0  # all grasps
+    assert r["top2"]["sim_pen_mm"] == 1.5 and r["top2"]["self_pen_mm"] == 0.0
+    assert r["all"]["sim_pen_mm"] == 3.0 and r["all"]["self_pen_mm"] == 1.0
     text = format_table(rows, a.thresholds)
     assert "overall" in text and "CA/IV_per_cm" in text and "contact_threshold_m=0.003" in text
 

@@ -2,11 +2,12 @@
 
 Per object, grasps are ranked by a key, ascending (non-finite last, ties by index): the sweep
 passes minus the predicted-success score (``Grasps.score``), so top-k are the k grasps the
-optimiser predicts hold best; any loss-like key works. For each k the columns are means over
-that object's top-k grasps; CA/IV is the ratio of those means (as in the paper's table;
-``inf`` when IV is 0). ``success`` and ``max_pen_mm`` are over all of the object's grasps.
-The ``overall`` rows average the per-object top-k values over objects, and pool all grasps
-for success rate and the penetration means.
+optimiser predicts hold best; any loss-like key works. Each object has an ``all`` row (every
+grasp) and one row per k (``top2``, ``top5``); every column of a row is over that subset:
+means of its grasps, CA/IV the ratio of those means (as in the paper's table; ``inf`` when
+IV is 0). The ``overall`` rows average the per-object values of the Grasp'D columns over
+objects, and pool the subset's grasps of every object for the success rate and the
+penetration means.
 
 SD (simulation displacement, cm) is a grasp's object displacement averaged over the six pull
 directions (``sim_displacement_cm_mean``). A failed direction's displacement is wherever the
@@ -17,8 +18,7 @@ object was at the failing check (5 cm to metres with the legacy protocol), so th
     counts as 5 cm, a held one as its real displacement, so the figure lies in [0, 5];
   * ``SD_median_cm``: the median SD (uncapped) of the top-k grasps.
 ``sim_pen_mm`` and ``self_pen_mm`` are the mean deepest hand–object and hand–hand MuJoCo
-contact at the grasp pose (the simulated geometry), over all of the object's grasps, next to
-the analytic ``max_pen_mm``.
+contact at the grasp pose (the simulated geometry), next to the analytic ``max_pen_mm``.
 """
 
 from __future__ import annotations
@@ -42,7 +42,8 @@ COLUMNS = ("object", "subset", "n", "CA_cm2", "IV_cm3", "CA/IV_per_cm", "epsilon
 _AVERAGED = ("CA_cm2", "IV_cm3", "epsilon", "volume", "SD_cm", "SD_capped_cm", "SD_median_cm")
 _POOLED = {"success_rate": "sim_success", "max_pen_mm": "max_penetration_mm",
            "sim_pen_mm": "sim_penetration_mm", "self_pen_mm": "self_penetration_mm"}
-"""Columns over all of an object's grasps (pooled over all grasps in the overall rows)."""
+"""Columns pooled over the subset's grasps of every object in the overall rows (the others
+are averaged over objects)."""
 DEFAULT_SD_CAP_CM = 5.0
 """The SD cap when the thresholds do not name ``success_translation_cm``."""
 
@@ -60,8 +61,8 @@ def _ratio(ca: float, iv: float) -> float:
     return math.inf if ca > 0 else math.nan
 
 
-def _topk(m: Metrics, order: np.ndarray, k: int) -> dict:
-    idx = order[:k]
+def _grasp_d_columns(m: Metrics, idx: np.ndarray) -> dict:
+    """The Grasp'D columns over the grasps `idx`."""
     sd = np.asarray(m.sim_displacement_cm_mean, np.float64)[idx]
     cap = float(m.thresholds.get("success_translation_cm", DEFAULT_SD_CAP_CM))
     row = {
@@ -84,36 +85,39 @@ def summary_rows(
     """Rows of the table.
 
     Args:
-      per_object: object id → (its Metrics, its grasps' optimiser loss (n,)).
+      per_object: object id → (its Metrics, its grasps' ranking key (n,), e.g. the loss).
       top: the k of the top-k subsets.
 
     Returns:
-      list of dicts with keys ``COLUMNS``: per object one row per k, then the overall rows.
+      list of dicts with keys ``COLUMNS``: per object its ``all`` row, then one row per k;
+      then the overall rows in the same order.
     """
+    subsets = [("all", None)] + [(f"top{k}", k) for k in top]
     rows: list[dict] = []
-    per_k: dict[int, list[dict]] = {k: [] for k in top}
-    pooled: dict[str, list[np.ndarray]] = {c: [] for c in _POOLED}
+    per_subset: dict[str, list[dict]] = {name: [] for name, _ in subsets}
+    pooled: dict[str, dict[str, list[np.ndarray]]] = {
+        name: {c: [] for c in _POOLED} for name, _ in subsets}
     for name, (m, loss) in per_object.items():
         if len(m) == 0:
             continue
         order = rank_by_loss(loss)
         values = {c: np.asarray(getattr(m, f), np.float64) for c, f in _POOLED.items()}
-        for c, v in values.items():
-            pooled[c].append(v)
-        means = {c: float(np.mean(v)) for c, v in values.items()}
-        for k in top:
-            row = {"object": name, "subset": f"top{k}", **_topk(m, order, k), **means}
+        for subset, k in subsets:
+            idx = order if k is None else order[:k]
+            for c, v in values.items():
+                pooled[subset][c].append(v[idx])
+            row = {"object": name, "subset": subset, **_grasp_d_columns(m, idx),
+                   **{c: float(np.mean(v[idx])) for c, v in values.items()}}
             rows.append(row)
-            per_k[k].append(row)
-    if pooled["success_rate"]:
-        means = {c: float(np.mean(np.concatenate(v))) for c, v in pooled.items()}
-        for k in top:
-            group = per_k[k]
-            row = {"object": "overall", "subset": f"top{k}",
-                   "n": int(sum(r["n"] for r in group))}
+            per_subset[subset].append(row)
+    if per_subset["all"]:
+        for subset, _ in subsets:
+            group = per_subset[subset]
+            row = {"object": "overall", "subset": subset, "n": int(sum(r["n"] for r in group))}
             row.update({c: float(np.mean([r[c] for r in group])) for c in _AVERAGED})
             row["CA/IV_per_cm"] = _ratio(row["CA_cm2"], row["IV_cm3"])
-            row.update(means)
+            row.update({c: float(np.mean(np.concatenate(v)))
+                        for c, v in pooled[subset].items()})
             rows.append(row)
     return [{c: r[c] for c in COLUMNS} for r in rows]
 

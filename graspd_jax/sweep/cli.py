@@ -78,7 +78,8 @@ outputs (in --out DIR):
   objects/<id>.npz      every grasp of one object: poses in the mesh file's frame (after
                         --scale), pregrasp/squeeze joints, losses, metrics, settings
   grasps.jsonl/.csv     one row per grasp, same names as in the npz
-  summary.json/.csv     the Grasp'D table (top-2 / top-5 grasps per object by predicted success)
+  summary.json/.csv     the Grasp'D table: all grasps and the top-2 / top-5 per object (by
+                        predicted success), each row's columns over its subset
   errors.jsonl          one line per object that could not be done, with the reason
   run.json              settings, versions, devices, command line, cache location and size
   claims/<id>.lock      objects being worked on (deleted when done)
