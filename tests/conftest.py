@@ -1,0 +1,15 @@
+"""Settings for the whole test session, applied before JAX starts.
+
+XLA's CPU backend at optimisation level 0: the tests run few steps of many differently
+configured programs, so compilation dominates them (the sphere's 2 grasps x 4 steps: 161.8 s
+to the first result at the default level, 108.1 s at 0, on the 2-core CI CPU), while the
+steps themselves run about 2x slower. Results differ from the default level's in the last
+float32 digits only (e.g. a loss of 569.50549 against 569.50555); nothing a test compares is
+stored from another run. A level already given in XLA_FLAGS is kept.
+"""
+
+import os
+
+_FLAGS = os.environ.get("XLA_FLAGS", "")
+if "xla_backend_optimization_level" not in _FLAGS:
+    os.environ["XLA_FLAGS"] = f"{_FLAGS} --xla_backend_optimization_level=0".strip()
