@@ -202,6 +202,14 @@ def test_enclosure_by_group_counts_each_finger_once():
     assert grouped < per_sample
 
 
+def _cube_sdf(h: float):
+    """The exact signed distance of the cube [-h, h]^3 (its gradient undefined on the faces)."""
+    def box(x):
+        q = jnp.abs(x) - h
+        return jnp.linalg.norm(jnp.maximum(q, 0.0)) + jnp.minimum(jnp.max(q), 0.0)
+    return box
+
+
 def _ring(angles, radius=0.05, z=0.0):
     return jnp.array([[radius * np.cos(a), radius * np.sin(a), z] for a in angles], jnp.float64)
 
@@ -281,11 +289,7 @@ def test_antipodality_closed_forms_on_a_sphere_and_a_box():
         # 2.5 mm deep, half distance 2.5 sqrt 2 mm, rho = 1 / sqrt 2; two points of one face
         # (midpoint on the surface): 1
         h = 0.02
-
-        def box(x):
-            q = jnp.abs(x) - h
-            return (jnp.linalg.norm(jnp.maximum(q, 0.0))
-                    + jnp.minimum(jnp.max(q), 0.0))
+        box = _cube_sdf(h)
 
         t = jnp.array([[-h, 0.0, 0.0], [h, 0.0, 0.0]], jnp.float64)
         assert float(graspd.antipodality(t, jnp.zeros(2), 0, 1, box)) == pytest.approx(0.0,
@@ -304,11 +308,7 @@ def test_cone_violation_closed_forms_on_a_box_and_a_sphere():
     c = 1.0 / np.sqrt(1.0 + mu * mu)  # cos(atan mu)
     with jax.enable_x64(True):
         h, e = 0.02, 1e-4  # a 4 cm cube; contacts 0.1 mm outside (the SDF's normal defined)
-
-        def box(x):
-            q = jnp.abs(x) - h
-            return (jnp.linalg.norm(jnp.maximum(q, 0.0))
-                    + jnp.minimum(jnp.max(q), 0.0))
+        box = _cube_sdf(h)
 
         z = jnp.zeros(2, jnp.float64)
         # opposite faces, and anywhere on them within the cone: 0
@@ -342,17 +342,20 @@ def test_cone_violation_closed_forms_on_a_box_and_a_sphere():
             (2 * out) ** 2 / c**2, rel=1e-9)
 
 
-def test_cone_violation_float64_gradient_and_finite_at_coincident_contacts():
+@pytest.mark.parametrize("term, angles", [("antipodality", [0.3, 2.0, 2.9, 1.0]),
+                                          ("cone_violation", [0.3, 2.0, 2.5, 1.0])])
+def test_thumb_terms_float64_gradient_and_finite_at_coincident_contacts(term, angles):
     from graspd_jax.objectives import graspd
 
+    extra = (0.5,) if term == "cone_violation" else ()  # mu
     with jax.enable_x64(True):
         d = jnp.array([0.0, 0.001, 0.002, 0.02], jnp.float64)
         sphere = lambda x: jnp.linalg.norm(x) - 0.05  # noqa: E731
 
         def f(p):
-            return graspd.cone_violation(p, d, 0, 2, sphere, 0.5)
+            return getattr(graspd, term)(p, d, 0, 2, sphere, *extra)
 
-        p = _ring([0.3, 2.0, 2.5, 1.0]) + jnp.array([0.0, 0.0, 0.01])
+        p = _ring(angles) + jnp.array([0.0, 0.0, 0.01])
         g = np.asarray(jax.grad(f)(p))
         assert np.abs(g[0]).max() > 1.0  # the thumb is pulled round
         for i in range(4):
@@ -362,26 +365,3 @@ def test_cone_violation_float64_gradient_and_finite_at_coincident_contacts():
                                                 rel=1e-5, abs=1e-8)
         same = _ring([0.5, 0.5, 0.5, 0.5])
         assert np.all(np.isfinite(np.asarray(jax.grad(f)(same))))
-
-
-def test_antipodality_float64_gradient_and_finite_at_coincident_contacts():
-    from graspd_jax.objectives import graspd
-
-    with jax.enable_x64(True):
-        d = jnp.array([0.0, 0.001, 0.002, 0.02], jnp.float64)
-        sphere = lambda x: jnp.linalg.norm(x) - 0.05  # noqa: E731
-
-        def f(p):
-            return graspd.antipodality(p, d, 0, 2, sphere)
-
-        p = _ring([0.3, 2.0, 2.9, 1.0]) + jnp.array([0.0, 0.0, 0.01])
-        g = np.asarray(jax.grad(f)(p))
-        assert np.abs(g[0]).max() > 1.0  # the thumb is pulled round
-        for i in range(4):
-            for j in range(3):
-                e = jnp.zeros((4, 3), jnp.float64).at[i, j].set(1e-7)
-                assert g[i, j] == pytest.approx(float((f(p + e) - f(p - e)) / 2e-7),
-                                                rel=1e-5, abs=1e-8)
-        same = _ring([0.5, 0.5, 0.5, 0.5])
-        g0 = jax.grad(lambda p: graspd.antipodality(p, d, 0, 2, sphere))(same)
-        assert np.all(np.isfinite(np.asarray(g0)))

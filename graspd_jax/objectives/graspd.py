@@ -338,12 +338,29 @@ def tip_antipodality(hand: hand_lib.Hand, obj: sdf_lib.ObjectSDF, points: jax.Ar
       points: (P, 3) hand samples, object frame. dist: (P,) their signed distances, m.
       others: k, the number of non-thumb fingertips (the closest ones).
     """
+    tips, tip_dist, thumb = _tip_contacts(hand, points, dist)
+    return antipodality(tips, tip_dist, thumb, others, lambda x: sdf_lib.sdf_value(obj, x))
+
+
+def _tip_contacts(hand: hand_lib.Hand, points: jax.Array, dist: jax.Array
+                  ) -> tuple[jax.Array, jax.Array, int]:
+    """(T, 3) each fingertip's sample closest to the object, (T,) their distances, and the
+    thumb's index in 0..T-1."""
     from graspd_jax import execution
 
     _, thumb = execution.fingertip_links(hand)
     best = execution.fingertip_samples(hand, dist)  # (T,)
-    return antipodality(points[best], dist[best], thumb, others,
-                        lambda x: sdf_lib.sdf_value(obj, x))
+    return points[best], dist[best], thumb
+
+
+def _thumb_and_closest(points: jax.Array, dist: jax.Array, thumb: int, others: int
+                       ) -> tuple[jax.Array, jax.Array] | None:
+    """The thumb's contact (3,) and the k = min(others, T - 1) closest other contacts (k, 3);
+    None when there is no other."""
+    k = min(others, points.shape[0] - 1)
+    if k < 1:
+        return None
+    return points[thumb], points[_closest_others(dist, thumb, k)]
 
 
 def antipodality(points: jax.Array, dist: jax.Array, thumb: int, others: int,
@@ -367,12 +384,10 @@ def antipodality(points: jax.Array, dist: jax.Array, thumb: int, others: int,
       thumb: index of the thumb's tip in 0..T-1. others: k.
       sdf: callable (3,) -> () the object's signed distance, m.
     """
-    n_tips = points.shape[0]
-    k = min(others, n_tips - 1)
-    if k < 1:
+    pair = _thumb_and_closest(points, dist, thumb, others)
+    if pair is None:
         return jnp.zeros((), points.dtype)
-    f = points[_closest_others(dist, thumb, k)]  # (k, 3)
-    t = points[thumb]
+    t, f = pair  # (3,), (k, 3)
     depth = -jax.vmap(sdf)(0.5 * (t[None, :] + f))
     half = 0.5 * jnp.sqrt(jnp.sum((t[None, :] - f) ** 2, axis=-1) + 1e-12)
     rho = depth / jnp.maximum(half, 1e-3)
@@ -389,12 +404,9 @@ def tip_cone_violation(hand: hand_lib.Hand, obj: sdf_lib.ObjectSDF, points: jax.
       points: (P, 3) hand samples, object frame. dist: (P,) their signed distances, m.
       others: k, the non-thumb fingertips (the closest ones). mu: friction coefficient.
     """
-    from graspd_jax import execution
-
-    _, thumb = execution.fingertip_links(hand)
-    best = execution.fingertip_samples(hand, dist)  # (T,)
-    return cone_violation(points[best], dist[best], thumb, others,
-                          lambda x: sdf_lib.sdf_value(obj, x), mu)
+    tips, tip_dist, thumb = _tip_contacts(hand, points, dist)
+    return cone_violation(tips, tip_dist, thumb, others, lambda x: sdf_lib.sdf_value(obj, x),
+                          mu)
 
 
 def cone_violation(points: jax.Array, dist: jax.Array, thumb: int, others: int, sdf,
@@ -421,12 +433,10 @@ def cone_violation(points: jax.Array, dist: jax.Array, thumb: int, others: int, 
         the loss's gradient differentiates it twice).
       mu: friction coefficient of the cones.
     """
-    n_tips = points.shape[0]
-    k = min(others, n_tips - 1)
-    if k < 1:
+    pair = _thumb_and_closest(points, dist, thumb, others)
+    if pair is None:
         return jnp.zeros((), points.dtype)
-    f = points[_closest_others(dist, thumb, k)]  # (k, 3)
-    t = points[thumb]
+    t, f = pair  # (3,), (k, 3)
     normal = lambda x: numerics.safe_normalize(jax.grad(sdf)(x))  # noqa: E731
     u = jax.vmap(numerics.safe_normalize)(f - t[None, :])  # (k, 3) thumb -> finger
     n_t = normal(t)
