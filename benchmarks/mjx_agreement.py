@@ -94,8 +94,11 @@ def main() -> None:
     ap.add_argument("--candidates", type=int, default=1, help="optimise K x grasps, keep best")
     ap.add_argument("--steps", type=int, default=400, help="optimiser steps")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--mjx-batch", type=int, default=None, help="grasps per MJX call")
+    ap.add_argument("--mjx-batch", type=int, default=None,
+                    help="EvalConfig.mjx_batch: rollouts per MJX call (default: 6 a grasp, GPU)")
     ap.add_argument("--float64", action="store_true", help="MJX in float64")
+    ap.add_argument("--ls-iterations", type=int, default=None, metavar="N",
+                    help="EvalConfig.mjx_ls_iterations (default: its default; 0: the model's)")
     ap.add_argument("--hull-vertices", type=int, default=None,
                     help="EvalConfig.mjx_hull_vertices (default: its default)")
     ap.add_argument("--self-margin", default=None, metavar="M|none|off",
@@ -130,6 +133,8 @@ def main() -> None:
         base = dataclasses.replace(base, grasp_time_s=0.08, squeeze_time_s=0.2,
                                    force_time_s=0.4)
     extra = {} if a.hull_vertices is None else {"mjx_hull_vertices": a.hull_vertices}
+    if a.ls_iterations is not None:
+        extra["mjx_ls_iterations"] = a.ls_iterations or None
     if a.self_margin == "none":
         extra["mjx_self_margin_m"] = None
     elif a.self_margin == "off":
@@ -149,7 +154,7 @@ def main() -> None:
                protocol="quick" if a.quick else "full",
                mjx_config={k: getattr(configs["mjx"], k) for k in (
                    "mjx_hull_vertices", "mjx_cylinder_sides", "mjx_batch", "mjx_float64",
-                   "mjx_self_margin_m", "mjx_hand_hand")})
+                   "mjx_self_margin_m", "mjx_hand_hand", "mjx_ls_iterations")})
     for name, size in pairs:
         obj = load_sized(paths[name], size, **objects.object_kwargs(cfg.object))
         opt_s = 0.0

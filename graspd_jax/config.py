@@ -564,7 +564,7 @@ EVAL_RULES: dict[str, Rule] = {
     "success_rotation_deg": _POS, "max_initial_penetration_mm": _NONNEG,
     "num_workers": _AT_LEAST_1, "convex_tolerance": _FRACTION, "coacd_threshold": _POS,
     "mjx_hull_vertices": (4, None, True), "mjx_cylinder_sides": (3, None, True),
-    "mjx_batch": _AT_LEAST_1, "verify_fraction": _FRACTION,
+    "mjx_batch": _AT_LEAST_1, "mjx_ls_iterations": _AT_LEAST_1, "verify_fraction": _FRACTION,
 }
 """Ranges of `graspd_jax.EvalConfig` fields (others: any finite value of their type)."""
 EVAL_CHOICES: dict[str, tuple[str, ...]] = {"backend": ("rollout", "process"),

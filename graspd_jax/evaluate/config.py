@@ -122,10 +122,17 @@ class EvalConfig:
         check, penetrations and fingertip contacts are measured in MuJoCo C either way.
       mjx_hull_vertices: MuJoCo ``maxhullvert`` of every mesh in the MJX model.
       mjx_cylinder_sides: sides of the prism a cylinder collides as in the MJX model.
-      mjx_batch: rollouts per MJX call (rounded up to a multiple of 6): the closings of that
-        many grasps, or the pulls of a sixth of them in the six directions (one compiled
-        function per object); ``None``: the object's grasp count (each grasp's closing runs
-        once, its state is copied into its six pulls).
+      mjx_batch: rollouts per MJX call (rounded up to a multiple of 6, at most six per
+        grasp): the closings of that many grasps (padded past the last), or the pulls of a
+        sixth of them in the six directions (one compiled function per object; each grasp's
+        closing runs once, its state is copied into its six pulls). ``None``: on a GPU six
+        per grasp (every pull of the object in one call: a GPU's step time hardly grows with
+        the batch), elsewhere the object's grasp count.
+      mjx_ls_iterations: the MJX model's ``ls_iterations`` (linesearch iterations per solver
+        iteration); ``None`` keeps the protocol model's (MuJoCo's default, 50). MJX's
+        linesearch is a fixed-length ``scan`` of ``lax.cond`` steps, which under ``vmap``
+        computes every one of them whether or not it has converged (MuJoCo C stops at
+        convergence, in a few): a bound on MJX's step cost, for speed studies.
       mjx_float64: run MJX in float64 (``jax.enable_x64`` around the rollouts).
       mjx_self_margin_m: hand–hand body pairs that stay farther apart than this (m) at every
         finger configuration of the object's grasps' paths (pregrasp → grasp → squeeze,
@@ -193,6 +200,7 @@ class EvalConfig:
     mjx_hull_vertices: int = 64
     mjx_cylinder_sides: int = 16
     mjx_batch: int | None = None
+    mjx_ls_iterations: int | None = None
     mjx_float64: bool = False
     mjx_self_margin_m: float | None = 0.01
     mjx_hand_hand: bool = True

@@ -478,10 +478,13 @@ def mjx_variant(spec: mujoco.MjSpec, model: mujoco.MjModel, cylinders: Sequence[
         vertices (MuJoCo's ``maxhullvert``; MJX's mesh–mesh test costs the product of the two
         hulls' edge counts, and the Shadow Hand's fingertip hulls have ~1100 vertices);
       * margins and gaps are zeroed (MJX rejects them on mesh pairs; the protocol's are 0);
-      * ``noslip_iterations`` is 0 (MJX has no noslip solver).
+      * ``noslip_iterations`` is 0 (MJX has no noslip solver) and ``ls_iterations`` is
+        ``config.mjx_ls_iterations`` (when set).
     """
     s = spec
     s.option.noslip_iterations = 0
+    if config.mjx_ls_iterations is not None:
+        s.option.ls_iterations = int(config.mjx_ls_iterations)
     for name in cylinders:
         g = next(x for x in s.geoms if x.name == name)
         gid = model.geom(name).id

@@ -14,9 +14,10 @@ The closing phase runs once per grasp and its MJX state (time, qpos, qvel, act a
 solver's warm start: all a step carries over) is copied into the six pulls, which is the same
 as running the six identical closings as the C path does (MJX is deterministic), at less than
 half the steps. One function is compiled per object: ``gcd(closing steps, check steps)``
-steps of N rollouts (N = ``mjx_batch``, default the object's grasp count, rounded up to a
-multiple of 6), called for the closings of N grasps at a time, then for the pulls of N / 6
-grasps x 6 directions, from Python between chunks of steps (compilation, not the dispatch,
+steps of N rollouts (N = ``mjx_batch`` rounded up to a multiple of 6; by default 6 x the
+object's grasp count on a GPU, the grasp count elsewhere), called for the closings of N
+grasps at a time (padded past the last grasp), then for the pulls of N / 6 grasps x 6
+directions, from Python between chunks of steps (compilation, not the dispatch,
 dominates on a CPU: ~100 s for the test cage on 2 busy cores).
 
 Deviations from the MuJoCo C rollouts (the reference):
@@ -24,6 +25,8 @@ Deviations from the MuJoCo C rollouts (the reference):
     prisms (``mjx_cylinder_sides`` sides), meshes through hulls of at most
     ``mjx_hull_vertices`` vertices, margins zeroed;
   * no noslip iterations (MJX has no noslip solver; the protocol's C rollouts use 2);
+  * with ``mjx_ls_iterations`` set, that many linesearch iterations at most (C: 50, which it
+    rarely reaches, while MJX under ``vmap`` computes all of them at every solver iteration);
   * MJX's collision functions give up to 4 contacts per convex pair (a contact manifold), where
     MuJoCo C's convex–convex test gives one (no multiccd); every pair is tested at every
     step (no broadphase), so the cost grows with hand geoms × object pieces;
@@ -33,6 +36,8 @@ Deviations from the MuJoCo C rollouts (the reference):
     contact slots), or every hand–hand pair with ``mjx_hand_hand=False`` (~115 slots left):
     the hand–hand mesh pairs (pads, prisms) dominate MJX's compilation and step time;
   * float32 unless ``mjx_float64`` (MuJoCo C is float64);
+  * the Newton solver's elliptic-cone Hessian is assembled by blocks
+    (:mod:`~graspd_jax.evaluate.mjx_solver`: the same matrix, ~29x faster a step);
   * everything else (Newton solver, its iterations and tolerance, elliptic cones, condim 4,
     impratio, implicitfast, the weld, actuators, solref / solimp, friction) is the same model.
 """
@@ -48,6 +53,7 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
+from graspd_jax.evaluate import mjx_solver
 from graspd_jax.evaluate import simulate as S
 
 
@@ -124,7 +130,8 @@ def rollouts(scene: S.SimScene, sch: S.Schedule, init: np.ndarray, u_pre, u_gra,
     nd = len(S.DIRECTIONS)
     forces = force * S.DIRECTIONS
     # rollouts per call: the closings of `rows` grasps, or the pulls of b grasps x 6 directions
-    b = -(-min(n, int(config.mjx_batch or n)) // nd)
+    per_call = config.mjx_batch or (nd * n if jax.default_backend() == "gpu" else n)
+    b = -(-min(nd * n, int(per_call)) // nd)
     rows = nd * b
     chunk = int(np.gcd(t, sch.check_steps))  # steps per call: one compiled shape throughout
     obj_out = np.zeros((n, nd, sch.checks, 7))
@@ -141,8 +148,10 @@ def rollouts(scene: S.SimScene, sch: S.Schedule, init: np.ndarray, u_pre, u_gra,
 
         def run(dd, c, p, q, xfrc, steps):
             for lo in range(0, steps, chunk):
-                dd = _steps(mx, dd, *(jnp.asarray(np.swapaxes(a[:, lo:lo + chunk], 0, 1), f)
-                                      for a in (c, p, q)), xfrc, mocap_id=scene.mocap_id)
+                with mjx_solver.patched():  # traced on the first call of a shape: kept
+                    dd = _steps(mx, dd, *(jnp.asarray(np.swapaxes(a[:, lo:lo + chunk], 0, 1),
+                                                      f) for a in (c, p, q)),
+                                xfrc, mocap_id=scene.mocap_id)
             return dd
 
         # closing: rows grasps at a time (each closing once; the C path runs it six times)
