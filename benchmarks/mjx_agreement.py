@@ -241,24 +241,54 @@ def _merge(paths: list[str]):
     if not rows:
         raise SystemExit(f"{', '.join(paths)}: no grasp has both simulators' results")
     tot = dict(c_s=0.0, x_s=0.0, x_warm_s=0.0, x_compile_s=0.0, rollouts=0, warm_rollouts=0)
+    both = {(r["object"], round(r["size"], 4)) for r in rows}
     objs = {}
-    for run in runs:
+    for run in runs:  # per (object, size) with both results: the times of its own runs
         for o in run["objects"]:
-            objs.setdefault((o["object"], round(o["size"], 4)), {}).update(
-                {k: v for k, v in o.items() if v is not None})
+            key = (o["object"], round(o["size"], 4))
+            if key in both:
+                objs.setdefault(key, {}).update({k: v for k, v in o.items() if v is not None})
         t = run["summary"].get("totals", {})
-        tot["c_s"] += t.get("c_s", 0.0)
-        tot["x_s"] += t.get("x_s", 0.0)
-        tot["x_warm_s"] += t.get("x_warm_s", 0.0)
-        tot["x_compile_s"] += t.get("x_compile_s", 0.0)
-        tot["warm_rollouts"] += t.get("warm_rollouts", 0)
         tot.setdefault("protocol", t.get("protocol"))
         if "mjx" in run["summary"].get("simulators", []):
             tot["mjx_config"] = t.get("mjx_config")
+    for o in objs.values():
+        tot["c_s"] += o.get("mujoco_s") or 0.0
+        tot["x_s"] += o.get("mjx_s") or 0.0
+        if o.get("mjx_warm_s"):
+            tot["x_warm_s"] += o["mjx_warm_s"]
+            tot["warm_rollouts"] += 6 * o["grasps"]
+            tot["x_compile_s"] += max(0.0, o["mjx_s"] - o["mjx_warm_s"])
     tot["rollouts"] = 6 * len(rows)
     per_object = list(objs.values())
     warm = tot["warm_rollouts"] > 0
     return rows, per_object, tot, warm
+
+
+def kappa(a: np.ndarray, b: np.ndarray) -> float | None:
+    """Cohen's kappa of two boolean verdict arrays (None where chance agreement is 1)."""
+    po = float(np.mean(a == b))
+    pa, pb = float(np.mean(a)), float(np.mean(b))
+    pe = pa * pb + (1 - pa) * (1 - pb)
+    return None if pe >= 1.0 else (po - pe) / (1 - pe)
+
+
+def per_pair(rows: list, per_object: list) -> list[dict]:
+    """Per (object, size): grasps, held by each simulator, one-sided verdicts, agreement,
+    kappa and the MJX seconds (compilation included)."""
+    secs = {(o["object"], round(o["size"], 4)): o.get("mjx_s") for o in per_object}
+    groups: dict = {}
+    for r in rows:
+        groups.setdefault((r["object"], round(r["size"], 4)), []).append(r)
+    out = []
+    for (name, size), rs in groups.items():
+        c = np.array([r["mujoco_success"] for r in rs], bool)
+        x = np.array([r["mjx_success"] for r in rs], bool)
+        out.append(dict(object=name, size=size, grasps=len(rs), c_held=int(c.sum()),
+                        mjx_held=int(x.sum()), c_only=int(np.sum(c & ~x)),
+                        mjx_only=int(np.sum(~c & x)), agreement=float(np.mean(c == x)),
+                        kappa=kappa(c, x), mjx_s=secs.get((name, round(size, 4)))))
+    return out
 
 
 def report(rows, per_object, tot, warm, out, command) -> None:
@@ -291,6 +321,7 @@ def report(rows, per_object, tot, warm, out, command) -> None:
                             diff_cm_max_both_held=float(w.max()) if len(w) else None))
     summary = dict(
         grasps=n, objects=len(per_object), agreement=float(np.mean(cs == xs)) if n else None,
+        kappa=kappa(cs, xs) if n else None,
         confusion=confusion, mujoco_success=int(cs.sum()), mjx_success=int(xs.sum()),
         disagree=[{k: r[k] for k in ("object", "size", "grasp", "mujoco_success",
                                      "mjx_success", "mujoco_held", "mjx_held")}
@@ -303,6 +334,15 @@ def report(rows, per_object, tot, warm, out, command) -> None:
         mjx_compile_s_total=tot["x_compile_s"] if warm else None,
         mujoco_s=tot["c_s"], mjx_s=tot["x_s"], devices=[str(d) for d in jax.devices()],
         protocol=tot.get("protocol"), mjx_config=tot.get("mjx_config"), command=command)
+    table = per_pair(rows, per_object)
+    summary["per_object"] = table
+    print("\nobject, size   grasps  C held  MJX held  C only  MJX only  agree   kappa  MJX s")
+    for t in table:
+        kap = "-" if t["kappa"] is None else f"{t['kappa']:.2f}"
+        mjx_s = "-" if t["mjx_s"] is None else f"{t['mjx_s']:.1f}"
+        print(f"{t['object']:>9} {100 * t['size']:3.0f} cm {t['grasps']:>6} {t['c_held']:>7} "
+              f"{t['mjx_held']:>9} {t['c_only']:>7} {t['mjx_only']:>9} "
+              f"{100 * t['agreement']:5.1f} %  {kap:>5}  {mjx_s:>6}")
     print(f"\nsuccess flags, {n} grasps on {len(per_object)} (object, size):")
     print(f"{'':>12} {'MJX held':>9} {'MJX failed':>11}")
     print(f"{'C held':>12} {confusion['C held, MJX held']:>9} "
