@@ -11,14 +11,14 @@
 # The agreement's halves can run apart: SIMS=mujoco on a CPU writes GRASPS_FILE (grasps per
 # (object, size)); SIMS=mjx GRASPS_FILE=that on the GPU; SIZES keeps the (object, size) pairs.
 # The MuJoCo C half of 10 objects x 104 grasps is done (benchmarks/results/agree29_*; 2-core
-# CPU, 545 of 1040 held); its MJX half for the box and the cylinder too (one H100,
-# 2026-12-22: ~450 s an object of 104 grasps, benchmarks/results/mjx_agreement_h100.md); the
-# other eight, one call per object (T_AGREE=540):
-#   OBJ=cone,capsule,bottle,banana,torus,sphere,mug,bowl \
-#   SIZES=0.12,0.24,0.24,0.2,0.16,0.12,0.16,0.12 GRASPS=104 SIMS=mjx \
+# CPU, 545 of 1040 held); its MJX half for sphere, box, cylinder, capsule, cone too (one H100,
+# benchmarks/results/mjx_agreement_h100.md: ~120-220 s an object of 104 grasps since the block
+# Hessian, compilation ~94 s of it); the other five, in one or two calls (T_AGREE=570):
+#   OBJ=bottle,banana,torus,mug,bowl SIZES=0.24,0.2,0.16,0.16,0.12 GRASPS=104 SIMS=mjx \
 #   GRASPS_FILE=$PWD/benchmarks/results/agree29_grasps.npz bash benchmarks/gpu_round.sh agree
 # then: python benchmarks/mjx_agreement.py --merge benchmarks/results/agree29_mujoco_cpu.json \
-#   benchmarks/results/agree30_mjx_h100_*.json $OUT/agreement.json --out merged.json
+#   benchmarks/results/agree30_mjx_h100_cylinder.json benchmarks/results/agree31_mjx_h100_*.json \
+#   $OUT/agreement.json --out merged.json
 set -u
 OUT=${OUT:-bench_out}; mkdir -p "$OUT"
 export PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_PREALLOCATE=false
