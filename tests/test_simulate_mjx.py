@@ -64,6 +64,16 @@ def test_mjx_variant_keeps_the_layout_and_replaces_unsupported_geometry(tmp_path
         mjx.put_model(c)  # the reference model has a cylinder-mesh pair
 
 
+def test_pull_grasps_per_call_fills_a_gpu_and_caps_at_six_rollouts_a_grasp():
+    from graspd_jax.evaluate.simulate_mjx import pull_grasps_per_call as per_call
+
+    assert per_call(104, None, gpu=True) == 104  # 624 rollouts: every pull in one call
+    assert per_call(104, None, gpu=False) == 18  # 108 rollouts: ~the grasp count
+    assert per_call(104, 50, gpu=True) == 9  # 50 -> 54 rollouts
+    assert per_call(104, 10_000, gpu=False) == 104  # never more than six a grasp
+    assert per_call(1, None, gpu=False) == 1
+
+
 @pytest.fixture(scope="module")
 def outcomes(world):  # noqa: F811
     pos = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.5, 0.5, 0.5]])

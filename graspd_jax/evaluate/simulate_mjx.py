@@ -77,6 +77,17 @@ def _steps(mx, d, ctrl, mpos, mquat, xfrc, *, mocap_id):
     return d
 
 
+def pull_grasps_per_call(n: int, mjx_batch: int | None, gpu: bool) -> int:
+    """Grasps whose six pulls run in one call (6 x that: the rollouts of every call).
+
+    ``mjx_batch`` rollouts rounded up to a multiple of 6, at most six per grasp; ``None``:
+    every pull of the ``n`` grasps on a GPU, ``n`` rollouts elsewhere.
+    """
+    nd = len(S.DIRECTIONS)
+    per_call = mjx_batch or (nd * n if gpu else n)
+    return max(1, -(-min(nd * n, int(per_call)) // nd))
+
+
 _STATE = ("time", "qpos", "qvel", "act", "qacc_warmstart")
 """What an MJX step carries from one step to the next (everything else is recomputed)."""
 
@@ -129,10 +140,8 @@ def rollouts(scene: S.SimScene, sch: S.Schedule, init: np.ndarray, u_pre, u_gra,
     mpos[:, g:], mquat[:, g:] = pos[:, None], quat[:, None]
     nd = len(S.DIRECTIONS)
     forces = force * S.DIRECTIONS
-    # rollouts per call: the closings of `rows` grasps, or the pulls of b grasps x 6 directions
-    per_call = config.mjx_batch or (nd * n if jax.default_backend() == "gpu" else n)
-    b = -(-min(nd * n, int(per_call)) // nd)
-    rows = nd * b
+    b = pull_grasps_per_call(n, config.mjx_batch, jax.default_backend() == "gpu")
+    rows = nd * b  # rollouts per call: the closings of `rows` grasps, the pulls of b x 6
     chunk = int(np.gcd(t, sch.check_steps))  # steps per call: one compiled shape throughout
     obj_out = np.zeros((n, nd, sch.checks, 7))
     closed_out = np.zeros((n, nstate))
