@@ -76,6 +76,10 @@ def main() -> None:
     ap.add_argument("--object", default="box")
     ap.add_argument("--size", type=float, default=0.16, help="bounding-box diagonal, m")
     ap.add_argument("--batch", type=int, default=6)
+    ap.add_argument("--step-batches", default="", metavar="B1,B2,...",
+                    help="also time the block-Hessian mjx.step at these batch sizes")
+    ap.add_argument("--no-stages", action="store_true",
+                    help="skip the stage prefixes and MJX's own Hessian (GPU scaling runs)")
     ap.add_argument("--repeat", type=int, default=3)
     a = ap.parse_args()
     cfg = Config()
@@ -93,6 +97,13 @@ def main() -> None:
     print(f"{a.object} {a.size:.2f} m, {jax.devices()[0]}: batch {a.batch}, contacts "
           f"{d0._impl.ncon}, constraint rows {d0._impl.nefc}, nv {m.nv}", flush=True)
     print(f"{'stage (cumulative)':<28} {'compile s':>10} {'run ms':>9}")
+    for b in [int(x) for x in a.step_batches.split(",") if x]:
+        db = jax.tree_util.tree_map(lambda x, b=b: jnp.broadcast_to(x, (b, *x.shape)), d0)
+        first, run, _ = timed(mjx.step, mx, db, a.repeat, True)
+        print(f"{f'mjx.step, block, batch {b}':<28} {first:>10.1f} {1e3 * run:>9.1f}  "
+              f"({b / run:.0f} rollout-steps/s)", flush=True)
+    if a.no_stages:
+        return
     for stage in STAGES:
         first, run, _ = timed(prefix(stage), mx, d, a.repeat, False)
         print(f"{'... ' + stage:<28} {first:>10.1f} {1e3 * run:>9.1f}", flush=True)

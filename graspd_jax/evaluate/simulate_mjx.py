@@ -27,9 +27,10 @@ Deviations from the MuJoCo C rollouts (the reference):
   * no noslip iterations (MJX has no noslip solver; the protocol's C rollouts use 2);
   * with ``mjx_ls_iterations`` set, that many linesearch iterations at most (C: 50, which it
     rarely reaches, while MJX under ``vmap`` computes all of them at every solver iteration);
-  * MJX's collision functions give up to 4 contacts per convex pair (a contact manifold), where
-    MuJoCo C's convex–convex test gives one (no multiccd); every pair is tested at every
-    step (no broadphase), so the cost grows with hand geoms × object pieces;
+  * MJX's collision functions give up to 4 contacts per convex pair (a contact manifold, by
+    separating axes and face clipping), MuJoCo C's its own (libccd / native CCD, multiccd on
+    by default in 3.17; turning it off changed none of 12 cone verdicts); every pair is
+    tested at every step (no broadphase), so the cost grows with hand geoms × object pieces;
   * hand–hand body pairs that stay farther apart than ``mjx_self_margin_m`` (1 cm) at every
     sampled configuration of the grasps' paths are excluded
     (:func:`~graspd_jax.evaluate.simulate.cull_hand_pairs`; on the Shadow Hand 1167 → ~370
