@@ -126,8 +126,8 @@ class EvalConfig:
         grasp): the closings of that many grasps (padded past the last), or the pulls of a
         sixth of them in the six directions (one compiled function per object; each grasp's
         closing runs once, its state is copied into its six pulls). ``None``: on a GPU six
-        per grasp (every pull of the object in one call: a GPU's step time hardly grows with
-        the batch), elsewhere the object's grasp count.
+        per grasp (every pull of the object in one call; the box's 624 rollouts: 23.0 s on
+        an H100), elsewhere the object's grasp count.
       mjx_ls_iterations: the MJX model's ``ls_iterations`` (linesearch iterations per solver
         iteration); ``None`` keeps the protocol model's (MuJoCo's default, 50). MJX's
         linesearch is a fixed-length ``scan`` of ``lax.cond`` steps, which under ``vmap``
