@@ -5,7 +5,7 @@ Hessian of elliptic friction cones as ``J^T C J`` with ``C`` a dense ``nefc x ne
 diagonal ``efc_D * active``, plus each contact's ``condim x condim`` cone block written in by
 one ``.at[].add`` per contact. On the evaluation scenes (the Shadow Hand and an object: ~115
 contact slots, ~510 constraint rows, nv 34) that is ~115 sequential updates of a 510 x 510
-matrix and a 34 x 510 x 510 product at every solver iteration: ~97 % of an MJX step on a CPU
+matrix and a 34 x 510 x 510 product at every solver iteration: 92-94 % of an MJX step on a CPU
 (``benchmarks/results/mjx_step_profile.md``), and the reason batched rollouts ran at
 ~1.4 a second on an H100.
 
