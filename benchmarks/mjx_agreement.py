@@ -38,6 +38,7 @@ import dataclasses
 import json
 import os
 import time
+from types import SimpleNamespace
 
 import jax
 import numpy as np
@@ -265,14 +266,6 @@ def _merge(paths: list[str]):
     return rows, per_object, tot, warm
 
 
-def kappa(a: np.ndarray, b: np.ndarray) -> float | None:
-    """Cohen's kappa of two boolean verdict arrays (None where chance agreement is 1)."""
-    po = float(np.mean(a == b))
-    pa, pb = float(np.mean(a)), float(np.mean(b))
-    pe = pa * pb + (1 - pa) * (1 - pb)
-    return None if pe >= 1.0 else (po - pe) / (1 - pe)
-
-
 def per_pair(rows: list, per_object: list) -> list[dict]:
     """Per (object, size): grasps, held by each simulator, one-sided verdicts, agreement,
     kappa and the MJX seconds (compilation included)."""
@@ -282,13 +275,22 @@ def per_pair(rows: list, per_object: list) -> list[dict]:
         groups.setdefault((r["object"], round(r["size"], 4)), []).append(r)
     out = []
     for (name, size), rs in groups.items():
-        c = np.array([r["mujoco_success"] for r in rs], bool)
-        x = np.array([r["mjx_success"] for r in rs], bool)
-        out.append(dict(object=name, size=size, grasps=len(rs), c_held=int(c.sum()),
-                        mjx_held=int(x.sum()), c_only=int(np.sum(c & ~x)),
-                        mjx_only=int(np.sum(~c & x)), agreement=float(np.mean(c == x)),
-                        kappa=kappa(c, x), mjx_s=secs.get((name, round(size, 4)))))
+        a = simulate.agreement(_verdicts(rs, "mjx"), _verdicts(rs, "mujoco"))
+        out.append(dict(object=name, size=size, grasps=a["grasps"],
+                        c_held=a["both_success"] + a["reference_only"],
+                        mjx_held=a["both_success"] + a["test_only"], c_only=a["reference_only"],
+                        mjx_only=a["test_only"], agreement=a["success_agreement"],
+                        kappa=a["kappa"], mjx_s=secs.get((name, round(size, 4)))))
     return out
+
+
+def _verdicts(rows: list, sim: str) -> SimpleNamespace:
+    """One simulator's verdicts of the merged rows, shaped as the ``SimResult`` fields that
+    :func:`simulate.agreement` reads."""
+    return SimpleNamespace(success=np.array([r[f"{sim}_success"] for r in rows], bool),
+                           held=np.array([r[f"{sim}_held"] for r in rows], bool),
+                           displacement_cm=np.array([r[f"{sim}_displacement_cm"] for r in rows],
+                                                    float))
 
 
 def report(rows, per_object, tot, warm, out, command) -> None:
@@ -321,7 +323,7 @@ def report(rows, per_object, tot, warm, out, command) -> None:
                             diff_cm_max_both_held=float(w.max()) if len(w) else None))
     summary = dict(
         grasps=n, objects=len(per_object), agreement=float(np.mean(cs == xs)) if n else None,
-        kappa=kappa(cs, xs) if n else None,
+        kappa=simulate.cohen_kappa(cs, xs),
         confusion=confusion, mujoco_success=int(cs.sum()), mjx_success=int(xs.sum()),
         disagree=[{k: r[k] for k in ("object", "size", "grasp", "mujoco_success",
                                      "mjx_success", "mujoco_held", "mjx_held")}

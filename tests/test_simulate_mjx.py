@@ -132,6 +132,9 @@ def test_agreement_and_run_totals(monkeypatch, tmp_path):
             a["test_only"], a["both_fail"]) == (3, 2, 2, 1, 0, 0)
     assert a["disagree"] == [1] and a["direction_agreement"] == pytest.approx(2 / 3)
     assert a["displacement_diff_cm_max"] == pytest.approx([0.1] * 6)
+    assert a["kappa"] == pytest.approx(0.0)  # 2/3 agree = chance (the reference holds all)
+    assert S.cohen_kappa([1, 1, 0, 0], [1, 0, 0, 0]) == pytest.approx(0.5)
+    assert S.cohen_kappa([1, 1], [1, 1]) is None
     fake = [SimpleNamespace(object_id="mug", thresholds={"sim_verification": {
                 **a, "indices": [0, 4, 7]}}),
             SimpleNamespace(object_id="box", thresholds={})]

@@ -108,15 +108,27 @@ class SimResult:
     verification: dict | None = None
 
 
+def cohen_kappa(a: np.ndarray, b: np.ndarray) -> float | None:
+    """Cohen's kappa of two boolean verdict arrays (None when empty or when chance agreement
+    is 1: both constant and equal)."""
+    a, b = np.asarray(a, bool), np.asarray(b, bool)
+    if len(a) == 0:
+        return None
+    pa, pb = float(np.mean(a)), float(np.mean(b))
+    chance = pa * pb + (1 - pa) * (1 - pb)
+    return None if chance >= 1.0 else (float(np.mean(a == b)) - chance) / (1 - chance)
+
+
 def agreement(test: SimResult, reference: SimResult) -> dict:
     """How far the outcomes of the same grasps under two simulators agree (JSON-ready).
 
     Returns:
       grasps; success_agree (grasps with the same success flag) and its fraction
-      success_agreement; confusion: both_success, reference_only (the reference held, the
-      tested one did not), test_only, both_fail; direction_agreement (fraction of the
-      (grasp, direction) held flags that agree); displacement_diff_cm_max / _mean per
-      direction (``DIRECTIONS`` order, |test - reference| at each one's recorded check, over
+      success_agreement; kappa (Cohen's, of the success flags); confusion: both_success,
+      reference_only (the reference held, the tested one did not), test_only, both_fail;
+      direction_agreement (fraction of the (grasp, direction) held flags that agree);
+      displacement_diff_cm_max / _mean per direction (``DIRECTIONS`` order, |test -
+      reference| at each one's recorded check, over
       the grasps with finite values); disagree: indices of the grasps whose success differs.
     """
     a, b = np.asarray(test.success, bool), np.asarray(reference.success, bool)
@@ -137,7 +149,8 @@ def agreement(test: SimResult, reference: SimResult) -> dict:
     return {
         "grasps": int(n), "success_agree": int(np.sum(a == b)),
         "success_agreement": float(np.mean(a == b)) if n else None,
-        "both_success": int(np.sum(a & b)), "reference_only": int(np.sum(~a & b)),
+        "kappa": cohen_kappa(a, b), "both_success": int(np.sum(a & b)),
+        "reference_only": int(np.sum(~a & b)),
         "test_only": int(np.sum(a & ~b)), "both_fail": int(np.sum(~a & ~b)),
         "direction_agreement": float(np.mean(np.asarray(test.held) == np.asarray(
             reference.held))) if n else None,

@@ -149,7 +149,7 @@ def rollouts(scene: S.SimScene, sch: S.Schedule, init: np.ndarray, u_pre, u_gra,
     if n == 0:
         return obj_out, closed_out
     x64 = jax.enable_x64(True) if config.mjx_float64 else contextlib.nullcontext()
-    with x64:
+    with x64, mjx_solver.patched():  # traced inside: the compiled steps keep the block Hessian
         mx = _put(m, bool(config.mjx_float64))
         d = mjx.make_data(mx)
         f = d.qpos.dtype
@@ -158,10 +158,8 @@ def rollouts(scene: S.SimScene, sch: S.Schedule, init: np.ndarray, u_pre, u_gra,
 
         def run(dd, c, p, q, xfrc, steps):
             for lo in range(0, steps, chunk):
-                with mjx_solver.patched():  # traced on the first call of a shape: kept
-                    dd = _steps(mx, dd, *(jnp.asarray(np.swapaxes(a[:, lo:lo + chunk], 0, 1),
-                                                      f) for a in (c, p, q)),
-                                xfrc, mocap_id=scene.mocap_id)
+                dd = _steps(mx, dd, *(jnp.asarray(np.swapaxes(a[:, lo:lo + chunk], 0, 1), f)
+                                      for a in (c, p, q)), xfrc, mocap_id=scene.mocap_id)
             return dd
 
         # closing: rows grasps at a time (each closing once; the C path runs it six times)
