@@ -6,7 +6,8 @@
 
 For every (object, size) — the object rescaled so its bounding-box diagonal is the size — the
 grasps are optimised (seed 0, default settings unless an ablation changes one; with
-`--candidates K`, K times as many and the best by predicted success kept) and evaluated
+`--candidates K`, K times as many and the best kept: by score x closing factor, as the sweep
+does, or with `--screen score` by the predicted-success score alone) and evaluated
 with the rollout protocol of DESIGN.md (MuJoCo C). Printed per (object, size): success of all
 grasps and of the top-5 by the predicted-success score, p50/p95 of max penetration (our
 metric and MuJoCo's contact depth on the simulated geometry), self-penetration, the share of
@@ -138,7 +139,7 @@ def grasp_rows(obj_name, size, ablation, g, m) -> list[dict]:
 
 
 def run(names, sizes, grasps, steps, ablation, base, jsonl=None, grasps_jsonl=None,
-        candidates=1) -> list[dict]:
+        candidates=1, screen="closing") -> list[dict]:
     cfg, ev, load = ablation_settings(ablation, base)
     load = {**objects.object_kwargs(cfg.object), **load}
     hand = gj.load_hand(**gj.hand.hand_kwargs(cfg.hand))
@@ -149,8 +150,12 @@ def run(names, sizes, grasps, steps, ablation, base, jsonl=None, grasps_jsonl=No
             t0 = time.perf_counter()
             obj = load_sized(path, size, **load)
             t1 = time.perf_counter()
-            g = gj.optimize(hand, obj, key=0, num_grasps=grasps, config=cfg,
-                            candidates=candidates)
+            if candidates > 1 and screen == "closing":  # as the sweep: every candidate, then
+                g = gj.optimize(hand, obj, key=0, num_grasps=grasps * candidates, config=cfg)
+                g = gj.screen(hand, obj, g, grasps, config=ev)  # the best by their closing
+            else:
+                g = gj.optimize(hand, obj, key=0, num_grasps=grasps, config=cfg,
+                                candidates=candidates)
             t2 = time.perf_counter()
             m = gj.evaluate(hand, obj, g, config=ev)
             t3 = time.perf_counter()
@@ -216,6 +221,9 @@ def main() -> None:
     ap.add_argument("--grasps", type=int, default=8)
     ap.add_argument("--candidates", type=int, default=1,
                     help="optimise this many times --grasps and keep the best by score")
+    ap.add_argument("--screen", default="closing", choices=("closing", "score"),
+                    help="with --candidates > 1, keep the best by score x closing factor "
+                         "(graspd_jax.screen, the sweep's default) or by the score alone")
     ap.add_argument("--steps", type=int, default=400)
     ap.add_argument("--objects", default="", help="comma-separated bundled object names")
     ap.add_argument("--preset", default="graspd")
@@ -238,7 +246,7 @@ def main() -> None:
     for ab in ablations:
         print(f"--- ablation: {ab}", flush=True)
         rows = run(names, sizes, a.grasps, a.steps, ab, base, a.jsonl, a.grasps_jsonl,
-                   a.candidates)
+                   a.candidates, a.screen)
         o = overall(rows)
         result["runs"][ab] = {"rows": rows, "overall": o}
         print(f"overall [{ab}] pairs {o['pairs']}  success {o['success']:.3f}  top5 "

@@ -3,7 +3,8 @@ parameters, free drift under the pull matches the closed form at the first 0.2 s
 of hand geoms holds a sphere (and a cage missing one wall fails in that direction only), the
 wrist approaches from the pregrasp pose, the start check, MuJoCo penetration and
 self-penetration depths against sphere–sphere closed forms, fingertip contacts, generic
-(tendon) actuators, determinism and backend agreement, CoACD parts for non-convex objects."""
+(tendon) actuators, determinism and backend agreement, CoACD parts for non-convex objects; the
+closing alone (``closing``) against an ``mj_step`` loop."""
 
 from types import SimpleNamespace
 
@@ -231,6 +232,65 @@ def test_wrist_moves_from_a_far_pregrasp_to_the_cage_pose(world):
     # a wrist that stays at the pregrasp (grasp pose = pregrasp pose) never arrives
     far = _run(scene, [[0.3, 0.0, 0.0]], **kw)
     assert not far.held.any()
+
+
+def _closing_by_mj_step(scene, config, pos, pos_pre, pre, gra, squ):
+    """The protocol's closing stepped by hand with ``mujoco.mj_step`` (the oracle of
+    ``S.closing``): start at the pregrasp, targets and wrist straight to the grasp in
+    waypoints held for their substeps, then to the squeeze; identity wrist rotation.
+    Returns the object's qpos after the squeeze."""
+    m, d = scene.model, mujoco.MjData(scene.model)
+    sch = S.schedule(config)
+    u = {k: S.controls(scene, d, q[None])[0] for k, q in (("pre", pre), ("gra", gra),
+                                                            ("squ", squ))}
+    S.place(scene, d, pos_pre, IDENTITY, pre)
+    phases = ((u["pre"], u["gra"], pos_pre, pos, sch.grasp_waypoints, sch.grasp_substeps),
+              (u["gra"], u["squ"], pos, pos, sch.squeeze_waypoints, sch.squeeze_substeps))
+    for u0, u1, p0, p1, waypoints, substeps in phases:
+        for k in range(1, waypoints + 1):
+            d.ctrl[:] = u0 + k / waypoints * (u1 - u0)
+            d.mocap_pos[scene.mocap_id] = p0 + k / waypoints * (p1 - p0)
+            d.mocap_quat[scene.mocap_id] = IDENTITY
+            for _ in range(substeps):
+                mujoco.mj_step(m, d)
+    a = scene.object_qposadr
+    return np.array(d.qpos[a:a + 7])
+
+
+def test_closing_is_the_protocols_closing_stepped_by_mj_step(world):
+    """``S.closing`` (one rollout a grasp, no pull) leaves the object where MuJoCo's own
+    ``mj_step`` loop over the same targets leaves it, to rounding; its fingertip count is the
+    full protocol's after the squeeze. Cases: the cage pressing the sphere, a wrist that
+    sweeps the sphere out from 30 cm on the wrong side, a hand 50 cm away."""
+    scene = world.scene("cage", QUICK)
+    pos = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.5, 0.5, 0.5]])
+    pos_pre = np.array([[0.0, 0.0, 0.0], [-0.3, 0.0, 0.0], [0.5, 0.5, 0.5]])
+    up = _joints(1, lz=LID_UP)[0]
+    pre = np.stack([_joints(1)[0], up, _joints(1)[0]])
+    gra = pre.copy()
+    squ = np.stack([_joints(1, lx=PRESS)[0], _joints(1)[0], _joints(1, lx=PRESS)[0]])
+    quat = np.tile(IDENTITY, (3, 1))
+    r = S.closing(scene, pos, quat, pre, gra, squ, config=QUICK, pregrasp_wrist_pos=pos_pre,
+                  pregrasp_wrist_quat=quat)
+    for i in range(3):
+        q = _closing_by_mj_step(scene, QUICK, pos[i], pos_pre[i], pre[i], gra[i], squ[i])
+        drift = np.linalg.norm(q[:3] - scene.object_com) * 100.0
+        angle = np.degrees(2.0 * np.arccos(min(1.0, abs(q[3]) / np.linalg.norm(q[3:]))))
+        assert r.drift_cm[i] == pytest.approx(drift, rel=1e-9, abs=1e-12), i
+        assert r.rotation_deg[i] == pytest.approx(angle, rel=1e-9, abs=1e-9), i
+    # the lid presses the sphere across the 1 mm clearance onto the +x wall
+    assert 0.1 <= r.drift_cm[0] < 0.15 and r.fingertips_in_contact[0] == 1
+    assert r.drift_cm[1] > 5.0 and r.fingertips_in_contact[1] == 0  # swept out
+    assert r.drift_cm[2] == 0.0 and r.fingertips_in_contact[2] == 0  # untouched
+    assert not r.start_fail.any() and r.finite.all()
+    full = S.simulate(scene, pos, quat, pre, gra, squ, config=QUICK,
+                      pregrasp_wrist_pos=pos_pre, pregrasp_wrist_quat=quat)
+    assert np.array_equal(full.fingertips_in_contact, r.fingertips_in_contact)
+    assert full.success.tolist() == [True, False, False]
+    # non-finite grasps are simulated far from the object and flagged
+    bad = S.closing(scene, np.array([[np.nan, 0.0, 0.0]]), quat[:1], pre[:1], gra[:1],
+                    squ[:1], config=QUICK)
+    assert not bad.finite[0] and bad.drift_cm[0] == 0.0
 
 
 def test_slerp_is_the_shortest_arc():

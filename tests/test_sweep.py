@@ -300,6 +300,47 @@ def test_simulation_on_a_tiny_count(corpus, first, tmp_path):
     np.testing.assert_array_equal(r["joints"], _arrays(first["out"], "cube")["joints"])
 
 
+def test_closing_screen_keeps_the_candidate_that_closes_best(corpus, first, tmp_path):
+    """``--grasps 1 --candidates 2`` optimises the 2 grasps of ``--grasps 2 --candidates 1``
+    (the same keys); ``--screen closing`` keeps the one with the higher score x closing factor
+    (each candidate's closing simulated in MuJoCo C, ``graspd_jax.screen``), ``--screen score``
+    the one with the higher score; run.json times the screen stage."""
+    from graspd_jax import load_hand, load_object
+    from graspd_jax.evaluate import EvalConfig, screening
+
+    src = tmp_path / "in"
+    src.mkdir()
+    shutil.copy(corpus / "good" / "cube.obj", src)
+    one = ["--grasps", "1", "--steps", "4", "--resolution", "24", "--quiet"]
+    runs = {}
+    for name, flags in (("all", FAST + ["--quiet"]),
+                        ("closing", one + ["--candidates", "2", "--screen", "closing"]),
+                        ("score", one + ["--candidates", "2", "--screen", "score"])):
+        code, _, _ = _sweep([src, "--out", tmp_path / name, *flags])
+        assert code == 0
+        runs[name] = results.load_object_result(results.object_path(tmp_path / name, "cube"))
+    both = runs["all"]
+    assert len(both) == 2 and len(runs["closing"]) == 1 and len(runs["score"]) == 1
+    # the closing factor of both candidates, recomputed from their saved poses
+    grasps = types.SimpleNamespace(**{k: both[k] for k in (
+        "wrist_pos", "wrist_quat", "joints", "pregrasp_wrist_pos", "pregrasp_wrist_quat",
+        "pregrasp_joints", "squeeze_joints")}, joint_names=tuple(both["joint_names"]))
+    hand = load_hand()
+    obj = load_object(src / "cube.obj", 1.0, resolution=24)
+    factor = screening.closing_factor(screening.closing_of(hand, obj, grasps, EvalConfig()))
+    by_closing = int(np.argmax(both["score"] * factor))
+    by_score = int(np.argmax(both["score"]))
+    np.testing.assert_array_equal(runs["closing"]["joints"][0], both["joints"][by_closing])
+    assert runs["closing"]["score"][0] == pytest.approx(
+        both["score"][by_closing] * factor[by_closing], rel=1e-9)
+    np.testing.assert_array_equal(runs["score"]["joints"][0], both["joints"][by_score])
+    assert runs["closing"].config["sweep"]["screen"] == "closing"
+    assert runs["closing"]["fingerprint"] != runs["score"]["fingerprint"]
+    run = json.loads((tmp_path / "closing" / "run.json").read_text())
+    assert run["stages"]["screen"]["busy_s"] > 0
+    assert "screen" not in json.loads((tmp_path / "score" / "run.json").read_text())["stages"]
+
+
 def test_stage_clock_fractions():
     """Busy fraction = busy seconds / (workers x wall); stages in pipeline order."""
     clock = sweep.StageClock()

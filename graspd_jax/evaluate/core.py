@@ -235,6 +235,22 @@ def fingertip_names(hand) -> tuple[str, ...] | None:
                  for t in tips)
 
 
+def collision_parts(obj, config: EvalConfig) -> list:
+    """The object's convex pieces: its ``collision_parts``, or (an object built without them)
+    decomposed here with ``config``'s parameters."""
+    parts = getattr(obj, "collision_parts", None)
+    return decompose.collision_parts(obj.mesh, config) if parts is None else parts
+
+
+def sim_scene(hand, obj, config: EvalConfig, parts: list | None = None) -> simulate.SimScene:
+    """The MuJoCo scene the rollouts simulate: the hand and the object's convex pieces
+    (``parts``; default :func:`collision_parts`)."""
+    parts = collision_parts(obj, config) if parts is None else parts
+    return simulate.build_scene(hand.path, hand.joint_names, parts, obj.mesh.vertices,
+                                obj.mesh.faces, obj.mesh.watertight, config,
+                                fingertip_bodies=fingertip_names(hand))
+
+
 def evaluate(hand, obj, grasps, *, config: EvalConfig | None = None) -> Metrics:
     """Scores grasps of one object with the analytic metrics and the MuJoCo rollouts.
 
@@ -315,13 +331,9 @@ def evaluate(hand, obj, grasps, *, config: EvalConfig | None = None) -> Metrics:
                       self_penetration_mm=nan, fingertips_in_contact=nan)
     per_direction = None
     if config.simulate:
-        parts = getattr(obj, "collision_parts", None)
-        if parts is None:  # an object built without parts: decompose with these parameters
-            parts = decompose.collision_parts(obj.mesh, config)
+        parts = collision_parts(obj, config)
         thresholds.update(collision_parts=len(parts))
-        scene = simulate.build_scene(hand.path, hand.joint_names, parts, obj.mesh.vertices,
-                                     obj.mesh.faces, obj.mesh.watertight, config,
-                                     fingertip_bodies=fingertip_names(hand))
+        scene = sim_scene(hand, obj, config, parts)
         sim = simulate.simulate(scene, pos, quat, pre, gra, squ, config=config,
                                 pregrasp_wrist_pos=pre_pos, pregrasp_wrist_quat=pre_quat,
                                 penetration_mm=pen)

@@ -624,9 +624,10 @@ def targets(start, end, waypoints, substeps):
 
 
 def controls_array(model, sch: Schedule, u_pre, u_gra, u_squ, pos_pre, quat_pre, pos, quat,
-                    mocap_id, obj_body, force) -> np.ndarray:
+                    mocap_id, obj_body, force, pulls: bool = True) -> np.ndarray:
     """(n, 6, nstep, ncontrol) open-loop controls (ctrl, xfrc_applied, mocap pos and quat);
-    mocap bodies other than the wrist's stay at their model pose."""
+    mocap bodies other than the wrist's stay at their model pose. ``pulls=False``: the
+    (n, nstep, ncontrol) controls with no force (one rollout a grasp)."""
     n = len(u_pre)
     ncontrol = mujoco.mj_stateSize(model, _CONTROL)
     nclose, nstep = sch.close_steps, sch.close_steps + sch.pull_steps
@@ -651,6 +652,8 @@ def controls_array(model, sch: Schedule, u_pre, u_gra, u_squ, pos_pre, quat_pre,
     wq = slice(mq_at + 4 * mocap_id, mq_at + 4 * mocap_id + 4)
     c[:, :g, wp], c[:, g:, wp] = pos_path, pos[:, None, :]
     c[:, :g, wq], c[:, g:, wq] = quat_path, quat[:, None, :]
+    if not pulls:
+        return c
     out = np.repeat(c[:, None], len(DIRECTIONS), axis=1)
     xfrc = model.nu + 6 * obj_body
     out[:, :, nclose:, xfrc:xfrc + 3] = (force * DIRECTIONS)[None, :, None, :]
@@ -692,6 +695,156 @@ def _worker_task(args):
     return _rollout_chunk(_WORKER_MODEL, 1, *args)
 
 
+@dataclasses.dataclass(frozen=True)
+class _Start:
+    """Sanitised poses (internal frame), start states and actuator targets of n grasps."""
+
+    finite: np.ndarray
+    pos: np.ndarray
+    quat: np.ndarray
+    pos_pre: np.ndarray
+    quat_pre: np.ndarray
+    pre: np.ndarray
+    gra: np.ndarray
+    squ: np.ndarray
+    u_pre: np.ndarray
+    u_gra: np.ndarray
+    u_squ: np.ndarray
+    init: np.ndarray
+    pen_pre: np.ndarray
+    pen_grasp: np.ndarray
+    pen_self: np.ndarray
+    data: mujoco.MjData
+
+
+def _start(scene, wrist_pos, wrist_quat, pregrasp, grasp, squeeze, config,
+           pregrasp_wrist_pos, pregrasp_wrist_quat):
+    """The protocol's start of every grasp: the hand placed at the grasp (penetrations
+    measured), then at the pregrasp (its start state, ``mjSTATE_FULLPHYSICS``)."""
+    m = scene.model
+    n = len(wrist_pos)
+    f64 = [np.asarray(x, np.float64) for x in (wrist_pos, wrist_quat, pregrasp, grasp, squeeze)]
+    pos_pre_in = f64[0] if pregrasp_wrist_pos is None else np.asarray(pregrasp_wrist_pos,
+                                                                        np.float64)
+    quat_pre_in = f64[1] if pregrasp_wrist_quat is None else np.asarray(pregrasp_wrist_quat,
+                                                                          np.float64)
+    if not config.wrist_from_pregrasp:
+        pos_pre_in, quat_pre_in = f64[0], f64[1]
+    finite, (pos, pos_pre), (quat, quat_pre), (pre, gra, squ) = _sanitize(
+        [f64[0], pos_pre_in], [f64[1], quat_pre_in], f64[2:])
+    data = mujoco.MjData(m)
+    u_pre, u_gra, u_squ = (controls(scene, data, q) for q in (pre, gra, squ))
+    init = np.empty((n, mujoco.mj_stateSize(m, _STATE)))
+    pen_pre, pen_grasp, pen_self = np.zeros(n), np.zeros(n), np.zeros(n)
+    for i in range(n):
+        place(scene, data, pos[i], quat[i], gra[i])
+        pen_grasp[i], pen_self[i], _ = contact_depths(scene, data)
+        place(scene, data, pos_pre[i], quat_pre[i], pre[i])
+        pen_pre[i], _, _ = contact_depths(scene, data)
+        mujoco.mj_getState(m, data, init[i], _STATE)
+    return f64, pos_pre_in, quat_pre_in, _Start(
+        finite, pos, quat, pos_pre, quat_pre, pre, gra, squ, u_pre, u_gra, u_squ, init,
+        pen_pre, pen_grasp, pen_self, data)
+
+
+def _object_motion(scene: SimScene, obj_qpos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(..., 7) object qpos -> displacement from its start (cm) and rotation angle (deg);
+    non-finite poses -> the largest float and 180 deg."""
+    p, q = obj_qpos[..., :3], obj_qpos[..., 3:]
+    disp = np.linalg.norm(p - scene.object_com, axis=-1) * 100.0
+    w = np.clip(np.abs(q[..., 0]) / np.maximum(np.linalg.norm(q, axis=-1), 1e-12), 0.0, 1.0)
+    rot = np.degrees(2.0 * np.arccos(w))
+    disp = np.where(np.isfinite(disp), disp, np.finfo(np.float64).max)
+    return disp, np.where(np.isfinite(rot), rot, 180.0)
+
+
+@dataclasses.dataclass(frozen=True)
+class ClosingResult:
+    """Where the closing alone (pregrasp -> grasp -> squeeze, no pull) leaves the object.
+
+    Attributes:
+      drift_cm: (n,) object displacement from its start pose after the squeeze, cm.
+      rotation_deg: (n,) its rotation angle, deg.
+      fingertips_in_contact: (n,) int, fingertip bodies touching it after the squeeze.
+      start_fail: (n,) bool, as ``SimResult.start_fail`` (the pregrasp check).
+      finite: (n,) bool, the grasp's poses and joints are finite.
+    """
+
+    drift_cm: np.ndarray
+    rotation_deg: np.ndarray
+    fingertips_in_contact: np.ndarray
+    start_fail: np.ndarray
+    finite: np.ndarray
+
+
+def closing(
+    scene: SimScene,
+    wrist_pos: np.ndarray,
+    wrist_quat: np.ndarray,
+    pregrasp: np.ndarray,
+    grasp: np.ndarray,
+    squeeze: np.ndarray,
+    *,
+    config: EvalConfig,
+    pregrasp_wrist_pos: np.ndarray | None = None,
+    pregrasp_wrist_quat: np.ndarray | None = None,
+) -> ClosingResult:
+    """The protocol's closing phase of every grasp, once, in MuJoCo C (threads): the same
+    start, approach and squeeze as :func:`simulate` (arguments as there), then no pull. A
+    grasp that the squeeze already pushes away, turns or leaves with few fingertips on the
+    object rarely holds (``benchmarks/results/screen.md``); this is 1/16 of the protocol's
+    steps and 1/96 of its rollouts' (six pulls of up to 2 s each, each re-running the closing).
+    """
+    m = scene.model
+    n = len(wrist_pos)
+    _, _, _, st = _start(scene, wrist_pos, wrist_quat, pregrasp, grasp, squeeze, config,
+                         pregrasp_wrist_pos, pregrasp_wrist_quat)
+    sch = dataclasses.replace(schedule(config), checks=0)  # the closing's steps only
+    nstep = sch.close_steps
+    qpos_at = mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_TIME) + scene.object_qposadr
+    final = np.zeros((n, st.init.shape[1]))
+    per_grasp = nstep * (st.init.shape[1] + mujoco.mj_stateSize(m, _CONTROL)) * 8
+    chunk = max(1, _CHUNK_BYTES // per_grasp)
+    datas = [mujoco.MjData(m) for _ in range(max(1, min(config.workers, n)))]
+    for lo in range(0, n, chunk):
+        idx = np.arange(lo, min(lo + chunk, n))
+        ctrl = controls_array(m, sch, st.u_pre[idx], st.u_gra[idx], st.u_squ[idx],
+                              st.pos_pre[idx], st.quat_pre[idx], st.pos[idx], st.quat[idx],
+                              scene.mocap_id, scene.object_body, config.force, pulls=False)
+        state, _ = mj_rollout.rollout(m, datas[:len(idx)], st.init[idx], ctrl,
+                                      control_spec=_CONTROL, nstep=nstep)
+        final[idx] = state[:, -1]
+    drift, rot = _object_motion(scene, final[:, qpos_at:qpos_at + 7])
+    tips = _tips_touching(scene, st.data, final, st.pos, st.quat)
+    return ClosingResult(drift_cm=drift, rotation_deg=rot, fingertips_in_contact=tips,
+                         start_fail=_start_fail(st.pen_pre, None, n, config),
+                         finite=st.finite)
+
+
+def _tips_touching(scene: SimScene, data: mujoco.MjData, states: np.ndarray, pos: np.ndarray,
+                   quat: np.ndarray) -> np.ndarray:
+    """(n,) fingertip bodies touching the object in each state (n, nstate), the wrist mocap
+    at (pos, quat)."""
+    tips = np.zeros(len(states), np.int64)
+    for i, state in enumerate(states):
+        mujoco.mj_setState(scene.model, data, state, _STATE)
+        data.mocap_pos[scene.mocap_id] = pos[i]
+        data.mocap_quat[scene.mocap_id] = quat[i]
+        mujoco.mj_forward(scene.model, data)
+        _, _, tips[i] = contact_depths(scene, data)
+    return tips
+
+
+def _start_fail(pen_pre: np.ndarray, penetration_mm, n: int, config: EvalConfig) -> np.ndarray:
+    """``SimResult.start_fail`` (see ``EvalConfig.start_check``); pen_pre in m."""
+    if config.start_check == "pregrasp":
+        return pen_pre * 1e3 > config.max_initial_penetration_mm
+    if penetration_mm is not None:
+        pen = np.asarray(penetration_mm, np.float64)
+        return ~(np.isfinite(pen) & (pen <= config.max_initial_penetration_mm))
+    return np.zeros(n, bool)
+
+
 def simulate(
     scene: SimScene,
     wrist_pos: np.ndarray,
@@ -724,28 +877,15 @@ def simulate(
     """
     m = scene.model
     n = len(wrist_pos)
-    f64 = [np.asarray(x, np.float64) for x in (wrist_pos, wrist_quat, pregrasp, grasp, squeeze)]
-    pos_pre_in = f64[0] if pregrasp_wrist_pos is None else np.asarray(pregrasp_wrist_pos,
-                                                                        np.float64)
-    quat_pre_in = f64[1] if pregrasp_wrist_quat is None else np.asarray(pregrasp_wrist_quat,
-                                                                          np.float64)
-    if not config.wrist_from_pregrasp:
-        pos_pre_in, quat_pre_in = f64[0], f64[1]
-    finite, (pos, pos_pre), (quat, quat_pre), (pre, gra, squ) = _sanitize(
-        [f64[0], pos_pre_in], [f64[1], quat_pre_in], f64[2:])
+    f64, pos_pre_in, quat_pre_in, st = _start(scene, wrist_pos, wrist_quat, pregrasp, grasp,
+                                              squeeze, config, pregrasp_wrist_pos,
+                                              pregrasp_wrist_quat)
+    finite, pos, quat, pos_pre, quat_pre = st.finite, st.pos, st.quat, st.pos_pre, st.quat_pre
+    pre, gra, squ, init, data = st.pre, st.gra, st.squ, st.init, st.data
+    u_pre, u_gra, u_squ = st.u_pre, st.u_gra, st.u_squ
+    pen_pre, pen_grasp, pen_self = st.pen_pre, st.pen_grasp, st.pen_self
     sch = schedule(config)
-    data = mujoco.MjData(m)
-    u_pre, u_gra, u_squ = (controls(scene, data, q) for q in (pre, gra, squ))
-
-    nstate = mujoco.mj_stateSize(m, _STATE)
-    init = np.empty((n, nstate))
-    pen_pre, pen_grasp, pen_self = np.zeros(n), np.zeros(n), np.zeros(n)
-    for i in range(n):
-        place(scene, data, pos[i], quat[i], gra[i])
-        pen_grasp[i], pen_self[i], _ = contact_depths(scene, data)
-        place(scene, data, pos_pre[i], quat_pre[i], pre[i])
-        pen_pre[i], _, _ = contact_depths(scene, data)
-        mujoco.mj_getState(m, data, init[i], _STATE)
+    nstate = init.shape[1]
 
     nstep = sch.close_steps + sch.pull_steps
     check_idx = sch.close_steps + sch.check_steps * np.arange(1, sch.checks + 1) - 1
@@ -795,33 +935,16 @@ def simulate(
            else np.zeros((0, len(DIRECTIONS), sch.checks, 7)))
     closed = np.concatenate([o[1] for o in outs]) if outs else np.zeros((0, nstate))
 
-    tips = np.zeros(n, np.int64)
-    for i in range(n):
-        mujoco.mj_setState(m, data, closed[i], _STATE)
-        data.mocap_pos[scene.mocap_id] = pos[i]
-        data.mocap_quat[scene.mocap_id] = quat[i]
-        mujoco.mj_forward(m, data)
-        _, _, tips[i] = contact_depths(scene, data)
+    tips = _tips_touching(scene, data, closed, pos, quat)
 
-    p, q = obj[..., :3], obj[..., 3:]
-    disp = np.linalg.norm(p - scene.object_com, axis=-1) * 100.0  # (n, 6, K)
-    w = np.clip(np.abs(q[..., 0]) / np.maximum(np.linalg.norm(q, axis=-1), 1e-12), 0.0, 1.0)
-    rot = np.degrees(2.0 * np.arccos(w))
-    disp = np.where(np.isfinite(disp), disp, np.finfo(np.float64).max)
-    rot = np.where(np.isfinite(rot), rot, 180.0)
+    disp, rot = _object_motion(scene, obj)  # (n, 6, K)
     ok = (disp < config.success_translation_cm) & (rot < config.success_rotation_deg)
     held = np.all(ok, axis=-1)
     at = np.where(held, sch.checks - 1, np.argmin(ok, axis=-1))[..., None]  # first failure
     disp_at = np.take_along_axis(disp, at, axis=-1)[..., 0]
     rot_at = np.take_along_axis(rot, at, axis=-1)[..., 0]
 
-    if config.start_check == "pregrasp":
-        start_fail = pen_pre * 1e3 > config.max_initial_penetration_mm
-    elif penetration_mm is not None:
-        pen = np.asarray(penetration_mm, np.float64)
-        start_fail = ~(np.isfinite(pen) & (pen <= config.max_initial_penetration_mm))
-    else:
-        start_fail = np.zeros(n, bool)
+    start_fail = _start_fail(pen_pre, penetration_mm, n, config)
     success = np.all(held, axis=1) & finite & ~start_fail
     result = SimResult(displacement_cm=disp_at, rotation_deg=rot_at, held=held,
                        success=success, start_fail=start_fail,

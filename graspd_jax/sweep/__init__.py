@@ -52,6 +52,7 @@ from graspd_jax.sweep.settings import (
     DEFAULT_CANDIDATES,
     DEFAULT_GRASPS,
     RESULT_PACKAGES,
+    SCREENS,
     SWEEP_RULES,
     Settings,
     SettingsError,
@@ -75,8 +76,8 @@ from graspd_jax.sweep.stages import (
 __all__ = [
     "AllInvalidError", "Context", "build_ahead", "DEFAULT_CANDIDATES", "DEFAULT_GRASPS", "EPILOG",
     "MAX_PENDING_EVALUATIONS", "MAX_TABLE_OBJECTS", "ObjectEntry", "Prefetcher",
-    "RESULT_PACKAGES", "SWEEP_RULES", "Settings", "SettingsError", "StageClock", "SweepOptions",
-    "SweepStats", "build_parser", "cache_info", "check_folder", "check_hand",
+    "RESULT_PACKAGES", "SCREENS", "SWEEP_RULES", "Settings", "SettingsError", "StageClock",
+    "SweepOptions", "SweepStats", "build_parser", "cache_info", "check_folder", "check_hand",
     "claims_default_timeout", "default_prefetch", "discover", "distinct_from_folder",
     "error_record", "evaluate_and_write", "file_sha256", "finalize", "fingerprint",
     "format_stages", "load_entry", "main", "metrics_from_result", "object_seed",

@@ -42,6 +42,7 @@ from graspd_jax.sweep.settings import (
     DEFAULT_CANDIDATES,
     DEFAULT_GRASPS,
     RESULT_PACKAGES,
+    SCREENS,
     Settings,
     SettingsError,
     check_folder,
@@ -51,6 +52,7 @@ from graspd_jax.sweep.settings import (
     settings_from_args,
     versions,
 )
+from graspd_jax.sweep.stages import screens
 
 MAX_TABLE_OBJECTS = 40
 """With more objects than this, only the overall rows of the table are printed."""
@@ -176,6 +178,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--candidates", type=_positive_int, metavar="K",
                    help="optimise K x N grasps per object and keep the N with the highest "
                         f"predicted-success score (default {DEFAULT_CANDIDATES}; 1 keeps all)")
+    p.add_argument("--screen", choices=SCREENS,
+                   help="how the N kept are chosen among the candidates: 'closing' (default): "
+                        "by the score times how well each candidate's approach and squeeze, "
+                        "simulated once in MuJoCo, hold the object in place; 'score': by the "
+                        "optimiser's predicted-success score alone")
     p.add_argument("--steps", type=_positive_int, metavar="S",
                    help="optimisation steps per grasp (default: the preset's, 800)")
     p.add_argument("--seed", type=int, metavar="K", help="random seed (default 0)")
@@ -385,7 +392,8 @@ def run(args: argparse.Namespace, settings: Settings, hand, argv: Sequence[str] 
     note(f"{len(all_entries)} objects found"
          + (f", shard {shard_i}/{shard_n}: {len(entries)}" if shard_n > 1 else "")
          + f"; {stats.already_done} already done, {len(entries) - stats.already_done} to do; "
-         f"{settings.grasps} grasps (best of {settings.optimised}) x "
+         f"{settings.grasps} grasps (best of {settings.optimised}"
+         f"{', by their closing in MuJoCo' if screens(settings) else ''}) x "
          f"{settings.config.optim.steps} steps each on {ndev} {jax.default_backend()} device(s)")
     if skipped:
         note("ignored non-mesh files in folders: "

@@ -41,7 +41,7 @@ from graspd_jax.sweep.settings import Settings, settings_dict
 MAX_PENDING_EVALUATIONS = 2
 """Objects optimised but not yet evaluated and written, at most (the optimiser waits for the
 evaluator beyond this)."""
-STAGES = ("prefetch", "load", "optimize", "evaluate", "write", "summary")
+STAGES = ("prefetch", "load", "optimize", "screen", "evaluate", "write", "summary")
 """The stages :class:`StageClock` reports, in pipeline order."""
 
 
@@ -388,7 +388,8 @@ def run_objects(entries: Sequence[ObjectEntry], ctx: Context, *, console: Consol
                 if done is not None:
                     grasps, opt_s = done
                     drain(max_pending - 1)
-                    pending.append((entry, len(grasps), evaluator.submit(
+                    kept = min(len(grasps), settings.grasps)  # screened: the best of them
+                    pending.append((entry, kept, evaluator.submit(
                         stages.evaluate_and_write, hand, obj, entry, grasps, opt_s, settings,
                         out, ctx.fingerprint, config_json, ctx.result_versions,
                         ctx.shas.get(entry.object_id), ctx.claimer, clock)))

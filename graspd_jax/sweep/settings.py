@@ -27,6 +27,11 @@ DEFAULT_GRASPS = 32
 DEFAULT_CANDIDATES = 4
 """Candidates optimised per grasp kept: on held-out grasps the best quarter by the score held
 about twice as often as all of them (benchmarks/results/candidates.md)."""
+SCREENS = ("closing", "score")
+"""How the kept grasps are chosen among the candidates: ``"closing"`` by the score times the
+closing factor (``graspd_jax.screen``: each candidate's approach and squeeze simulated once
+in MuJoCo C), ``"score"`` by the optimiser's predicted-success score alone."""
+DEFAULT_SCREEN = "closing"
 _EXCLUDED_FROM_FINGERPRINT = ("num_workers", "backend", "cache_dir", "mjx_batch",
                               "verify_fraction", "verify_seed")
 """EvalConfig fields that change how fast, not what, is computed (the MJX verification
@@ -42,10 +47,12 @@ class SweepOptions:
       hand: hand MJCF (None: the bundled Shadow Hand). size: bounding-box diagonals, m.
       candidates: k; k * grasps are optimised per object and the grasps with the highest
         predicted-success score kept (`graspd_jax.optimize(candidates=)`).
+      screen: how they are chosen (`SCREENS`).
     """
 
     grasps: int = DEFAULT_GRASPS
     candidates: int = DEFAULT_CANDIDATES
+    screen: str = DEFAULT_SCREEN
     seed: int = 0
     scale: float = 1.0
     hand: str | None = None
@@ -67,6 +74,7 @@ class Settings:
       hand_path: the hand MJCF (None: the bundled Shadow Hand).
       sizes: bounding-box diagonals each mesh is swept at, m (empty: at ``scale`` only).
       candidates: grasps optimised per grasp kept (the best by predicted success).
+      screen: how the kept grasps are chosen among candidates (`SCREENS`).
     """
 
     config: object
@@ -77,6 +85,7 @@ class Settings:
     hand_path: str | None
     sizes: tuple[float, ...] = ()
     candidates: int = 1
+    screen: str = "score"
 
     @property
     def optimised(self) -> int:
@@ -124,7 +133,7 @@ def settings_from_args(args: argparse.Namespace) -> Settings:
         eval_config = validate_eval_config(merge_dataclass(EvalConfig(), eval_section,
                                                            "evaluate"))
         options = merge_dataclass(SweepOptions(), sweep_section, "sweep")
-        check_dataclass(options, "sweep", SWEEP_RULES)
+        check_dataclass(options, "sweep", SWEEP_RULES, {"screen": SCREENS})
         if any(not v > 0 for v in options.size):
             raise ValueError(f"[sweep] size must be positive diagonals, got {list(options.size)}")
     except (TypeError, ValueError) as e:
@@ -155,7 +164,8 @@ def settings_from_args(args: argparse.Namespace) -> Settings:
                     seed=args.seed if args.seed is not None else options.seed,
                     scale=args.scale or options.scale, hand_path=args.hand or options.hand,
                     sizes=tuple(args.size or options.size),
-                    candidates=args.candidates or options.candidates)
+                    candidates=args.candidates or options.candidates,
+                    screen=getattr(args, "screen", None) or options.screen)
 
 
 def check_hand(hand, config) -> str | None:
@@ -198,6 +208,7 @@ def settings_dict(settings: Settings, hand) -> dict:
         "optimizer": settings.config.to_dict(),
         "evaluate": settings.eval_config.as_dict(),
         "sweep": {"grasps": settings.grasps, "candidates": settings.candidates,
+                  "screen": settings.screen if settings.candidates > 1 else None,
                   "seed": settings.seed, "scale": settings.scale,
                   "sizes": list(settings.sizes),
                   "hand_path": str(hand.path), "hand_sha256": hand.sha256},

@@ -118,10 +118,20 @@ def optimize_one(hand, obj, entry, settings, console, recorder, stats):
             history.on_chunk(steps_done, params, losses)
 
     t0 = time.perf_counter()
+    if screens(settings):  # every candidate (the same keys): the evaluate stage keeps the best
+        kw = dict(num_grasps=settings.optimised, candidates=1)
+    else:
+        kw = dict(num_grasps=settings.grasps, candidates=settings.candidates)
     grasps = batching.optimize_in_batches(
-        hand, obj, key=object_seed(settings.seed, entry.object_id), num_grasps=settings.grasps,
-        config=settings.config, plan=plan, on_chunk=on_chunk, candidates=settings.candidates)
+        hand, obj, key=object_seed(settings.seed, entry.object_id), config=settings.config,
+        plan=plan, on_chunk=on_chunk, **kw)
     return grasps, time.perf_counter() - t0, history
+
+
+def screens(settings: Settings) -> bool:
+    """The kept grasps are chosen by their closing in MuJoCo (``graspd_jax.screen``), in the
+    evaluate stage: the optimise stage hands over every candidate."""
+    return settings.candidates > 1 and settings.screen == "closing"
 
 
 def evaluate_and_write(hand, obj, entry, grasps, opt_s, settings, out, fp, config_json,
@@ -130,17 +140,22 @@ def evaluate_and_write(hand, obj, entry, grasps, opt_s, settings, out, fp, confi
     when the claim was taken over meanwhile (the new owner writes the result).
 
     Args:
-      clock: a :class:`graspd_jax.sweep.pipeline.StageClock` that gets the ``evaluate`` and
-        ``write`` times (None: not recorded).
+      clock: a :class:`graspd_jax.sweep.pipeline.StageClock` that gets the ``screen`` (the
+        candidates' closing, :func:`screens`), ``evaluate`` and ``write`` times (None: not
+        recorded).
     """
-    from graspd_jax.evaluate import evaluate
+    from graspd_jax.evaluate import evaluate, screen
 
     t0 = time.perf_counter()
     truth = getattr(obj, "ground_truth", None)  # sensed objects: score on the true mesh
+    if screens(settings) and len(grasps.loss) > settings.grasps:
+        # the candidates close on the object the optimiser saw (a sensed object's estimate)
+        grasps = screen(hand, obj, grasps, settings.grasps, config=settings.eval_config)
+    t_eval = time.perf_counter()
     metrics = evaluate(hand, obj if truth is None else truth, grasps,
                        config=settings.eval_config)
     t1 = time.perf_counter()
-    eval_s = t1 - t0
+    eval_s = t1 - t0  # the screening included
     arrays = results_lib.pack_object(
         object_id=entry.object_id, mesh=obj.mesh, grasps=grasps, metrics=metrics,
         seed=object_seed(settings.seed, entry.object_id), sweep_seed=settings.seed,
@@ -155,6 +170,8 @@ def evaluate_and_write(hand, obj, entry, grasps, opt_s, settings, out, fp, confi
         results_lib.clear_error(out, entry.object_id)
     finally:
         if clock is not None:
-            clock.add("evaluate", eval_s)
+            if screens(settings):
+                clock.add("screen", t_eval - t0)
+            clock.add("evaluate", t1 - t_eval)
             clock.add("write", time.perf_counter() - t1)
     return eval_s

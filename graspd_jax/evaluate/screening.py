@@ -1,0 +1,91 @@
+"""Candidates ranked by their closing in MuJoCo C: keep the grasps whose squeeze holds the
+object where it was.
+
+The optimiser's predicted-success score (:func:`graspd_jax.optim.optimizer.grasp_score`) sees
+the grasp pose only. What the protocol's approach and squeeze do to the free object it cannot
+see: in most failures the object is pushed away or turned while the fingers close, before any
+pull (``benchmarks/results/squeeze_plan.md``). :func:`screen` runs that closing once per
+candidate (:func:`graspd_jax.evaluate.simulate.closing`: the protocol's start, approach and
+squeeze, no pull; 200 of the protocol's up to 3200 steps a direction, one rollout instead of
+six) and multiplies the score by :func:`closing_factor` before keeping the best.
+
+    grasps = gj.optimize(hand, obj, key=0, num_grasps=32, config=config)   # candidates
+    best = gj.screen(hand, obj, grasps, 8)                                 # the 8 kept
+
+The verdict reported afterwards is still the whole protocol's (six pulls, every check): the
+closing alone does not decide success, a grasp that closes well can still slip under a pull.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from graspd_jax.evaluate import simulate
+from graspd_jax.evaluate.config import EvalConfig
+
+CLOSING_FACTOR = (1.89, 1.73, 0.233, 0.956)
+"""(a, b, c, d) of the closing factor sigmoid(a - b drift_cm - c rotation_deg + d tips):
+a logistic fit of MuJoCo C's verdicts (the whole protocol) on the closing's object drift,
+rotation and fingertips touching, 1040 grasps of 10 bundled objects (104 each, one size each,
+400 steps, one candidate a grasp; ``benchmarks/results/agree29_grasps.npz``). Ranked within
+each object, held out one object at a time: AUC 0.88-1.00, mean 0.95 (drift alone 0.92; the
+optimiser's score 0.81-0.85 on other sets). ``benchmarks/results/screen.md``."""
+MAX_TIPS = 5
+
+
+def closing_factor(result: simulate.ClosingResult) -> np.ndarray:
+    """(n,) in [0, 1]: how likely the closing leaves a grasp that holds (0 for a grasp that
+    fails the start check or is not finite)."""
+    a, b, c, d = CLOSING_FACTOR
+    tips = np.minimum(np.asarray(result.fingertips_in_contact, np.float64), MAX_TIPS)
+    z = (a - b * np.asarray(result.drift_cm, np.float64)
+         - c * np.asarray(result.rotation_deg, np.float64) + d * tips)
+    f = 0.5 * (1.0 + np.tanh(0.5 * z))  # the logistic sigmoid, without overflow
+    return np.where(result.finite & ~result.start_fail & np.isfinite(f), f, 0.0)
+
+
+def closing_of(hand, obj, grasps, config: EvalConfig | None = None) -> simulate.ClosingResult:
+    """The closing of every grasp (:func:`graspd_jax.evaluate.simulate.closing`) on the
+    scene :func:`graspd_jax.evaluate.evaluate` simulates (MuJoCo C even when ``config``
+    says MJX: it is cheap)."""
+    from graspd_jax.evaluate import core
+
+    config = dataclasses.replace(config or EvalConfig(), simulator="mujoco")
+    finite, pos, quat, pre_pos, pre_quat, (pre, gra, squ) = core.internal_poses(
+        grasps, hand, obj.mesh.offset)
+    scene = core.sim_scene(hand, obj, config)
+    r = simulate.closing(scene, pos, quat, pre, gra, squ, config=config,
+                         pregrasp_wrist_pos=pre_pos, pregrasp_wrist_quat=pre_quat)
+    return dataclasses.replace(r, finite=r.finite & finite)
+
+
+def screen(hand, obj, grasps, num_grasps: int, *, config: EvalConfig | None = None):
+    """The ``num_grasps`` best of ``grasps`` by score x :func:`closing_factor`, best first.
+
+    Args:
+      hand, obj: as for :func:`graspd_jax.evaluate.evaluate`.
+      grasps: :class:`graspd_jax.Grasps`, the candidates (e.g. ``optimize(num_grasps=k n)``).
+      num_grasps: n, the grasps kept.
+      config: the protocol (default ``EvalConfig()``).
+
+    Returns:
+      Grasps: n of them, best first (ties by the factor, then the input order), ``score``
+      multiplied by the closing factor, ``features`` with ``closing_drift_cm``,
+      ``closing_rotation_deg``, ``closing_fingertips`` and ``closing_factor`` added.
+    """
+    r = closing_of(hand, obj, grasps, config)
+    factor = closing_factor(r)
+    n = len(factor)
+    base = np.ones(n) if grasps.score is None else np.asarray(grasps.score, np.float64)
+    score = np.where(np.isfinite(base), base, 0.0) * factor
+    features = dict(grasps.features or {})
+    features.update(closing_drift_cm=np.asarray(r.drift_cm, np.float64),
+                    closing_rotation_deg=np.asarray(r.rotation_deg, np.float64),
+                    closing_fingertips=np.asarray(r.fingertips_in_contact, np.float64),
+                    closing_factor=factor)
+    # by the product, then (grasps scored 0 elsewhere, e.g. loaded) by the factor, then order
+    order = np.lexsort((np.arange(n), -factor, -score))
+    return dataclasses.replace(grasps, score=score, features=features).take(
+        order[: int(num_grasps)])

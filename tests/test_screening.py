@@ -1,0 +1,78 @@
+"""The closing screen: the factor's closed form and limits, and the ranking it gives (score x
+factor, best first, ties in input order, features recorded). The closing rollouts themselves
+are tested against an ``mj_step`` loop in test_simulate.py, the screen inside a sweep in
+test_sweep.py."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from graspd_jax.evaluate import screening
+from graspd_jax.evaluate.simulate import ClosingResult
+from graspd_jax.optim.optimizer import Grasps
+
+
+def _closing(drift, rot, tips, start_fail=None, finite=None) -> ClosingResult:
+    n = len(drift)
+    return ClosingResult(drift_cm=np.asarray(drift, float), rotation_deg=np.asarray(rot, float),
+                         fingertips_in_contact=np.asarray(tips),
+                         start_fail=np.zeros(n, bool) if start_fail is None else
+                         np.asarray(start_fail),
+                         finite=np.ones(n, bool) if finite is None else np.asarray(finite))
+
+
+def _sigmoid(z):
+    return 1.0 / (1.0 + np.exp(-z))
+
+
+def test_closing_factor_closed_form_and_limits():
+    a, b, c, d = screening.CLOSING_FACTOR
+    r = _closing([0.0, 0.5, 2.0, 0.3, 1e300, 0.0, 0.0], [0.0, 3.0, 20.0, 1.0, 0.0, 0.0, 0.0],
+                 [4, 3, 0, 9, 5, 5, 5], start_fail=[0, 0, 0, 0, 0, 1, 0],
+                 finite=[1, 1, 1, 1, 1, 1, 0])
+    f = screening.closing_factor(r)
+    assert f[0] == pytest.approx(_sigmoid(a + 4 * d), rel=1e-12)
+    assert f[1] == pytest.approx(_sigmoid(a - 0.5 * b - 3 * c + 3 * d), rel=1e-12)
+    assert f[2] == pytest.approx(_sigmoid(a - 2 * b - 20 * c), rel=1e-12)
+    assert f[3] == pytest.approx(_sigmoid(a - 0.3 * b - c + screening.MAX_TIPS * d), rel=1e-12)
+    assert f[4] == 0.0  # an object thrown far: no overflow, no NaN
+    assert f[5] == 0.0 and f[6] == 0.0  # start-check failure, non-finite grasp
+    assert np.all((f >= 0) & (f <= 1))
+    # drift, turn and lost fingertips each lower it
+    base = screening.closing_factor(_closing([0.5], [5.0], [3]))[0]
+    for worse in (_closing([1.5], [5.0], [3]), _closing([0.5], [15.0], [3]),
+                  _closing([0.5], [5.0], [1])):
+        assert screening.closing_factor(worse)[0] < base
+
+
+def _grasps(n: int, score) -> Grasps:
+    z = np.zeros((n, 3))
+    return Grasps(wrist_pos=z + np.arange(n)[:, None], wrist_quat=np.tile([1.0, 0, 0, 0], (n, 1)),
+                  joints=np.zeros((n, 2)), pregrasp_joints=np.zeros((n, 2)),
+                  squeeze_joints=np.zeros((n, 2)), loss=np.zeros(n), terms={},
+                  valid=np.ones(n, bool), joint_names=("a", "b"),
+                  score=np.asarray(score, float), features={"escape_margin": np.arange(n) * 1.0})
+
+
+def test_screen_keeps_the_best_by_score_times_factor(monkeypatch):
+    r = _closing([3.0, 0.2, 0.2, 0.2, 0.2], [20.0, 2.0, 2.0, 2.0, 2.0], [0, 4, 4, 1, 4],
+                 start_fail=[0, 0, 0, 0, 1])
+    monkeypatch.setattr(screening, "closing_of", lambda hand, obj, grasps, config=None: r)
+    g = _grasps(5, [0.9, 0.5, 0.5, 0.8, 0.95])
+    best = screening.screen(None, None, g, 3)
+    f = screening.closing_factor(r)
+    expected = np.argsort(-(g.score * f), kind="stable")[:3]
+    # the score's favourites (0, 4) close badly or fail the start check; 1 and 2 tie
+    assert expected.tolist() == [3, 1, 2]
+    np.testing.assert_array_equal(best.wrist_pos[:, 0], expected)
+    np.testing.assert_allclose(best.score, (g.score * f)[expected], rtol=1e-12)
+    np.testing.assert_allclose(best.features["closing_factor"], f[expected])
+    np.testing.assert_allclose(best.features["closing_drift_cm"], r.drift_cm[expected])
+    np.testing.assert_array_equal(best.features["closing_fingertips"], [1, 4, 4])
+    np.testing.assert_array_equal(best.features["escape_margin"], expected)  # kept
+    assert len(best.loss) == 3
+    # no optimiser score (grasps from elsewhere, scored 0): the factor alone ranks them
+    bare = screening.screen(None, None, dataclasses.replace(g, score=None), 2)
+    assert np.all(bare.score == 0.0)
+    assert bare.wrist_pos[:, 0].tolist() == [1, 2]  # the factor alone: 4 tips before 1
