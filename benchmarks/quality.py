@@ -40,6 +40,7 @@ Ablations (`--ablations`): each switches one change off alone —
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import inspect
 import json
 import platform
@@ -51,7 +52,7 @@ import numpy as np
 import graspd_jax as gj
 from graspd_jax import assets, objects
 from graspd_jax.config import Config
-from graspd_jax.evaluate import EvalConfig
+from graspd_jax.evaluate import EvalConfig, screening
 
 ABLATIONS = ("none", "no_final", "no_pregrasp", "no_path_probes", "open_pose_pregrasp",
              "mirror_squeeze",
@@ -157,6 +158,13 @@ def run(names, sizes, grasps, steps, ablation, base, jsonl=None, grasps_jsonl=No
                 g = gj.optimize(hand, obj, key=0, num_grasps=grasps, config=cfg,
                                 candidates=candidates)
             t2 = time.perf_counter()
+            if grasps_jsonl and "closing_factor" not in g.features:  # for score_check.py
+                r = screening.closing_of(hand, obj, g, ev)
+                g = dataclasses.replace(g, features={
+                    **g.features, "closing_drift_cm": r.drift_cm,
+                    "closing_rotation_deg": r.rotation_deg,
+                    "closing_fingertips": r.fingertips_in_contact.astype(np.float64),
+                    "closing_factor": screening.closing_factor(r)})
             m = gj.evaluate(hand, obj, g, config=ev)
             t3 = time.perf_counter()
             n = len(g)

@@ -10,7 +10,8 @@ the stored features (the current code's score), and for every feature alone: the
 chance that a grasp that held ranks above one that failed; 0.5 is chance, below 0.5 the
 feature ranks the wrong way round) and the success of the top-k of each
 (object, size, ablation) group (`--top`, default 2,5). The top quarter of each group is what
-`optimize(candidates=4)` keeps: its candidates are these same grasps (the same keys).
+`optimize(candidates=4)` keeps: its candidates are these same grasps (the same keys); by
+"grasp_score x closing_factor", what the sweep's closing screen keeps (`graspd_jax.screen`).
 """
 
 from __future__ import annotations
@@ -57,6 +58,9 @@ def main() -> None:
                "grasp_score (now)": optimizer.grasp_score(feats)}
     rankers.update({f"feature {k}": v for k, v in feats.items()})
     rankers["epsilon (analytic Q1)"] = np.array([r["epsilon"] for r in rows], np.float64)
+    if "closing_factor" in feats:  # quality.py since the closing screen: what the sweep keeps
+        rankers["grasp_score x closing_factor"] = rankers["grasp_score (now)"] * feats[
+            "closing_factor"]
     print(f"{len(rows)} grasps in {len(groups)} groups, {held.sum()} held "
           f"({held.mean():.3f})")
     print(f"{'ranked by':34s}   AUC" + "".join(f"  top-{k:<2d}" for k in ks))
@@ -64,12 +68,15 @@ def main() -> None:
         x = np.where(np.isfinite(x), x, -np.inf)
         print(f"{name:34s} {auc(x, held):5.2f}"
               + "".join(f"  {top_k(x, held, groups, k):6.3f}" for k in ks))
-    score = rankers["grasp_score (now)"]
+    cols = {"score": rankers["grasp_score (now)"]}
+    if "grasp_score x closing_factor" in rankers:
+        cols["x closing"] = rankers["grasp_score x closing_factor"]
     print(f"\n{'object':>10} {'size':>5} {'n':>3} {'held':>5}"
-          + "".join(f"  top-{k:<2d}" for k in ks))
+          + "".join(f"  {c} top-{k:<2d}" for c in cols for k in ks))
     for (name, size, ablation), g in zip(index, groups):
         print(f"{name:>10} {size:5.2f} {len(g):3d} {held[g].sum():5d}"
-              + "".join(f"  {top_k(score, held, [g], k):6.3f}" for k in ks)
+              + "".join(f"  {' ' * len(c)} {top_k(x, held, [g], k):6.3f}"
+                        for c, x in cols.items() for k in ks)
               + ("" if ablation == "none" else f"  ({ablation})"))
 
 

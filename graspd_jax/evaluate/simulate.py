@@ -697,8 +697,13 @@ def _worker_task(args):
 
 @dataclasses.dataclass(frozen=True)
 class _Start:
-    """Sanitised poses (internal frame), start states and actuator targets of n grasps."""
+    """Sanitised poses (internal frame), start states and actuator targets of n grasps;
+    ``inputs`` (wrist pos, quat, pregrasp, grasp, squeeze) and ``pos_pre_in`` /
+    ``quat_pre_in`` as given (float64), for re-simulating a subset."""
 
+    inputs: list
+    pos_pre_in: np.ndarray
+    quat_pre_in: np.ndarray
     finite: np.ndarray
     pos: np.ndarray
     quat: np.ndarray
@@ -742,9 +747,8 @@ def _start(scene, wrist_pos, wrist_quat, pregrasp, grasp, squeeze, config,
         place(scene, data, pos_pre[i], quat_pre[i], pre[i])
         pen_pre[i], _, _ = contact_depths(scene, data)
         mujoco.mj_getState(m, data, init[i], _STATE)
-    return f64, pos_pre_in, quat_pre_in, _Start(
-        finite, pos, quat, pos_pre, quat_pre, pre, gra, squ, u_pre, u_gra, u_squ, init,
-        pen_pre, pen_grasp, pen_self, data)
+    return _Start(f64, pos_pre_in, quat_pre_in, finite, pos, quat, pos_pre, quat_pre, pre, gra,
+                  squ, u_pre, u_gra, u_squ, init, pen_pre, pen_grasp, pen_self, data)
 
 
 def _object_motion(scene: SimScene, obj_qpos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -797,8 +801,8 @@ def closing(
     """
     m = scene.model
     n = len(wrist_pos)
-    _, _, _, st = _start(scene, wrist_pos, wrist_quat, pregrasp, grasp, squeeze, config,
-                         pregrasp_wrist_pos, pregrasp_wrist_quat)
+    st = _start(scene, wrist_pos, wrist_quat, pregrasp, grasp, squeeze, config,
+                pregrasp_wrist_pos, pregrasp_wrist_quat)
     sch = dataclasses.replace(schedule(config), checks=0)  # the closing's steps only
     nstep = sch.close_steps
     qpos_at = mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_TIME) + scene.object_qposadr
@@ -877,9 +881,9 @@ def simulate(
     """
     m = scene.model
     n = len(wrist_pos)
-    f64, pos_pre_in, quat_pre_in, st = _start(scene, wrist_pos, wrist_quat, pregrasp, grasp,
-                                              squeeze, config, pregrasp_wrist_pos,
-                                              pregrasp_wrist_quat)
+    st = _start(scene, wrist_pos, wrist_quat, pregrasp, grasp, squeeze, config,
+                pregrasp_wrist_pos, pregrasp_wrist_quat)
+    f64, pos_pre_in, quat_pre_in = st.inputs, st.pos_pre_in, st.quat_pre_in
     finite, pos, quat, pos_pre, quat_pre = st.finite, st.pos, st.quat, st.pos_pre, st.quat_pre
     pre, gra, squ, init, data = st.pre, st.gra, st.squ, st.init, st.data
     u_pre, u_gra, u_squ = st.u_pre, st.u_gra, st.u_squ

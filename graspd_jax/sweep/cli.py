@@ -98,8 +98,8 @@ optimiser or the evaluation (e.g. every grasp non-finite), 130 when interrupted.
 contribute files ending in .obj .stl .ply .off .glb (any case); a file named explicitly is
 always attempted. Settings file (--config): TOML or YAML with the sections of
 graspd_jax.Config (optim, contact, weights, init, object, hand, liu), plus [evaluate]
-(graspd_jax.EvalConfig fields) and [sweep] (grasps, candidates, seed, scale, hand, size);
-flags override it.
+(graspd_jax.EvalConfig fields) and [sweep] (grasps, candidates, screen, seed, scale, hand,
+size); flags override it.
 
 environment: GRASPD_JAX_CACHE=DIR keeps SDF grids (default ~/.cache/graspd_jax);
 JAX_COMPILATION_CACHE_DIR=DIR keeps compiled steps between runs (JAX's persistent cache).
