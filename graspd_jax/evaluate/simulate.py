@@ -796,8 +796,9 @@ def closing(
     """The protocol's closing phase of every grasp, once, in MuJoCo C (threads): the same
     start, approach and squeeze as :func:`simulate` (arguments as there), then no pull. A
     grasp that the squeeze already pushes away, turns or leaves with few fingertips on the
-    object rarely holds (``benchmarks/results/screen.md``); this is 1/16 of the protocol's
-    steps and 1/96 of its rollouts' (six pulls of up to 2 s each, each re-running the closing).
+    object rarely holds (``benchmarks/results/screen.md``). One rollout of the closing's 200
+    steps a grasp, where :func:`simulate` runs six of up to 3200 (each pull re-runs the
+    closing).
     """
     m = scene.model
     n = len(wrist_pos)
