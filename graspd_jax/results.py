@@ -35,7 +35,10 @@ Per-object npz fields (n grasps, J joints; the same names are used in JSONL/CSV 
   the settings that determine results), versions_json (versions of the packages that made it),
   optimize_s, evaluate_s, schema_version; written by the sweep also ``written_by``
   ("<host>:<pid>" of the process that wrote it; optional);
-  sim_displacement_cm_per_direction (n, 6) when simulated (optional).
+  sim_displacement_cm_per_direction (n, 6) when simulated (optional);
+  feature_<name> (n,) per predicted-success feature the score is made of (``Grasps.features``:
+  escape_margin, ..., and closing_drift_cm, closing_rotation_deg, closing_fingertips,
+  closing_factor when the candidates were screened), feature_names (names) (optional).
 """
 
 from __future__ import annotations
@@ -222,6 +225,11 @@ class ObjectResult:
         return tuple(str(t) for t in self.arrays["loss_terms"])
 
     @property
+    def feature_names(self) -> tuple[str, ...]:
+        """The predicted-success features stored (none in files written before them)."""
+        return tuple(str(t) for t in self.arrays.get("feature_names", ()))
+
+    @property
     def config(self) -> dict:
         return json.loads(str(self.arrays["config_json"]))
 
@@ -242,6 +250,9 @@ class ObjectResult:
                 if name == "loss":
                     for t in self.loss_terms:
                         row[f"loss_{t}"] = a[f"loss_{t}"][i].item()
+                if name == "score":
+                    for f in self.feature_names:
+                        row[f"feature_{f}"] = a[f"feature_{f}"][i].item()
             row["joint_names"] = [str(n) for n in a["joint_names"]]
             row.update(object_path=str(a["object_path"]), object_scale=float(a["object_scale"]),
                        hand_path=str(a["hand_path"]), hand_sha256=str(a["hand_sha256"]))
@@ -333,6 +344,11 @@ def pack_object(
     }
     for t in terms:
         arrays[f"loss_{t}"] = np.asarray(grasps.terms[t], np.float64)
+    features = dict(getattr(grasps, "features", None) or {})
+    names = sorted(features)
+    arrays["feature_names"] = np.asarray(names, dtype=str).reshape(len(names))
+    for name in names:
+        arrays[f"feature_{name}"] = np.asarray(features[name], np.float64).reshape(n)
     for f in METRIC_FIELDS:
         dtype = bool if f in BOOL_METRIC_FIELDS else np.float64
         arrays[f] = np.asarray(getattr(metrics, f), dtype)
@@ -369,6 +385,7 @@ def load_object_result(path: str | os.PathLike) -> ObjectResult:
     arrays["object_watertight"] = bool(arrays["object_watertight"])
     n = arrays["loss"].shape[0]
     terms = [f"loss_{t}" for t in arrays["loss_terms"]]
+    terms += [f"feature_{t}" for t in arrays.get("feature_names", ())]
     bad = [k for k in PER_GRASP_ARRAYS + ("grasp",) + tuple(terms)
            if k not in arrays or arrays[k].shape[:1] != (n,)]
     if bad:

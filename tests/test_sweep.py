@@ -334,6 +334,12 @@ def test_closing_screen_keeps_the_candidate_that_closes_best(corpus, first, tmp_
     assert runs["closing"]["score"][0] == pytest.approx(
         both["score"][by_closing] * factor[by_closing], rel=1e-9)
     np.testing.assert_array_equal(runs["score"]["joints"][0], both["joints"][by_score])
+    # the score's features are saved; the screened run adds the closing's
+    assert "closing_factor" in runs["closing"].feature_names
+    assert runs["closing"]["feature_closing_factor"][0] == pytest.approx(factor[by_closing])
+    assert "escape_margin" in both.feature_names and "closing_factor" not in both.feature_names
+    row = runs["closing"].rows()[0]
+    assert row["feature_closing_factor"] == pytest.approx(factor[by_closing])
     assert runs["closing"].config["sweep"]["screen"] == "closing"
     assert runs["closing"]["fingerprint"] != runs["score"]["fingerprint"]
     run = json.loads((tmp_path / "closing" / "run.json").read_text())
