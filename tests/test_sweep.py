@@ -303,8 +303,10 @@ def test_simulation_on_a_tiny_count(corpus, first, tmp_path):
 def test_closing_screen_keeps_the_candidate_that_closes_best(corpus, first, tmp_path):
     """``--grasps 1 --candidates 2`` optimises the 2 grasps of ``--grasps 2 --candidates 1``
     (the same keys); ``--screen closing`` keeps the one with the higher score x closing factor
-    (each candidate's closing simulated in MuJoCo C, ``graspd_jax.screen``), ``--screen score``
-    the one with the higher score; run.json times the screen stage."""
+    (each candidate's closing simulated in MuJoCo C, ``graspd_jax.screen``), recomputed here
+    from the saved poses; run.json times the screen stage. (``--screen score``: the
+    candidates path of ``test_batches_give_the_same_grasps``; its settings in
+    ``test_settings_file_and_flag_precedence``.)"""
     from graspd_jax import load_hand, load_object
     from graspd_jax.evaluate import EvalConfig, screening
 
@@ -314,13 +316,12 @@ def test_closing_screen_keeps_the_candidate_that_closes_best(corpus, first, tmp_
     one = ["--grasps", "1", "--steps", "4", "--resolution", "24", "--quiet"]
     runs = {}
     for name, flags in (("all", FAST + ["--quiet"]),
-                        ("closing", one + ["--candidates", "2", "--screen", "closing"]),
-                        ("score", one + ["--candidates", "2", "--screen", "score"])):
+                        ("closing", one + ["--candidates", "2", "--screen", "closing"])):
         code, _, _ = _sweep([src, "--out", tmp_path / name, *flags])
         assert code == 0
         runs[name] = results.load_object_result(results.object_path(tmp_path / name, "cube"))
     both = runs["all"]
-    assert len(both) == 2 and len(runs["closing"]) == 1 and len(runs["score"]) == 1
+    assert len(both) == 2 and len(runs["closing"]) == 1
     # the closing factor of both candidates, recomputed from their saved poses
     grasps = types.SimpleNamespace(**{k: both[k] for k in (
         "wrist_pos", "wrist_quat", "joints", "pregrasp_wrist_pos", "pregrasp_wrist_quat",
@@ -329,11 +330,9 @@ def test_closing_screen_keeps_the_candidate_that_closes_best(corpus, first, tmp_
     obj = load_object(src / "cube.obj", 1.0, resolution=24)
     factor = screening.closing_factor(screening.closing_of(hand, obj, grasps, EvalConfig()))
     by_closing = int(np.argmax(both["score"] * factor))
-    by_score = int(np.argmax(both["score"]))
     np.testing.assert_array_equal(runs["closing"]["joints"][0], both["joints"][by_closing])
     assert runs["closing"]["score"][0] == pytest.approx(
         both["score"][by_closing] * factor[by_closing], rel=1e-9)
-    np.testing.assert_array_equal(runs["score"]["joints"][0], both["joints"][by_score])
     # the score's features are saved; the screened run adds the closing's
     assert "closing_factor" in runs["closing"].feature_names
     assert runs["closing"]["feature_closing_factor"][0] == pytest.approx(factor[by_closing])
@@ -341,10 +340,9 @@ def test_closing_screen_keeps_the_candidate_that_closes_best(corpus, first, tmp_
     row = runs["closing"].rows()[0]
     assert row["feature_closing_factor"] == pytest.approx(factor[by_closing])
     assert runs["closing"].config["sweep"]["screen"] == "closing"
-    assert runs["closing"]["fingerprint"] != runs["score"]["fingerprint"]
     run = json.loads((tmp_path / "closing" / "run.json").read_text())
     assert run["stages"]["screen"]["busy_s"] > 0
-    assert "screen" not in json.loads((tmp_path / "score" / "run.json").read_text())["stages"]
+    assert "screen" not in json.loads((tmp_path / "all" / "run.json").read_text())["stages"]
 
 
 def test_stage_clock_fractions():
@@ -450,6 +448,19 @@ def test_settings_file_and_flag_precedence(tmp_path):
     hand = types.SimpleNamespace(path="h.xml", sha256="0")
     assert sweep.fingerprint(s, hand) != sweep.fingerprint(
         dataclasses.replace(s, candidates=1), hand)  # results depend on it
+    assert default.screen == "closing" and s.screen == "closing"
+    by_score = sweep.settings_from_args(parser.parse_args(
+        ["x", "--out", "o", "--config", str(toml), "--screen", "score"]))
+    assert by_score.screen == "score"
+    assert sweep.fingerprint(by_score, hand) != sweep.fingerprint(
+        dataclasses.replace(by_score, screen="closing"), hand)
+    one = dataclasses.replace(by_score, candidates=1)  # nothing to choose: the same results
+    assert sweep.fingerprint(one, hand) == sweep.fingerprint(
+        dataclasses.replace(one, screen="closing"), hand)
+    (tmp_path / "bad.toml").write_text('[sweep]\nscreen = "random"\n')
+    with pytest.raises(sweep.SettingsError, match=r"\[sweep\] screen must be one of"):
+        sweep.settings_from_args(parser.parse_args(["x", "--out", "o", "--config",
+                                                    str(tmp_path / "bad.toml")]))
     yaml_file = tmp_path / "s.yaml"
     yaml_file.write_text("evaluate:\n  no_such_setting: 1\n")
     with pytest.raises(ValueError, match="no_such_setting"):
