@@ -11,14 +11,15 @@
 # The agreement's halves can run apart: SIMS=mujoco on a CPU writes GRASPS_FILE (grasps per
 # (object, size)); SIMS=mjx GRASPS_FILE=that on the GPU; SIZES keeps the (object, size) pairs.
 # The MuJoCo C half of 10 objects x 104 grasps is done (benchmarks/results/agree29_*; 2-core
-# CPU, 545 of 1040 held); its MJX half for sphere, box, cylinder, capsule, cone too (one H100,
+# CPU, 545 of 1040 held); its MJX half for sphere, box, cylinder, capsule, cone, bottle, banana (H100,
 # benchmarks/results/mjx_agreement_h100.md: ~120-220 s an object of 104 grasps since the block
-# Hessian, compilation ~94 s of it); the other five, in one or two calls (T_AGREE=570):
-#   OBJ=bottle,banana,torus,mug,bowl SIZES=0.24,0.2,0.16,0.16,0.12 GRASPS=104 SIMS=mjx \
+# Hessian, compilation ~94 s of it; bottle 252 s, banana 426 s in session 33); the other three,
+# one object a call (T_AGREE=570; the torus has 11 pieces):
+#   OBJ=torus SIZES=0.16 GRASPS=104 SIMS=mjx \
 #   GRASPS_FILE=$PWD/benchmarks/results/agree29_grasps.npz bash benchmarks/gpu_round.sh agree
 # then: python benchmarks/mjx_agreement.py --merge benchmarks/results/agree29_mujoco_cpu.json \
 #   benchmarks/results/agree30_mjx_h100_cylinder.json benchmarks/results/agree31_mjx_h100_*.json \
-#   $OUT/agreement.json --out merged.json
+#   benchmarks/results/agree32_mjx_h100_*.json $OUT/agreement.json --out merged.json
 set -u
 OUT=${OUT:-bench_out}; mkdir -p "$OUT"
 export PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_PREALLOCATE=false
