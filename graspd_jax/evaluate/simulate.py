@@ -697,13 +697,8 @@ def _worker_task(args):
 
 @dataclasses.dataclass(frozen=True)
 class _Start:
-    """Sanitised poses (internal frame), start states and actuator targets of n grasps;
-    ``inputs`` (wrist pos, quat, pregrasp, grasp, squeeze) and ``pos_pre_in`` /
-    ``quat_pre_in`` as given (float64), for re-simulating a subset."""
+    """Sanitised poses (internal frame), start states and actuator targets of n grasps."""
 
-    inputs: list
-    pos_pre_in: np.ndarray
-    quat_pre_in: np.ndarray
     finite: np.ndarray
     pos: np.ndarray
     quat: np.ndarray
@@ -747,8 +742,8 @@ def _start(scene, wrist_pos, wrist_quat, pregrasp, grasp, squeeze, config,
         place(scene, data, pos_pre[i], quat_pre[i], pre[i])
         pen_pre[i], _, _ = contact_depths(scene, data)
         mujoco.mj_getState(m, data, init[i], _STATE)
-    return _Start(f64, pos_pre_in, quat_pre_in, finite, pos, quat, pos_pre, quat_pre, pre, gra,
-                  squ, u_pre, u_gra, u_squ, init, pen_pre, pen_grasp, pen_self, data)
+    return _Start(finite, pos, quat, pos_pre, quat_pre, pre, gra, squ, u_pre, u_gra, u_squ, init,
+                  pen_pre, pen_grasp, pen_self, data)
 
 
 def _object_motion(scene: SimScene, obj_qpos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -884,7 +879,6 @@ def simulate(
     n = len(wrist_pos)
     st = _start(scene, wrist_pos, wrist_quat, pregrasp, grasp, squeeze, config,
                 pregrasp_wrist_pos, pregrasp_wrist_quat)
-    f64, pos_pre_in, quat_pre_in = st.inputs, st.pos_pre_in, st.quat_pre_in
     finite, pos, quat, pos_pre, quat_pre = st.finite, st.pos, st.quat, st.pos_pre, st.quat_pre
     pre, gra, squ, init, data = st.pre, st.gra, st.squ, st.init, st.data
     u_pre, u_gra, u_squ = st.u_pre, st.u_gra, st.u_squ
@@ -961,10 +955,12 @@ def simulate(
     k = min(n, max(1, int(round(config.verify_fraction * n))))
     idx = np.sort(rng.choice(n, size=k, replace=False))
     reference = simulate(
-        scene, *(x[idx] for x in f64), config=dataclasses.replace(
-            config, simulator="mujoco", verify_fraction=0.0),
-        pregrasp_wrist_pos=None if pregrasp_wrist_pos is None else pos_pre_in[idx],
-        pregrasp_wrist_quat=None if pregrasp_wrist_quat is None else quat_pre_in[idx],
+        scene, *(np.asarray(x)[idx] for x in (wrist_pos, wrist_quat, pregrasp, grasp, squeeze)),
+        config=dataclasses.replace(config, simulator="mujoco", verify_fraction=0.0),
+        pregrasp_wrist_pos=None if pregrasp_wrist_pos is None else np.asarray(
+            pregrasp_wrist_pos)[idx],
+        pregrasp_wrist_quat=None if pregrasp_wrist_quat is None else np.asarray(
+            pregrasp_wrist_quat)[idx],
         penetration_mm=None if penetration_mm is None else np.asarray(penetration_mm)[idx])
     sub = SimResult(**{f.name: getattr(result, f.name)[idx]
                        for f in dataclasses.fields(SimResult) if f.name != "verification"})
