@@ -35,6 +35,10 @@ Ablations (`--ablations`): each switches one change off alone —
   unlimited_task_forces  every hand sample's desired force counts in the task term wherever
                  it is (contact.task_band = 0, the original relaxation) instead of only
                  those within ~5 mm of the surface
+  no_object_edges the object's sharp-edge samples not kept out of the hand's geoms
+                 (weights.object_edges = 0)
+  score_screen   with --candidates K: the best kept by the predicted-success score alone
+                 (--screen score) instead of score x closing factor
 """
 
 from __future__ import annotations
@@ -58,7 +62,7 @@ ABLATIONS = ("none", "no_final", "no_pregrasp", "no_path_probes", "open_pose_pre
              "mirror_squeeze",
              "no_press", "no_fingertips", "mesh_sdf", "self_points", "no_sphere_penetration",
              "legacy_eval", "enclosure", "no_opposition", "no_antipodal",
-             "unlimited_task_forces")
+             "unlimited_task_forces", "score_screen", "no_object_edges")
 SD_CAP_CM = 5.0
 
 
@@ -96,6 +100,10 @@ def ablation_settings(name: str, base: Config) -> tuple[Config, EvalConfig, dict
         cfg = base.replace(object={"geometry": "mesh"})
     elif name == "unlimited_task_forces":
         cfg = base.replace(contact={"task_band": 0.0})
+    elif name == "no_object_edges":
+        cfg = base.replace(weights={"object_edges": 0.0})
+    elif name == "score_screen":  # run() keeps candidates by the score alone
+        cfg = base
     elif name == "legacy_eval":
         cfg = base
         ev = EvalConfig.legacy()
@@ -142,6 +150,7 @@ def grasp_rows(obj_name, size, ablation, g, m) -> list[dict]:
 def run(names, sizes, grasps, steps, ablation, base, jsonl=None, grasps_jsonl=None,
         candidates=1, screen="closing") -> list[dict]:
     cfg, ev, load = ablation_settings(ablation, base)
+    screen = "score" if ablation == "score_screen" else screen
     load = {**objects.object_kwargs(cfg.object), **load}
     hand = gj.load_hand(**gj.hand.hand_kwargs(cfg.hand))
     rows = []

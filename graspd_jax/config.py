@@ -82,6 +82,10 @@ class LossWeights:
     penetration: float = 0.3  # hand samples inside the object (true surface)
     sphere_penetration: float = 0.3  # inscribed hand spheres inside the object
     object_in_hand: float = 0.3  # object surface samples inside hand geoms
+    # the object's sharp edges and corners inside hand geoms (`ObjectSDF.edges`): on the box
+    # at 24 cm a box edge went 4.1 mm into the little finger's metacarpal box between its
+    # 42 samples (MuJoCo: 6.2 mm) with every surface sample of both outside
+    object_edges: float = 0.3
     self_collision: float = 0.3  # overlap of links MuJoCo collides (hand.self_collision_model)
     joint_limits: float = 1.0  # joints near their limits (sigmoid saturation)
     joint_prior: float = 0.0  # joints away from mid-range (off: it fights the leaky pull)
@@ -168,7 +172,8 @@ class FinalConfig:
 
     Attributes:
       fraction: share of `optim.steps` spent in the final stage (0 switches it off).
-      penetration_gain: factor on the penetration, object_in_hand and self_collision weights.
+      penetration_gain: factor on the penetration, object_in_hand, object_edges and
+        self_collision weights.
       sphere_gain: factor on the sphere_penetration weight. The spheres are the geoms' true
         depth, so they see an object edge between the samples that the samples miss; at the
         samples' gain (30) they pushed whole fingers off: on a 5 x 6 x 8 cm box at 256
@@ -369,6 +374,7 @@ class Config:
             penetration=0.0,
             sphere_penetration=0.0,
             object_in_hand=0.0,
+            object_edges=0.0,
             self_collision=0.0,
             joint_limits=0.0,
             joint_prior=0.0,
@@ -396,6 +402,7 @@ class Config:
             penetration=max(w.penetration, base.penetration) * gain,
             sphere_penetration=max(w.sphere_penetration, base.sphere_penetration) * f.sphere_gain,
             object_in_hand=max(w.object_in_hand, base.object_in_hand) * gain,
+            object_edges=max(w.object_edges, base.object_edges) * gain,
             self_collision=max(w.self_collision, base.self_collision) * gain,
             self_liu=0.0,
             coll=0.0,

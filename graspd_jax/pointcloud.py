@@ -464,7 +464,8 @@ def object_from_points(
         lo=jnp.asarray(lo_pts - padding - centre, jnp.float32),
         spacing=jnp.asarray(spacing, jnp.float32),
         surface=jnp.asarray(surface, jnp.float32),
-        surface_normals=jnp.asarray(surface_normals, jnp.float32))
+        surface_normals=jnp.asarray(surface_normals, jnp.float32),
+        edges=jnp.asarray(solid.sample_edges(_sdf.EDGE_SAMPLES), jnp.float32))
     report = solid.report()
     report.update(source="points", num_points=int(len(points)),
                   splat_radius_median_mm=float(np.median(cloud.radius) * 1e3))

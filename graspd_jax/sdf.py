@@ -46,6 +46,9 @@ NORMAL_PROBE_FRACTION = 1e-3
 WINDING_MAX_EDGE_FRACTION = 0.05
 """Longest triangle edge, as a fraction of the diagonal, fed to the fast winding number."""
 
+EDGE_SAMPLES = 256
+"""Samples of the solid's sharp edges and corners in every ObjectSDF (`Solid.sample_edges`;
+a fixed count, so one compiled step serves every object)."""
 _CACHE_FIELDS = ("grid", "lo", "spacing", "surface", "surface_normals")
 _REPORT_FIELD = "report"
 _LIBRARIES = ("libigl", "trimesh", "numpy", "scipy")
@@ -61,6 +64,8 @@ class ObjectSDF:
       spacing: (3,) node spacing per axis, metres.
       surface: (K,3) area-uniform samples of the solid's surface.
       surface_normals: (K,3) outward unit normals at the samples.
+      edges: (E,3) samples of the solid's sharp edges and corners (`EDGE_SAMPLES`,
+        :meth:`graspd_jax.solid.Solid.sample_edges`; surface samples on a smooth solid).
     """
 
     grid: jax.Array
@@ -68,6 +73,7 @@ class ObjectSDF:
     spacing: jax.Array
     surface: jax.Array
     surface_normals: jax.Array
+    edges: jax.Array
 
 
 # --------------------------------------------------------------------------- building
@@ -249,7 +255,12 @@ def build_sdf_and_report(
     if arrays is None:
         arrays = _compute(mesh, resolution, num_surface, padding, solid)
         cache_lib.write_entry(path, arrays, what="SDF")
-    sdf = ObjectSDF(**{k: jnp.asarray(arrays[k]) for k in _CACHE_FIELDS})
+    if solid is None:
+        from graspd_jax.solid import Solid
+
+        solid = Solid(mesh, None, "mesh")
+    edges = jnp.asarray(solid.sample_edges(EDGE_SAMPLES), jnp.float32)
+    sdf = ObjectSDF(**{k: jnp.asarray(arrays[k]) for k in _CACHE_FIELDS}, edges=edges)
     return sdf, json.loads(str(arrays[_REPORT_FIELD]))
 
 
@@ -279,7 +290,7 @@ def build_sdf(
 
     Returns:
       :class:`ObjectSDF` with grid (R,R,R), lo (3,), spacing (3,), surface (K,3),
-      surface_normals (K,3), all float32.
+      surface_normals (K,3), edges (E,3), all float32.
     """
     return build_sdf_and_report(mesh, resolution, cache_dir=cache_dir, num_surface=num_surface,
                                 padding=padding, solid=solid)[0]

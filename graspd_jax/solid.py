@@ -38,6 +38,8 @@ VOLUME_POINTS = 1 << 17
 COINCIDENT_FRACTION = 1e-6
 """Surfaces closer than this fraction of the diagonal count as the same surface (sampling)."""
 _PLANE_CHUNK = 32768  # points per block of the point-to-plane products
+EDGE_ANGLE_DEG = 20.0
+"""A mesh or hull edge whose two faces' normals differ by more than this is a sharp edge."""
 
 
 def _as_points(x) -> np.ndarray:
@@ -330,6 +332,51 @@ class Solid:
                 normals[on_mesh] = sdf_lib.outward_normals(self.mesh, points[on_mesh],
                                                            normals[on_mesh])
         return points, normals
+
+    def sample_edges(self, n: int, min_angle_deg: float = EDGE_ANGLE_DEG) -> np.ndarray:
+        """(n,3) points on the solid's sharp edges: every corner (an end of a sharp edge)
+        first, then points evenly spaced along the edges' total length; points inside another
+        component (not on the solid's boundary) are dropped. Where an object's edge or corner
+        presses into a flat hand geom the hand's surface samples, ~7 mm apart, miss it, and
+        the object's area-uniform samples (~1.5 cm apart on a 24 cm box) rarely lie on it.
+        Without sharp edges (a smooth object): area-uniform surface samples."""
+        comps = self._components()
+        segs, owner = [], []
+        for k, (v, f) in enumerate(comps):
+            tm = trimesh.Trimesh(v, f, process=True, validate=False)
+            sharp = tm.face_adjacency_angles > np.deg2rad(min_angle_deg)
+            e = tm.vertices[tm.face_adjacency_edges[sharp]]  # (S, 2, 3)
+            segs.append(e)
+            owner.append(np.full(len(e), k))
+        segs, owner = np.concatenate(segs), np.concatenate(owner)
+        if not len(segs):
+            return self.sample_surface(n)[0]
+        corners, inverse = np.unique(np.round(segs.reshape(-1, 3), 9), axis=0,
+                                     return_inverse=True)
+        corner_owner = np.zeros(len(corners), int)
+        corner_owner[inverse.ravel()] = np.repeat(owner, 2)
+        length = np.linalg.norm(segs[:, 1] - segs[:, 0], axis=1)
+        m = 4 * n
+        s_at = (np.arange(m) + 0.5) * (length.sum() / m)  # arc length of each point
+        seg = np.minimum(np.searchsorted(np.cumsum(length), s_at), len(segs) - 1)
+        t = np.clip((s_at - (np.cumsum(length) - length)[seg]) / np.maximum(length[seg], 1e-300),
+                    0.0, 1.0)[:, None]
+        along = segs[seg, 0] * (1.0 - t) + segs[seg, 1] * t
+        points = np.concatenate([corners, along])
+        comp = np.concatenate([corner_owner, owner[seg]])
+        tol = 1e-4 * float(np.linalg.norm(np.ptp(points, axis=0)))
+        keep = np.ones(len(points), bool)
+        for k in range(len(comps)):
+            d = self._component_distance(k, points, tol)
+            keep &= (comp == k) | (d >= -tol)  # inside another component: not boundary
+        n_corners = int(keep[:len(corners)].sum())
+        corners, along = points[:len(corners)][keep[:len(corners)]], along[keep[len(corners):]]
+        if n_corners >= n:  # more corners than samples: evenly among them
+            return corners[np.linspace(0, n_corners - 1, n).round().astype(int)]
+        if not len(along):
+            return np.resize(corners, (n, 3)) if n_corners else self.sample_surface(n)[0]
+        pick = np.linspace(0, len(along) - 1, n - n_corners).round().astype(int)
+        return np.concatenate([corners, along[pick]])
 
     # ------------------------------------------------------------------ report, key
 

@@ -104,6 +104,41 @@ def test_box_report_is_zero(box_obj):
     assert abs(r["volume_parts_cm3"] / r["volume_mesh_cm3"] - 1) < 0.02
 
 
+def test_box_edge_samples_are_its_corners_and_evenly_spread_edges(box_obj):
+    """Oracle: a box's sharp edges are its 12 edges (two coordinates at +-half), its corners
+    the 8 sign combinations. `ObjectSDF.edges` holds every corner, every point lies on an
+    edge, each edge carries samples in proportion to its length (within 2 samples)."""
+    e = np.asarray(box_obj.sdf.edges, np.float64)
+    assert e.shape == (sdf_lib.EDGE_SAMPLES, 3)
+    at_face = np.abs(np.abs(e) - BOX / 2) < 1e-6  # (E, 3) which coordinates are at +-half
+    assert np.all(at_face.sum(1) >= 2)
+    corners = e[at_face.all(1)]
+    assert len(np.unique(np.sign(corners), axis=0)) == 8
+    free = np.argmin(at_face, axis=1)  # the edge's direction (any for a corner)
+    on_edge = ~at_face.all(1)
+    per_axis = np.bincount(free[on_edge], minlength=3)
+    expected = (sdf_lib.EDGE_SAMPLES - 8) * BOX / BOX.sum()  # 4 edges of each direction
+    assert np.all(np.abs(per_axis - expected) <= 2 * 4), (per_axis, expected)
+
+
+def test_edge_samples_of_a_union_lie_on_its_boundary(ell_hull_solid, files):
+    """The L with its hull as the piece: the notch's inner edges lie inside the hull, so no
+    sample is there; every sample is on the union's surface (|distance| < 1e-9). A smooth
+    sphere has no sharp edge: its samples are surface samples."""
+    mesh, solid = ell_hull_solid
+    e = solid.sample_edges(128)
+    assert e.shape == (128, 3)
+    assert np.abs(solid.distance(e)).max() < 1e-9
+    inner = np.array([0.03, 0.03]) - mesh.offset[:2]  # the notch's concave edge, along z
+    on_mesh = solid_lib.Solid(mesh, None, "mesh").sample_edges(128)
+    assert np.min(np.linalg.norm(on_mesh[:, :2] - inner, axis=1)) < 1e-9  # the mesh's has it
+    mid = np.abs(e[:, 2]) < L_HEIGHT / 2 - 1e-3  # its ends lie on the union's caps
+    assert np.min(np.linalg.norm(e[mid, :2] - inner, axis=1)) > 1e-3
+    trimesh.creation.icosphere(subdivisions=3, radius=0.04).export(files / "ball.obj")
+    s = solid_lib.Solid(load_mesh(files / "ball.obj"), None, "mesh").sample_edges(32)
+    np.testing.assert_allclose(np.linalg.norm(s, axis=1), 0.04, atol=1e-3)
+
+
 # --------------------------------------------------------------------------- concave: an L
 
 

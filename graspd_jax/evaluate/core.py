@@ -120,7 +120,8 @@ def _analytic_one(hand, sdf, interior, qpos):
 
     Returns:
       points (P,3), sdf distance (P,), unit SDF normals (P,3), interior points inside the
-      hand (count), max object-in-hand depth ().
+      hand (count), max object-in-hand depth () (of the interior points, the surface samples
+      and the sharp-edge samples).
     """
     with jax.named_scope("evaluate.analytic"):
         pts, _ = hand_lib.surface_points(hand, qpos)
@@ -128,7 +129,8 @@ def _analytic_one(hand, sdf, interior, qpos):
         n = g / jnp.sqrt(jnp.sum(g * g, axis=-1, keepdims=True) + 1e-18)
         xpos, xmat = hand_lib.geom_poses(hand, qpos)
         count, in_hand_min = interior_in_hand(hand, xpos, xmat, interior)
-        on_surface = hand_lib.hand_sdf(hand, xpos, xmat, sdf.surface)
+        on_surface = hand_lib.hand_sdf(hand, xpos, xmat,
+                                       jnp.concatenate([sdf.surface, sdf.edges]))
         depth = jnp.maximum(0.0, -jnp.minimum(in_hand_min, jnp.min(on_surface)))
         return pts, d, n, count, depth
 

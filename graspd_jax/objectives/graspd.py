@@ -18,6 +18,9 @@ Terms (each a () scalar; the weight of the same name in `config.LossWeights`):
   surface       final stage: contact samples (d_i < keep_band) pulled to the clearance:
                 sum (d_i - c)^2                                                        [mm^2]
   object_in_hand object surface samples inside the hand's geoms                        [mm^2]
+  object_edges  the object's sharp-edge and corner samples (`ObjectSDF.edges`) inside the
+                hand's geoms: an edge pressed into a flat hand geom passes between both
+                sides' area samples                                                    [mm^2]
   self_collision overlap of the hand's links that MuJoCo lets collide: sum over the spheres
                 inscribed in each geom of their depth in the other link's geoms
                 (`self_collision`; or every k-th surface sample's, hand.self_collision_model)
@@ -146,6 +149,15 @@ def object_in_hand(ctx: Context) -> jax.Array:
     """Object surface samples inside the hand's geoms, mm^2: the
     `config.hand.object_in_hand_points` deepest (`hand.deepest_sdf`)."""
     d = hand_lib.deepest_sdf(ctx.hand, ctx.hs.geom_pos, ctx.hs.geom_mat, ctx.obj.surface,
+                             ctx.config.hand.object_in_hand_points)
+    return jnp.sum(jnp.maximum(0.0, -d / _MM) ** 2)
+
+
+@registry.term("object_edges", METHOD)
+def object_edges(ctx: Context) -> jax.Array:
+    """The object's edge and corner samples inside the hand's geoms, mm^2: the
+    `config.hand.object_in_hand_points` deepest (`hand.deepest_sdf`)."""
+    d = hand_lib.deepest_sdf(ctx.hand, ctx.hs.geom_pos, ctx.hs.geom_mat, ctx.obj.edges,
                              ctx.config.hand.object_in_hand_points)
     return jnp.sum(jnp.maximum(0.0, -d / _MM) ** 2)
 

@@ -234,8 +234,9 @@ def _finalize(params, hand, obj, open_q, *, config: Config):
 def grasp_features(hand, obj, params, pose, pre, terms, friction: float = 0.6
                    ) -> dict[str, jax.Array]:
     """What predicts whether ONE grasp holds, each (): fingertips within 3 mm of the surface,
-    whether the thumb's is, deepest penetration in the object (mm: of a hand sample, or of a
-    sphere inscribed in a geom, which sees an edge between the samples), deepest self-penetration
+    whether the thumb's is, deepest penetration in the object (mm: of a hand sample, of a
+    sphere inscribed in a geom, which sees an edge between the samples, or of an object
+    sharp-edge sample in the hand's geoms), deepest self-penetration
     (mm: of a hand sample, or of a sphere inscribed in a geom (`self_collision`), in another
     link), the pregrasp path's clearance (mm), the task
     residual of the relaxation, the escape margin of the contacts (`execution.escape_margin`),
@@ -251,7 +252,8 @@ def grasp_features(hand, obj, params, pose, pre, terms, friction: float = 0.6
     link_d = hand_lib.link_sdf(hand, xpos, xmat, pose.points)
     excluded = jnp.asarray(liu2020.link_exclusion_mask(hand))[hand.point_link]
     self_pen = jnp.max(jnp.where(excluded, 0.0, jnp.maximum(0.0, -link_d)))
-    obj_pen = jnp.maximum(0.0, -jnp.min(d))
+    obj_pen = jnp.maximum(0.0, -jnp.minimum(jnp.min(d), jnp.min(
+        hand_lib.hand_sdf(hand, xpos, xmat, obj.edges))))
     if hand.sphere_geom is not None and hand.self_pair_sphere.size:
         self_pen = jnp.maximum(self_pen, jnp.max(self_collision.pair_depths(hand, xpos, xmat)))
     if hand.sphere_radius is not None and hand.sphere_radius.size:
