@@ -15,7 +15,7 @@
 # benchmarks/results/mjx_agreement_h100.md: ~120-220 s an object of 104 grasps since the block
 # Hessian, compilation ~94 s of it; bottle 252 s, banana 426 s in session 33); the other three,
 # one object a call; session 34: torus (11 pieces) and mug (24) did not finish 104 grasps in
-# 540 s on an H100 (split them: GRASPS=52 takes the file's first 52); the bowl's pairs are at
+# 540 s on an H100 (split them: mjx_agreement.py --grasps 52 --grasp-offset 0, then 52); the bowl's pairs are at
 # SIZES=0.12 (T_AGREE=570):
 #   OBJ=torus SIZES=0.16 GRASPS=104 SIMS=mjx \
 #   GRASPS_FILE=$PWD/benchmarks/results/agree29_grasps.npz bash benchmarks/gpu_round.sh agree

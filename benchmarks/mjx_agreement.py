@@ -111,6 +111,9 @@ def main() -> None:
     ap.add_argument("--out", default="mjx_agreement.json", help="JSON output")
     ap.add_argument("--size-cycle", action="store_true",
                     help="each object at one size, the sizes in turn (not every size)")
+    ap.add_argument("--grasp-offset", type=int, default=0, metavar="K",
+                    help="with --grasps-file: simulate its grasps K .. K + --grasps - 1 (an "
+                         "object split over calls; --merge joins them by grasp index)")
     ap.add_argument("--grasps-file", default=None, metavar="NPZ",
                     help="grasps per (object, size): read when present, else written")
     ap.add_argument("--simulators", default="mujoco,mjx",
@@ -161,7 +164,7 @@ def main() -> None:
         opt_s = 0.0
         key = (name, round(size, 4))
         if key in saved:
-            p = {k: v[: a.grasps] for k, v in saved[key].items()}
+            p = {k: v[a.grasp_offset: a.grasp_offset + a.grasps] for k, v in saved[key].items()}
         else:
             t0 = time.perf_counter()
             g = _grasps(hand, obj, a.grasps, a.steps, a.candidates, a.seed)
@@ -207,7 +210,7 @@ def main() -> None:
             entry.update(simulate.agreement(res["mjx"], res["mujoco"]))
         per_object.append(entry)
         for i in range(n):
-            row = dict(object=name, size=size, grasp=i)
+            row = dict(object=name, size=size, grasp=i + (a.grasp_offset if key in saved else 0))
             for sim, r in res.items():
                 row.update({f"{sim}_success": bool(r.success[i]),
                             f"{sim}_start_fail": bool(r.start_fail[i]),
