@@ -144,22 +144,25 @@ def surface(ctx: Context) -> jax.Array:
     return jnp.sum(jnp.where(near, ((d - c.clearance) / _MM) ** 2, 0.0))
 
 
-@registry.term("object_in_hand", METHOD)
-def object_in_hand(ctx: Context) -> jax.Array:
-    """Object surface samples inside the hand's geoms, mm^2: the
+def points_in_hand(ctx: Context, points: jax.Array) -> jax.Array:
+    """Object points (M, 3) inside the hand's geoms, mm^2: the
     `config.hand.object_in_hand_points` deepest (`hand.deepest_sdf`)."""
-    d = hand_lib.deepest_sdf(ctx.hand, ctx.hs.geom_pos, ctx.hs.geom_mat, ctx.obj.surface,
+    d = hand_lib.deepest_sdf(ctx.hand, ctx.hs.geom_pos, ctx.hs.geom_mat, points,
                              ctx.config.hand.object_in_hand_points)
     return jnp.sum(jnp.maximum(0.0, -d / _MM) ** 2)
+
+
+@registry.term("object_in_hand", METHOD)
+def object_in_hand(ctx: Context) -> jax.Array:
+    """Object surface samples inside the hand's geoms, mm^2 (`points_in_hand`)."""
+    return points_in_hand(ctx, ctx.obj.surface)
 
 
 @registry.term("object_edges", METHOD)
 def object_edges(ctx: Context) -> jax.Array:
-    """The object's edge and corner samples inside the hand's geoms, mm^2: the
-    `config.hand.object_in_hand_points` deepest (`hand.deepest_sdf`)."""
-    d = hand_lib.deepest_sdf(ctx.hand, ctx.hs.geom_pos, ctx.hs.geom_mat, ctx.obj.edges,
-                             ctx.config.hand.object_in_hand_points)
-    return jnp.sum(jnp.maximum(0.0, -d / _MM) ** 2)
+    """The object's sharp-edge and corner samples inside the hand's geoms, mm^2
+    (`points_in_hand`)."""
+    return points_in_hand(ctx, ctx.obj.edges)
 
 
 @registry.term("self_collision", METHOD)
