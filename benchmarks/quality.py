@@ -39,6 +39,11 @@ Ablations (`--ablations`): each switches one change off alone —
                  (weights.object_edges = 0)
   score_screen   with --candidates K: the best kept by the predicted-success score alone
                  (--screen score) instead of score x closing factor
+
+Run a long list of ablations one per process (`for ab in ...; do python quality.py
+--ablations $ab --jsonl ...; done`): every ablation compiles its own steps, and on the 2-core
+CI machine a process that had compiled four of them died in LLVM with "Cannot allocate memory"
+while 18 GB were free (one ablation's process holds ~21k memory maps; vm.max_map_count is 65530).
 """
 
 from __future__ import annotations
