@@ -13,3 +13,23 @@ import os
 _FLAGS = os.environ.get("XLA_FLAGS", "")
 if "xla_backend_optimization_level" not in _FLAGS:
     os.environ["XLA_FLAGS"] = f"{_FLAGS} --xla_backend_optimization_level=0".strip()
+
+
+import gc  # noqa: E402
+
+import pytest  # noqa: E402
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _free_compiled_programs():
+    """Drop every compiled program when a test module ends. Each XLA:CPU executable holds
+    memory maps (~20 for a small jit, thousands for an optimiser step) until it is freed; a
+    worker that ran a dozen modules' compilations crashed in LLVM (segmentation fault while
+    compiling, after "Cannot allocate memory" with gigabytes free) once it neared the
+    kernel's vm.max_map_count (65530). The modules never share compiled programs' results, so
+    each still compiles once."""
+    yield
+    import jax
+
+    jax.clear_caches()
+    gc.collect()
