@@ -35,7 +35,8 @@ Ablations (`--ablations`): each switches one change off alone —
   unlimited_task_forces  every hand sample's desired force counts in the task term wherever
                  it is (contact.task_band = 0, the original relaxation) instead of only
                  those within ~5 mm of the surface
-  no_object_edges the object's sharp-edge samples not kept out of the hand's geoms
+  no_object_edges the object's sharp-edge samples not kept out of the hand's geoms (both stages)
+  edges_final_only  the object's sharp-edge samples kept out in the final stage only
                  (weights.object_edges = 0)
   score_screen   with --candidates K: the best kept by the predicted-success score alone
                  (--screen score) instead of score x closing factor
@@ -67,7 +68,7 @@ ABLATIONS = ("none", "no_final", "no_pregrasp", "no_path_probes", "open_pose_pre
              "mirror_squeeze",
              "no_press", "no_fingertips", "mesh_sdf", "self_points", "no_sphere_penetration",
              "legacy_eval", "enclosure", "no_opposition", "no_antipodal",
-             "unlimited_task_forces", "score_screen", "no_object_edges")
+             "unlimited_task_forces", "score_screen", "no_object_edges", "edges_final_only")
 SD_CAP_CM = 5.0
 
 
@@ -105,7 +106,9 @@ def ablation_settings(name: str, base: Config) -> tuple[Config, EvalConfig, dict
         cfg = base.replace(object={"geometry": "mesh"})
     elif name == "unlimited_task_forces":
         cfg = base.replace(contact={"task_band": 0.0})
-    elif name == "no_object_edges":
+    elif name == "no_object_edges":  # off in both stages (the final stage floors it)
+        cfg = base.replace(weights={"object_edges": 0.0}, final={"edge_gain": 0.0})
+    elif name == "edges_final_only":  # the final stage's floor keeps it there
         cfg = base.replace(weights={"object_edges": 0.0})
     elif name == "score_screen":  # run() keeps candidates by the score alone
         cfg = base

@@ -172,8 +172,11 @@ class FinalConfig:
 
     Attributes:
       fraction: share of `optim.steps` spent in the final stage (0 switches it off).
-      penetration_gain: factor on the penetration, object_in_hand, object_edges and
-        self_collision weights.
+      penetration_gain: factor on the penetration, object_in_hand and self_collision
+        weights.
+      edge_gain: factor on the object_edges weight (floored, like the others, at the Grasp'D
+        preset's: so with ``weights.object_edges = 0`` the term still acts in this stage; 0
+        here switches it off there).
       sphere_gain: factor on the sphere_penetration weight. The spheres are the geoms' true
         depth, so they see an object edge between the samples that the samples miss; at the
         samples' gain (30) they pushed whole fingers off: on a 5 x 6 x 8 cm box at 256
@@ -186,6 +189,7 @@ class FinalConfig:
 
     fraction: float = 0.25
     penetration_gain: float = 30.0
+    edge_gain: float = 30.0
     sphere_gain: float = 1.0
     # 1.5 mm: hand samples lie ~7 mm apart (768 samples), and between samples a cylinder
     # link dips ~1.5 mm further into a convex object than its samples do (measured in MuJoCo
@@ -402,7 +406,7 @@ class Config:
             penetration=max(w.penetration, base.penetration) * gain,
             sphere_penetration=max(w.sphere_penetration, base.sphere_penetration) * f.sphere_gain,
             object_in_hand=max(w.object_in_hand, base.object_in_hand) * gain,
-            object_edges=max(w.object_edges, base.object_edges) * gain,
+            object_edges=max(w.object_edges, base.object_edges) * f.edge_gain,
             self_collision=max(w.self_collision, base.self_collision) * gain,
             self_liu=0.0,
             coll=0.0,

@@ -34,7 +34,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from graspd_jax import constants, numerics
+from graspd_jax import constants, kinematics, numerics
 from graspd_jax import contact as contact_lib
 from graspd_jax import hand as hand_lib
 from graspd_jax import losses as losses_lib
@@ -264,16 +264,24 @@ def grasp_pose(hand: hand_lib.Hand, obj: sdf_lib.ObjectSDF,
     q = params_lib.joints(hand, params)
     dofs = _dofs(hand, q)
 
-    points, vjp = jax.vjp(functools.partial(_points_at, hand, params.wrist_pos, rot), dofs)
+    if kinematics.supports(hand.model):  # analytic Jacobian: a small program to compile
+        points = _points_at(hand, params.wrist_pos, rot, dofs)
+        jac = jnp.einsum("pkj,jd->pkd", hand_lib.sample_jacobian(
+            hand, params.wrist_pos, rot, dof_joints(hand, dofs), points),
+            jnp.asarray(coupling(hand), dofs.dtype))
+        jt = lambda f: jnp.einsum("pk,pkd->d", f, jac)  # noqa: E731
+    else:  # autodiff through MJX's kinematics
+        points, vjp = jax.vjp(functools.partial(_points_at, hand, params.wrist_pos, rot), dofs)
+        jac = jax.jacfwd(functools.partial(_points_at, hand, params.wrist_pos, rot))(dofs)
+        jt = lambda f: vjp(f)[0]  # noqa: E731
     dist, grad = jax.vmap(lambda x: sdf_lib.sdf_value_and_grad(obj, x))(points)
     near = dist < 2.0 * CONTACT_BAND_M
-    g = vjp(jnp.where(near[:, None], grad, 0.0))[0]
+    g = jt(jnp.where(near[:, None], grad, 0.0))
     g = jnp.where(jnp.isfinite(g), g, 0.0)
     gmax = jnp.max(jnp.abs(g))
     away = jnp.where(gmax > 1e-9, g / jnp.maximum(gmax, 1e-9), 0.0)
-    jac = jax.jacfwd(functools.partial(_points_at, hand, params.wrist_pos, rot))(dofs)
     normal_jac = jnp.einsum("pk,pkd->pd", numerics.safe_normalize(grad), jac)
-    return GraspPose(rot, q, dofs, points, dist, grad, away, lambda f: vjp(f)[0], normal_jac)
+    return GraspPose(rot, q, dofs, points, dist, grad, away, jt, normal_jac)
 
 
 class Pregrasp(NamedTuple):

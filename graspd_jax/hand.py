@@ -30,7 +30,7 @@ import numpy as np
 from mujoco import mjx
 from scipy.spatial import ConvexHull
 
-from graspd_jax import geometry, pytree, self_collision
+from graspd_jax import geometry, kinematics, pytree, self_collision
 from graspd_jax.config import HandConfig
 
 _MODELS = Path(__file__).resolve().parent / "models"
@@ -778,7 +778,9 @@ def qpos_from(wrist_pos: jax.Array, wrist_quat: jax.Array, joints: jax.Array) ->
 
 
 def geom_poses(hand: Hand, qpos: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """World poses of the collision geoms by MJX forward kinematics.
+    """World poses of the collision geoms by forward kinematics (`kinematics.geom_poses`,
+    MuJoCo's arithmetic for free, hinge and slide joints; MJX's ``kinematics`` for a model
+    with other joints).
 
     Args:
       hand: the hand.
@@ -788,9 +790,24 @@ def geom_poses(hand: Hand, qpos: jax.Array) -> tuple[jax.Array, jax.Array]:
       xpos (G, 3) and xmat (G, 3, 3) of our geoms.
     """
     with jax.named_scope("hand.geom_poses"):
+        if kinematics.supports(hand.model):
+            return kinematics.geom_poses(hand.model, qpos, hand.geom_ids)
         data = mjx.make_data(hand.model).replace(qpos=qpos)
         data = mjx.kinematics(hand.model, data)
         return data.geom_xpos[hand.geom_ids], data.geom_xmat[hand.geom_ids]
+
+
+def sample_jacobian(hand: Hand, wrist_pos: jax.Array, wrist_rot: jax.Array, q: jax.Array,
+                    points: jax.Array) -> jax.Array:
+    """(P, 3, J) d points / d q: the world-frame Jacobian of the hand's surface samples
+    ``points`` (P, 3, at this pose) with respect to the finger joints q (J,), the wrist at
+    ``wrist_pos`` (3,), ``wrist_rot`` (3, 3); analytic (`kinematics.point_jacobian`), for a
+    model `kinematics.supports`."""
+    local = qpos_from(jnp.zeros(3, q.dtype), jnp.array([1.0, 0.0, 0.0, 0.0], q.dtype), q)
+    body = np.asarray(hand.model.geom_bodyid)[hand.geom_ids[hand.point_geom]]
+    jac = kinematics.point_jacobian(hand.model, local, (points - wrist_pos) @ wrist_rot, body,
+                                    7 + np.arange(hand.num_joints))
+    return jnp.einsum("ij,pjk->pik", wrist_rot, jac)
 
 
 def tip_probes(hand: Hand, xpos: jax.Array, xmat: jax.Array) -> jax.Array:

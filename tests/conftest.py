@@ -19,16 +19,35 @@ import gc  # noqa: E402
 
 import pytest  # noqa: E402
 
+MAP_LIMIT_SHARE = 0.4
+"""Free the compiled programs once the process holds this share of vm.max_map_count."""
+
+
+def _memory_maps() -> tuple[int, int] | None:
+    """(maps this process holds, the kernel's vm.max_map_count), None where /proc lacks them."""
+    try:
+        with open("/proc/self/maps", "rb") as f:
+            held = sum(1 for _ in f)
+        with open("/proc/sys/vm/max_map_count") as f:
+            return held, int(f.read())
+    except (OSError, ValueError):
+        return None
+
 
 @pytest.fixture(autouse=True, scope="module")
 def _free_compiled_programs():
-    """Drop every compiled program when a test module ends. Each XLA:CPU executable holds
-    memory maps (~20 for a small jit, thousands for an optimiser step) until it is freed; a
-    worker that ran a dozen modules' compilations crashed in LLVM (segmentation fault while
-    compiling, after "Cannot allocate memory" with gigabytes free) once it neared the
-    kernel's vm.max_map_count (65530). The modules never share compiled programs' results, so
-    each still compiles once."""
+    """Drop every compiled program when a test module ends if the process holds many memory
+    maps. Each XLA:CPU executable holds memory maps (~20 for a small jit, thousands for an
+    optimiser step) until it is freed; a worker that ran a dozen modules' compilations
+    crashed in LLVM (segmentation fault while compiling, after "Cannot allocate memory" with
+    gigabytes free) once it neared the kernel's vm.max_map_count (65530). Clearing after
+    every module cost 5 minutes of recompiling on the CI CPU (908 -> 1223 s), so the caches
+    are kept until the maps pass `MAP_LIMIT_SHARE` of the limit (always cleared where the
+    count cannot be read)."""
     yield
+    maps = _memory_maps()
+    if maps is not None and maps[0] < MAP_LIMIT_SHARE * maps[1]:
+        return
     import jax
 
     jax.clear_caches()

@@ -164,6 +164,12 @@ def test_final_stage_config():
                                                   * cfg.final.penetration_gain)
     assert f.weights.sphere_penetration == pytest.approx(cfg.weights.sphere_penetration
                                                          * cfg.final.sphere_gain)
+    assert f.weights.object_edges == pytest.approx(cfg.weights.object_edges
+                                                   * cfg.final.edge_gain)
+    main_off = cfg.replace(weights={"object_edges": 0.0}).final_stage()
+    assert main_off.weights.object_edges == pytest.approx(f.weights.object_edges)  # floored
+    off = cfg.replace(weights={"object_edges": 0.0}, final={"edge_gain": 0.0}).final_stage()
+    assert off.weights.object_edges == 0.0
     assert f.contact.dilation_start == 0 and f.contact.leak_end == 0 and f.contact.leak_start == 0
     assert f.hand.self_collision_stride == 1
     assert cfg.main_steps + cfg.final_steps == cfg.optim.steps

@@ -1,0 +1,121 @@
+"""Tracing (lowering) and XLA compile time of each compiled program of `gj.optimize`.
+
+    python benchmarks/compile_time.py                          # CPU, batch 8
+    python benchmarks/compile_time.py --batch 256 --parts      # + _finalize's pieces
+
+A sweep pays these once per process (the steps are shared by every object of a sweep), the
+test suite once per module, and `make run` once from a fresh clone; on the GPU a slow one
+held a 64-grasp pipeline run for 504 s (`benchmarks/results/pipeline34_gpu.log`). Printed for
+each program: the time to trace and lower it to StableHLO, the time XLA takes to compile it,
+and the StableHLO size (lines). Programs: ``init_state``, the main stage's ``run_chunk``, the
+final stage's, ``_finalize``; with ``--parts`` the pieces of ``_finalize`` (loss terms, grasp
+pose, pregrasp, squeeze, score features) jitted alone. Nothing is cached (no persistent
+compilation cache is read).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import time
+
+import jax
+import jax.numpy as jnp
+
+import graspd_jax as gj
+from graspd_jax import assets, execution
+from graspd_jax import hand as hand_lib
+from graspd_jax import losses as losses_lib
+from graspd_jax.config import Config
+from graspd_jax.optim import optimizer as opt
+
+
+def measure(name: str, lower) -> dict:
+    """lower: () -> jax.stages.Lowered. Times lowering and compiling it."""
+    t = time.perf_counter()
+    lowered = lower()
+    t1 = time.perf_counter()
+    lowered.compile()
+    t2 = time.perf_counter()
+    row = {"program": name, "lower_s": t1 - t, "compile_s": t2 - t1,
+           "hlo_lines": lowered.as_text().count("\n")}
+    print(f"{name:22s} lower {row['lower_s']:7.1f} s  compile {row['compile_s']:7.1f} s  "
+          f"StableHLO {row['hlo_lines']:7d} lines", flush=True)
+    return row
+
+
+def part_programs(hand, sdf, params, config: Config) -> dict:
+    """_finalize's pieces, each a function of the batched params."""
+    sched = losses_lib.schedule(jnp.asarray(config.optim.steps - 1), config)
+    open_q = execution.open_joints(hand)
+
+    def terms(p):
+        return losses_lib.total_loss(losses_lib.grasp_terms(p, hand, sdf, sched, config), config)
+
+    def pose(p):
+        return execution.grasp_pose(hand, sdf, p).dist
+
+    def pregrasp(p):
+        return execution.pregrasp(hand, sdf, p, config, open_q,
+                                  execution.grasp_pose(hand, sdf, p)).joints
+
+    def squeeze(p):
+        return execution.squeeze(hand, sdf, p, config, execution.grasp_pose(hand, sdf, p))
+
+    def features(p):
+        pose_ = execution.grasp_pose(hand, sdf, p)
+        pre = execution.pregrasp(hand, sdf, p, config, open_q, pose_)
+        t = losses_lib.grasp_terms(p, hand, sdf, sched, config)
+        return opt.grasp_features(hand, sdf, p, pose_, pre, t, config.contact.friction)
+
+    fns = dict(terms=terms, pose=pose, pregrasp=pregrasp, squeeze=squeeze, features=features)
+    return {k: (lambda f=f: jax.jit(jax.vmap(f)).lower(params)) for k, f in fns.items()}
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--object", default="banana")
+    ap.add_argument("--batch", type=int, default=8)
+    ap.add_argument("--length", type=int, default=2, help="steps of each run_chunk (a scan)")
+    ap.add_argument("--parts", action="store_true", help="also _finalize's pieces alone")
+    ap.add_argument("--only", default="", help="comma-separated program names")
+    ap.add_argument("--json", default=None)
+    a = ap.parse_args()
+    dev = jax.devices()[0]
+    print(f"device: {dev.platform} {getattr(dev, 'device_kind', '')}; jax {jax.__version__}; "
+          f"{platform.node()}", flush=True)
+    config = Config()
+    hand = gj.load_hand()
+    path = next(p for p in assets.bundled_paths() if p.stem == a.object)
+    sdf = gj.load_object(path).sdf
+    n = a.batch
+    keys = jax.random.split(jax.random.key(0), n)
+    open_j = jnp.asarray(hand_lib.default_open_joints(hand))
+    only = [s for s in a.only.split(",") if s]
+    rows = [measure("init_state", lambda: opt.init_state.lower(keys, hand, sdf, open_j,
+                                                              config=config))]
+    params, state = opt.init_state(keys, hand, sdf, open_j, config=config)
+    valid, start = jnp.ones((n,), bool), jnp.asarray(0)
+    programs = {
+        "main_chunk": lambda: opt.run_chunk.lower(params, state, valid, start, hand, sdf,
+                                                  config=config, length=a.length),
+        "final_chunk": lambda: opt.run_chunk.lower(params, state, valid, start, hand, sdf,
+                                                   config=config.final_stage(),
+                                                   length=a.length),
+        "finalize": lambda: opt._finalize.lower(params, hand, sdf, execution.open_joints(hand),
+                                                config=config),
+    }
+    if a.parts:
+        programs.update(part_programs(hand, sdf, params, config))
+    rows += [measure(k, f) for k, f in programs.items() if not only or k in only]
+    total = sum(r["lower_s"] + r["compile_s"] for r in rows
+                if r["program"] in ("init_state", "main_chunk", "final_chunk", "finalize"))
+    print(f"optimize's programs together: {total:.1f} s (batch {n})", flush=True)
+    if a.json:
+        with open(a.json, "w") as f:
+            json.dump({"device": dev.platform, "batch": n, "rows": rows}, f, indent=1)
+
+
+if __name__ == "__main__":
+    main()
