@@ -48,11 +48,13 @@ def _random_qpos(m: mujoco.MjModel, rng, lower=None, upper=None) -> np.ndarray:
     return q
 
 
-def _mujoco_poses(m, q, geom_ids):
+def _assert_matches_mujoco(m, q, poses, geom_ids, atol):
+    """poses = our (xpos, xmat) of geom_ids at qpos q; MuJoCo C's mj_kinematics the oracle."""
     d = mujoco.MjData(m)
     d.qpos[:] = q
     mujoco.mj_kinematics(m, d)
-    return d.geom_xpos[geom_ids], d.geom_xmat[geom_ids].reshape(-1, 3, 3)
+    np.testing.assert_allclose(poses[0], d.geom_xpos[geom_ids], atol=atol)
+    np.testing.assert_allclose(poses[1], d.geom_xmat[geom_ids].reshape(-1, 3, 3), atol=atol)
 
 
 @pytest.mark.parametrize("name", ["shadow", "allegro", "leap"])
@@ -64,10 +66,7 @@ def test_hands_match_mujoco(name):
     poses = jax.jit(lambda q: hand_lib.geom_poses(hand, q))
     for _ in range(10):
         q = _random_qpos(m, rng, np.asarray(hand.lower), np.asarray(hand.upper))
-        xpos, xmat = poses(jnp.asarray(q, jnp.float32))
-        ref_pos, ref_mat = _mujoco_poses(m, q, hand.geom_ids)
-        np.testing.assert_allclose(xpos, ref_pos, atol=2e-6)
-        np.testing.assert_allclose(xmat, ref_mat, atol=2e-6)
+        _assert_matches_mujoco(m, q, poses(jnp.asarray(q, jnp.float32)), hand.geom_ids, 2e-6)
 
 
 def test_slide_and_multi_joint_tree_matches_mujoco():
@@ -80,10 +79,8 @@ def test_slide_and_multi_joint_tree_matches_mujoco():
         assert [len(lv.joints) for lv in kinematics.levels(model)] == [1, 2, 0, 2]
         for _ in range(10):
             q = _random_qpos(m, rng)
-            xpos, xmat = kinematics.geom_poses(model, jnp.asarray(q), ids)
-            ref_pos, ref_mat = _mujoco_poses(m, q, ids)
-            np.testing.assert_allclose(xpos, ref_pos, atol=1e-12)
-            np.testing.assert_allclose(xmat, ref_mat, atol=1e-12)
+            _assert_matches_mujoco(m, q, kinematics.geom_poses(model, jnp.asarray(q), ids), ids,
+                                   1e-12)
 
 
 def test_gradient_matches_central_differences():
