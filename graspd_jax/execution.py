@@ -265,10 +265,9 @@ def grasp_pose(hand: hand_lib.Hand, obj: sdf_lib.ObjectSDF,
     dofs = _dofs(hand, q)
 
     if kinematics.supports(hand.model):  # analytic Jacobian: a small program to compile
-        points = _points_at(hand, params.wrist_pos, rot, dofs)
-        jac = jnp.einsum("pkj,jd->pkd", hand_lib.sample_jacobian(
-            hand, params.wrist_pos, rot, dof_joints(hand, dofs), points),
-            jnp.asarray(coupling(hand), dofs.dtype))
+        points, jac_q = hand_lib.samples_and_jacobian(hand, params.wrist_pos, rot,
+                                                      dof_joints(hand, dofs))
+        jac = jnp.einsum("pkj,jd->pkd", jac_q, jnp.asarray(coupling(hand), dofs.dtype))
         jt = lambda f: jnp.einsum("pk,pkd->d", f, jac)  # noqa: E731
     else:  # autodiff through MJX's kinematics
         points, vjp = jax.vjp(functools.partial(_points_at, hand, params.wrist_pos, rot), dofs)

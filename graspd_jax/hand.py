@@ -797,17 +797,20 @@ def geom_poses(hand: Hand, qpos: jax.Array) -> tuple[jax.Array, jax.Array]:
         return data.geom_xpos[hand.geom_ids], data.geom_xmat[hand.geom_ids]
 
 
-def sample_jacobian(hand: Hand, wrist_pos: jax.Array, wrist_rot: jax.Array, q: jax.Array,
-                    points: jax.Array) -> jax.Array:
-    """(P, 3, J) d points / d q: the world-frame Jacobian of the hand's surface samples
-    ``points`` (P, 3, at this pose) with respect to the finger joints q (J,), the wrist at
-    ``wrist_pos`` (3,), ``wrist_rot`` (3, 3); analytic (`kinematics.point_jacobian`), for a
-    model `kinematics.supports`."""
+def samples_and_jacobian(hand: Hand, wrist_pos: jax.Array, wrist_rot: jax.Array,
+                         q: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """The hand's surface samples (P, 3), world frame, and their Jacobian (P, 3, J) with
+    respect to the finger joints q (J,), the wrist at ``wrist_pos`` (3,), ``wrist_rot``
+    (3, 3): one forward pass (`kinematics.forward`), the Jacobian analytic
+    (`kinematics.point_jacobian`); for a model `kinematics.supports`."""
     local = qpos_from(jnp.zeros(3, q.dtype), jnp.array([1.0, 0.0, 0.0, 0.0], q.dtype), q)
+    xpos, xmat, xanchor, xaxis = kinematics.forward(hand.model, local)
+    gpos, gmat = kinematics.geom_poses_of(hand.model, xpos, xmat, hand.geom_ids)
+    points, _ = surface_points_from_poses(hand, gpos, gmat)  # wrist frame
     body = np.asarray(hand.model.geom_bodyid)[hand.geom_ids[hand.point_geom]]
-    jac = kinematics.point_jacobian(hand.model, local, (points - wrist_pos) @ wrist_rot, body,
+    jac = kinematics.point_jacobian(hand.model, xanchor, xaxis, points, body,
                                     7 + np.arange(hand.num_joints))
-    return jnp.einsum("ij,pjk->pik", wrist_rot, jac)
+    return points @ wrist_rot.T + wrist_pos, jnp.einsum("ij,pjk->pik", wrist_rot, jac)
 
 
 def tip_probes(hand: Hand, xpos: jax.Array, xmat: jax.Array) -> jax.Array:

@@ -25,6 +25,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from graspd_jax import rotations
+
 FREE, BALL, SLIDE, HINGE = 0, 1, 2, 3  # mjtJoint
 
 
@@ -72,19 +74,7 @@ def levels(model) -> tuple[Level, ...]:
                    as_tuple(model.body_jntnum))
 
 
-def quat_to_mat(q: jax.Array) -> jax.Array:
-    """(..., 3, 3) rotation matrices of unit wxyz quaternions (..., 4)."""
-    w, x, y, z = jnp.moveaxis(q, -1, 0)
-    return jnp.stack([
-        jnp.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-        jnp.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-        jnp.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-    ], -2)
-
-
-def _normalize(q: jax.Array) -> jax.Array:
-    n = jnp.sqrt(jnp.sum(q * q, axis=-1, keepdims=True))
-    return q / jnp.where(n > 1e-15, n, 1.0)
+_quat_to_mat = jax.vmap(rotations.quat_to_mat)  # (N, 4) -> (N, 3, 3), normalised first
 
 
 _LEVI_CIVITA = np.zeros((3, 3, 3))
@@ -123,7 +113,7 @@ def forward(model, qpos: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array, ja
     qadr = np.asarray(model.jnt_qposadr)
     njnt = int(jtype.size)
     body_pos = jnp.asarray(model.body_pos, dtype)
-    body_mat = quat_to_mat(jnp.asarray(model.body_quat, dtype))
+    body_mat = _quat_to_mat(jnp.asarray(model.body_quat, dtype))
     jnt_axis = jnp.asarray(model.jnt_axis, dtype)
     jnt_pos = jnp.asarray(model.jnt_pos, dtype)
     qpos0 = jnp.asarray(model.qpos0, dtype)
@@ -148,7 +138,7 @@ def forward(model, qpos: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array, ja
             if free.any():
                 rows, a = np.flatnonzero(free), qadr[j[free]]
                 pos = pos.at[rows].set(qpos[a[:, None] + np.arange(3)])
-                mat = mat.at[rows].set(quat_to_mat(_normalize(qpos[a[:, None] + 3 + np.arange(4)])))
+                mat = mat.at[rows].set(_quat_to_mat(qpos[a[:, None] + 3 + np.arange(4)]))
                 xanchor = xanchor.at[j[free]].set(pos[rows])
             moving = hinge | slide
             if not moving.any():
@@ -190,14 +180,14 @@ def ancestor_joints(model) -> np.ndarray:
     return out
 
 
-def point_jacobian(model, qpos: jax.Array, points: jax.Array, point_body: np.ndarray,
-                   columns: np.ndarray) -> jax.Array:
+def point_jacobian(model, xanchor: jax.Array, xaxis: jax.Array, points: jax.Array,
+                   point_body: np.ndarray, columns: np.ndarray) -> jax.Array:
     """(P, 3, K) d points / d qpos[columns]: the Jacobian of world points (P, 3) fixed to the
     bodies ``point_body`` (P,) with respect to the hinge and slide coordinates at the qpos
     addresses ``columns`` (K,): axis x (p - anchor) for a hinge, the axis for a slide, zero
-    for a joint that does not move the point's body (MuJoCo's ``mj_jac``). Static numpy
+    for a joint that does not move the point's body (MuJoCo's ``mj_jac``). ``xanchor``,
+    ``xaxis``: (njnt, 3) from `forward` at the points' configuration. Static numpy
     ``point_body`` and ``columns``; ``columns`` must not address a free joint."""
-    _, _, xanchor, xaxis = forward(model, qpos)
     jtype = np.asarray(model.jnt_type)
     joint_of = {int(a): j for j, a in enumerate(np.asarray(model.jnt_qposadr))
                 if jtype[j] in (HINGE, SLIDE)}
@@ -213,9 +203,14 @@ def point_jacobian(model, qpos: jax.Array, points: jax.Array, point_body: np.nda
 
 def geom_poses(model, qpos: jax.Array, geom_ids: np.ndarray) -> tuple[jax.Array, jax.Array]:
     """World positions (G, 3) and rotation matrices (G, 3, 3) of the geoms ``geom_ids``."""
-    xpos, xmat = body_poses(model, qpos)
+    return geom_poses_of(model, *body_poses(model, qpos), geom_ids)
+
+
+def geom_poses_of(model, xpos: jax.Array, xmat: jax.Array, geom_ids: np.ndarray
+                  ) -> tuple[jax.Array, jax.Array]:
+    """`geom_poses` from the body poses xpos (nbody, 3), xmat (nbody, 3, 3) of `forward`."""
     body = np.asarray(model.geom_bodyid)[geom_ids]
-    gpos = jnp.asarray(model.geom_pos, qpos.dtype)[geom_ids]
-    gmat = quat_to_mat(jnp.asarray(model.geom_quat, qpos.dtype)[geom_ids])
+    gpos = jnp.asarray(model.geom_pos, xpos.dtype)[geom_ids]
+    gmat = _quat_to_mat(jnp.asarray(model.geom_quat, xpos.dtype)[geom_ids])
     bmat = xmat[body]
     return xpos[body] + jnp.einsum("gij,gj->gi", bmat, gpos), bmat @ gmat

@@ -126,16 +126,18 @@ def test_point_jacobian_matches_autodiff_in_float64():
             return xpos + jnp.einsum("gij,gj->gi", xmat, local)
 
         q = jnp.asarray(_random_qpos(m, rng))
-        jac = jax.jit(lambda q: kinematics.point_jacobian(model, q, points(q), body, cols))(q)
+        jac = jax.jit(lambda q: kinematics.point_jacobian(
+            model, *kinematics.forward(model, q)[2:], points(q), body, cols))(q)
         fd = jax.jit(jax.jacfwd(points))(q)[:, :, cols]
         np.testing.assert_allclose(jac, fd, atol=1e-12)
         assert np.abs(np.asarray(jac)[0]).max() == 0  # the root's geom: no finger joint
         with pytest.raises(ValueError, match="hinge or slide"):
-            kinematics.point_jacobian(model, q, points(q), body, np.array([0]))
+            kinematics.point_jacobian(model, *kinematics.forward(model, q)[2:], points(q),
+                                      body, np.array([0]))
 
 
 @pytest.mark.parametrize("name", ["shadow", "leap"])
-def test_sample_jacobian_matches_autodiff(name):
+def test_samples_and_jacobian_match_autodiff(name):
     hand = load_hand(name, num_points=256)
     rng = np.random.default_rng(5)
     q = jnp.asarray(rng.uniform(np.asarray(hand.lower), np.asarray(hand.upper)), jnp.float32)
@@ -146,7 +148,8 @@ def test_sample_jacobian_matches_autodiff(name):
         return hand_lib.surface_points(
             hand, hand_lib.qpos_from(wrist, jnp.asarray(_quat_of(rot)), q))[0]
 
-    jac = jax.jit(lambda q: hand_lib.sample_jacobian(hand, wrist, rot, q, points(q)))(q)
+    pts, jac = jax.jit(lambda q: hand_lib.samples_and_jacobian(hand, wrist, rot, q))(q)
+    np.testing.assert_allclose(pts, jax.jit(points)(q), atol=2e-6)
     np.testing.assert_allclose(jac, jax.jit(jax.jacfwd(points))(q), atol=2e-5)
 
 
