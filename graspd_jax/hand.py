@@ -1013,6 +1013,31 @@ def link_sdf(hand: Hand, xpos: jax.Array, xmat: jax.Array, x: jax.Array) -> jax.
         return jnp.min(jnp.where(member[None], dist[:, None, :], big), axis=2)
 
 
+def other_link_depth(hand: Hand, xpos: jax.Array, xmat: jax.Array, x: jax.Array,
+                     x_link: np.ndarray, excluded: np.ndarray) -> jax.Array:
+    """How deep each query point lies in the hand's links other than its own, m.
+
+    Equals ``max_l max(0, -link_sdf[:, l])`` over the links l not excluded for the point's
+    link, computed over the (M, G) geom distances: the depth in a union is the largest depth
+    in its members. (Reducing `link_sdf`'s (M, L, G) tensor instead made one fused reduction
+    that took the GPU compiler minutes: benchmarks/results/compile_time.md.)
+
+    Args:
+      hand: the hand. xpos: (G, 3) geom positions. xmat: (G, 3, 3) geom orientations.
+      x: (M, 3) world query points.
+      x_link: (M,) int (static), the link each query point belongs to.
+      excluded: (L, L) bool (static), True where link j is ignored for points of link i
+        (`Hand.link_exclusion`).
+
+    Returns:
+      (M,) max(0, -sdf) over the geoms of the links not excluded for each point, m.
+    """
+    with jax.named_scope("hand.other_link_depth"):
+        dist = geom_sdf(hand, xpos, xmat, x)  # (M, G)
+        skip = np.asarray(excluded)[np.asarray(x_link)][:, np.asarray(hand.geom_link)]
+        return jnp.max(jnp.where(skip, 0.0, jnp.maximum(0.0, -dist)), axis=1)
+
+
 def default_open_joints(hand: Hand) -> jax.Array:
     """The hand's relaxed, slightly open posture (``hand.open_joints``, from ``hand.toml``).
 

@@ -607,6 +607,27 @@ def test_hand_and_link_sdf_match_brute_force(hand, mjx_outputs, mj_poses, mj_mod
         np.testing.assert_allclose(mjx_outputs["link_sdf"][i], want_link, atol=2e-6)
 
 
+def test_other_link_depth_is_depth_in_non_excluded_links(hand, mjx_outputs, mj_poses, mj_model):
+    """`other_link_depth` (the (M, G) reduction `grasp_features` uses) against the brute-force
+    geom SDF: the largest depth over the geoms of the links not excluded for each probe's link."""
+    xpos, xmat = mj_poses
+    geom_link = np.asarray(hand.geom_link)
+    rng = np.random.default_rng(5)
+    deep = 0
+    for i in range(xpos.shape[0]):
+        x = mjx_outputs["probe"][i]
+        x_link = rng.integers(0, hand.num_links, x.shape[0])
+        got = H.other_link_depth(hand, jnp.asarray(xpos[i], jnp.float32),
+                                 jnp.asarray(xmat[i], jnp.float32), jnp.asarray(x, jnp.float32),
+                                 x_link, hand.link_exclusion)
+        d = _brute_geom_sdf(hand, xpos[i], xmat[i], x, mj_model)
+        skip = np.asarray(hand.link_exclusion)[x_link][:, geom_link]
+        want = np.max(np.where(skip, 0.0, np.maximum(0.0, -d)), axis=1)
+        np.testing.assert_allclose(np.asarray(got), want, atol=2e-6)
+        deep += int(np.sum(want > 1e-3))
+    assert deep > 10  # the probes test points inside other links, not only zeros
+
+
 def test_hand_sdf_sign_inside_outside(mjx_outputs, sdf_value_and_grad):
     """Surface samples are on the hand, pushed 1 mm inwards inside it; far points outside."""
     pts, nrm = mjx_outputs["points"][0], mjx_outputs["normals"][0]

@@ -249,9 +249,8 @@ def grasp_features(hand, obj, params, pose, pre, terms, friction: float = 0.6
     tips = execution.fingertip_distances(hand, d)
     _, thumb = execution.fingertip_links(hand)
     xpos, xmat = hand_lib.geom_poses(hand, params_lib.qpos(hand, params))
-    link_d = hand_lib.link_sdf(hand, xpos, xmat, pose.points)
-    excluded = jnp.asarray(liu2020.link_exclusion_mask(hand))[hand.point_link]
-    self_pen = jnp.max(jnp.where(excluded, 0.0, jnp.maximum(0.0, -link_d)))
+    self_pen = jnp.max(hand_lib.other_link_depth(hand, xpos, xmat, pose.points, hand.point_link,
+                                                 liu2020.link_exclusion_mask(hand)))
     obj_pen = jnp.maximum(0.0, -jnp.minimum(jnp.min(d), jnp.min(
         hand_lib.hand_sdf(hand, xpos, xmat, obj.edges))))
     if hand.sphere_geom is not None and hand.self_pair_sphere.size:
