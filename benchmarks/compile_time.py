@@ -9,7 +9,8 @@ held a 64-grasp pipeline run for 504 s (`benchmarks/results/pipeline34_gpu.log`)
 each program: the time to trace and lower it to StableHLO, the time XLA takes to compile it,
 and the StableHLO size (lines). Programs: ``init_state``, the main stage's ``run_chunk``, the
 final stage's, ``_finalize``; with ``--parts`` the pieces of ``_finalize`` (loss terms, grasp
-pose, pregrasp, squeeze, score features) jitted alone. Nothing is cached (no persistent
+pose, pregrasp, squeeze, score features, and each reduction of the score features with the
+grasp pose it reads: ``feature_self`` etc.) jitted alone. Nothing is cached (no persistent
 compilation cache is read).
 """
 
@@ -24,9 +25,10 @@ import jax
 import jax.numpy as jnp
 
 import graspd_jax as gj
-from graspd_jax import assets, execution
+from graspd_jax import assets, execution, numerics, self_collision
 from graspd_jax import hand as hand_lib
 from graspd_jax import losses as losses_lib
+from graspd_jax import params as params_lib
 from graspd_jax.config import Config
 from graspd_jax.optim import optimizer as opt
 
@@ -69,7 +71,29 @@ def part_programs(hand, sdf, params, config: Config) -> dict:
         t = losses_lib.grasp_terms(p, hand, sdf, sched, config)
         return opt.grasp_features(hand, sdf, p, pose_, pre, t, config.contact.friction)
 
+    def feature(name):  # one of grasp_features' reductions, with the grasp pose it reads
+        def f(p):
+            pose_ = execution.grasp_pose(hand, sdf, p)
+            xpos, xmat = hand_lib.geom_poses(hand, params_lib.qpos(hand, p))
+            normals = numerics.safe_normalize(pose_.grad)
+            if name == "self":
+                return jnp.max(hand_lib.other_link_depth(hand, xpos, xmat, pose_.points,
+                                                         hand.point_link, hand.link_exclusion))
+            if name == "edges":
+                return jnp.min(hand_lib.hand_sdf(hand, xpos, xmat, sdf.edges))
+            if name == "pairs":
+                return jnp.max(self_collision.pair_depths(hand, xpos, xmat))
+            if name == "spheres":
+                return jnp.max(self_collision.object_depths(hand, sdf, xpos, xmat))
+            if name == "escape":
+                return execution.escape_margin(normals, pose_.dist < execution.ENCLOSURE_BAND_M)
+            return execution.balanced_forces(pose_.points, normals,
+                                             pose_.dist < execution.CLOSING_BAND_M, 0.6, 1.0)[1]
+        return f
+
     fns = dict(terms=terms, pose=pose, pregrasp=pregrasp, squeeze=squeeze, features=features)
+    fns.update({f"feature_{k}": feature(k)
+                for k in ("self", "edges", "pairs", "spheres", "escape", "balance")})
     return {k: (lambda f=f: jax.jit(jax.vmap(f)).lower(params)) for k, f in fns.items()}
 
 
