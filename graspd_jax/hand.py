@@ -1008,9 +1008,12 @@ def link_sdf(hand: Hand, xpos: jax.Array, xmat: jax.Array, x: jax.Array) -> jax.
     """
     with jax.named_scope("hand.link_sdf"):
         dist = geom_sdf(hand, xpos, xmat, x)
-        member = np.arange(hand.num_links)[:, None] == np.asarray(hand.geom_link)[None, :]
-        big = jnp.asarray(1e6, dist.dtype)  # finite stand-in for "not this link's geom"
-        return jnp.min(jnp.where(member[None], dist[:, None, :], big), axis=2)
+        geom_link = np.asarray(hand.geom_link)
+        # one min over each link's own columns: no (M, L, G) masked broadcast (whose fused
+        # reduction the GPU compiler took minutes over); 1e6 for a link without geoms
+        return jnp.stack([jnp.min(dist[:, geom_link == k], axis=1) if np.any(geom_link == k)
+                          else jnp.full(dist.shape[:1], 1e6, dist.dtype)
+                          for k in range(hand.num_links)], axis=1)
 
 
 def other_link_depth(hand: Hand, xpos: jax.Array, xmat: jax.Array, x: jax.Array,
