@@ -907,8 +907,7 @@ def geom_sdf(hand: Hand, xpos: jax.Array, xmat: jax.Array, x: jax.Array,
         for t in np.unique(hand.geom_type):
             idx = np.flatnonzero(hand.geom_type == t)
             if t == geometry.MESH and nearest:
-                blocks.append(jnp.stack([_mesh_sdf_nearest(hand, local[:, g], int(g), nearest)
-                                         for g in idx], axis=1))
+                blocks.append(_mesh_sdf_nearest(hand, local[:, idx], idx, nearest))
             elif t == geometry.MESH:  # one (M k, 3) @ (3, F) product per distinct hull
                 cols_of = [np.flatnonzero(hand.geom_hull[idx] == h)
                            for h in np.unique(hand.geom_hull[idx])]
@@ -927,14 +926,16 @@ def geom_sdf(hand: Hand, xpos: jax.Array, xmat: jax.Array, x: jax.Array,
         return dist[:, np.argsort(np.concatenate(order))]
 
 
-def _mesh_sdf_nearest(hand: Hand, local: jax.Array, g: int, k: int) -> jax.Array:
-    """(M,) `geom_sdf`'s column of mesh geom g with ``mesh_nearest`` k, from the query
-    points in its frame, local (M, 3)."""
-    h = int(hand.geom_hull[g])
-    r = jnp.sqrt(jnp.sum(local**2, axis=-1) + 1e-12)  # (M,)
-    _, near = jax.lax.top_k(-jax.lax.stop_gradient(r), k)  # (k,)
-    ball = jnp.maximum(r - hand.hull_radius[h], 0.0)
-    return ball.at[near].set(geometry.convex_sdf_points(local[near], hand.hull_planes[h]))
+def _mesh_sdf_nearest(hand: Hand, local: jax.Array, geoms: np.ndarray, k: int) -> jax.Array:
+    """(M, n) `geom_sdf`'s columns of the mesh geoms ``geoms`` (n,) with ``mesh_nearest`` k,
+    from the query points in their frames, local (M, n, 3): all n in one batched block."""
+    hulls = np.asarray(hand.geom_hull)[geoms]
+    r = jnp.sqrt(jnp.sum(local**2, axis=-1) + 1e-12).T  # (n, M)
+    _, near = jax.lax.top_k(-jax.lax.stop_gradient(r), k)  # (n, k)
+    pts = jnp.take_along_axis(jnp.swapaxes(local, 0, 1), near[..., None], axis=1)  # (n, k, 3)
+    inside = jax.vmap(geometry.convex_sdf_points)(pts, hand.hull_planes[hulls])  # (n, k)
+    ball = jnp.maximum(r - hand.hull_radius[hulls][:, None], 0.0)
+    return ball.at[np.arange(len(geoms))[:, None], near].set(inside).T
 
 
 def mesh_nearest_misses(hand: Hand, xpos: jax.Array, xmat: jax.Array, x: jax.Array,

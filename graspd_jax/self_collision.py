@@ -234,27 +234,31 @@ def pair_depths(hand, xpos: jax.Array, xmat: jax.Array, mesh_nearest: int = 0) -
       (K,) max(0, r_s - sdf_b(c_s)) per pair, in the order of the pairs (sorted by geom).
     """
     with jax.named_scope("self_collision.pair_depths"):
-        centres = sphere_centres(hand, xpos, xmat)
         ps, pg = hand.self_pair_sphere, hand.self_pair_geom
-        depths = []
-        for b in np.unique(pg):  # one static block per tested geom: its pose is shared
-            s = ps[pg == b]
-            local = (centres[s] - xpos[b]) @ xmat[b]  # R^T (c - p)
-            t = int(hand.geom_type[b])
-            if t == geometry.MESH and 0 < mesh_nearest < s.size:
-                depths.append(_mesh_pair_depths(hand, local, s, int(hand.geom_hull[b]),
-                                                mesh_nearest))
-                continue
-            if t == geometry.MESH:
-                sdf = geometry.convex_sdf_points(
-                    local, hand.self_hull_planes[int(hand.geom_hull[b])])
-            else:
-                sdf = jax.vmap(lambda x, t=t, b=b: geometry.primitive_sdf(
-                    t, hand.geom_size[b], x))(local)
-            depths.append(jnp.maximum(0.0, hand.sphere_radius[s] - sdf))
-        if not depths:
+        if ps.size == 0:
             return jnp.zeros((0,), xpos.dtype)
-        return jnp.concatenate(depths)
+        centres = sphere_centres(hand, xpos, xmat)
+        types = np.asarray(hand.geom_type)[pg]
+        blocks, order = [], []
+        for t in np.unique(types[types != geometry.MESH]):  # one block per primitive type
+            k = np.flatnonzero(types == t)
+            local = jnp.einsum("ki,kij->kj", centres[ps[k]] - xpos[pg[k]], xmat[pg[k]])
+            sdf = jax.vmap(lambda size, x, t=int(t): geometry.primitive_sdf(t, size, x))(
+                hand.geom_size[pg[k]], local)
+            blocks.append(jnp.maximum(0.0, hand.sphere_radius[ps[k]] - sdf))
+            order.append(k)
+        for b in np.unique(pg[types == geometry.MESH]):  # a mesh geom: its own hull's planes
+            k = np.flatnonzero(pg == b)
+            s = ps[k]
+            local = (centres[s] - xpos[b]) @ xmat[b]  # R^T (c - p)
+            hull = int(hand.geom_hull[b])
+            if 0 < mesh_nearest < s.size:
+                blocks.append(_mesh_pair_depths(hand, local, s, hull, mesh_nearest))
+            else:
+                sdf = geometry.convex_sdf_points(local, hand.self_hull_planes[hull])
+                blocks.append(jnp.maximum(0.0, hand.sphere_radius[s] - sdf))
+            order.append(k)
+        return jnp.concatenate(blocks)[np.argsort(np.concatenate(order))]
 
 
 def _mesh_pair_depths(hand, local: jax.Array, spheres: np.ndarray, hull: int,
