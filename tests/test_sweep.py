@@ -680,6 +680,13 @@ def test_sizes_and_all_invalid(first, corpus, tmp_path, monkeypatch):
         np.testing.assert_allclose(np.linalg.norm(np.ptp(mesh.vertices, axis=0)), size,
                                    rtol=1e-9)
         assert r["seed"] == sweep.object_seed(0, f"cube@{size:g}")
+    # the settings file's [object] section reaches the loaded object (not only its resolution)
+    toml = tmp_path / "object.toml"
+    toml.write_text('[object]\ngeometry = "mesh"\nnum_surface = 96\n')
+    settings = sweep.settings_from_args(sweep.build_parser().parse_args(
+        [str(cube), "--out", str(out), *FAST, "--config", str(toml)]))
+    loaded = sweep.load_entry(sweep.ObjectEntry("cube", cube, None), settings)
+    assert loaded.geometry == "mesh" and loaded.sdf.surface.shape[0] == 96
     # every grasp non-finite: failed (not done), exit status 3
     real = batching.optimize_in_batches
 

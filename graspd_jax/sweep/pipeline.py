@@ -179,8 +179,8 @@ class Prefetcher:
                 ctx.set_forkserver_preload([stages.__name__])
                 self.pool = cf.ProcessPoolExecutor(self.processes, mp_context=ctx)
             try:
-                f = self.pool.submit(stages.build_ahead, e, self.settings.scale,
-                                     cfg.resolution, cfg.num_surface, str(cache_root()))
+                f = self.pool.submit(stages.build_ahead, e, self.settings.scale, cfg,
+                                     str(cache_root()))
             except RuntimeError:  # a broken pool: the loads simply build in-process
                 self.processes = 0
                 return

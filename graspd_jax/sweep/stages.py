@@ -57,31 +57,36 @@ def _raw_diagonal(path: Path) -> float | None:
     return d if np.isfinite(d) and d > 0 else None
 
 
-def load_object_of(entry: ObjectEntry, scale: float, resolution: int, num_surface: int):
+def load_object_of(entry: ObjectEntry, scale: float, object_config=None):
     """The entry's GraspObject: at ``scale``, or rescaled so that its bounding-box diagonal is
-    ``entry.size`` (scale = size / diagonal in file units). Builds (or reads from the cache)
+    ``entry.size`` (scale = size / diagonal in file units), with the settings of
+    ``object_config`` (a :class:`graspd_jax.config.ObjectConfig`; None: its defaults): SDF
+    resolution, surface samples, geometry and decomposition. Builds (or reads from the cache)
     its convex pieces and SDF grid."""
-    from graspd_jax.objects import load_object
+    from graspd_jax.config import ObjectConfig
+    from graspd_jax.objects import load_object, object_kwargs
 
     if entry.size is not None:
         diagonal = _raw_diagonal(entry.path)
         if diagonal is not None:
             scale = entry.size / diagonal
-    return load_object(entry.path, scale, resolution=resolution, num_surface=num_surface)
+    return load_object(entry.path, scale,
+                       **object_kwargs(object_config if object_config is not None
+                                       else ObjectConfig()))
 
 
 def load_entry(entry: ObjectEntry, settings: Settings):
     """:func:`load_object_of` with the sweep's scale and object settings."""
-    obj_cfg = settings.config.object
-    return load_object_of(entry, settings.scale, obj_cfg.resolution, obj_cfg.num_surface)
+    return load_object_of(entry, settings.scale, settings.config.object)
 
 
-def build_ahead(entry: ObjectEntry, scale: float, resolution: int, num_surface: int,
+def build_ahead(entry: ObjectEntry, scale: float, object_config=None,
                 cache_root: str | None = None) -> float:
     """Process-pool task: loads the entry once so that its convex pieces and SDF grid are in
     the on-disk cache when the sweep loads it (any failure is left for that load to report).
 
     Args:
+      object_config: the sweep's :class:`graspd_jax.config.ObjectConfig` (None: defaults).
       cache_root: the sweep's :func:`graspd_jax.cache.cache_root` (a pool worker's environment
         is the one its pool started with, which the caller may have changed since).
 
@@ -94,7 +99,7 @@ def build_ahead(entry: ObjectEntry, scale: float, resolution: int, num_surface: 
 
         os.environ[cache_lib.CACHE_ENV_VAR] = cache_root  # this worker's own environment
     try:
-        load_object_of(entry, scale, resolution, num_surface)
+        load_object_of(entry, scale, object_config)
     except Exception:  # the sweep's own load of this entry records the error
         pass
     return time.perf_counter() - t0
