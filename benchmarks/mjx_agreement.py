@@ -233,6 +233,9 @@ def _dump(out: str, summary: dict, per_object: list, rows: list) -> None:
     os.replace(tmp, out)
 
 
+_SUMMED = ("grasps", "mujoco_s", "mjx_s", "mjx_warm_s")  # per-run figures `_merge` adds up
+
+
 def _merge(paths: list[str]):
     """Rows of runs on the same grasps (a MuJoCo-only and an MJX-only run, or one run cut
     short), joined grasp by grasp."""
@@ -247,11 +250,24 @@ def _merge(paths: list[str]):
     tot = dict(c_s=0.0, x_s=0.0, x_warm_s=0.0, x_compile_s=0.0, rollouts=0, warm_rollouts=0)
     both = {(r["object"], round(r["size"], 4)) for r in rows}
     objs = {}
-    for run in runs:  # per (object, size) with both results: the times of its own runs
-        for o in run["objects"]:
+    for run in runs:  # per (object, size) with both results: the times of its own runs, summed
+        for o in run["objects"]:  # over the runs an object was split into (--grasp-offset)
             key = (o["object"], round(o["size"], 4))
-            if key in both:
-                objs.setdefault(key, {}).update({k: v for k, v in o.items() if v is not None})
+            if key not in both:
+                continue
+            m = objs.setdefault(key, dict(object=o["object"], size=o["size"], grasps=0))
+            m.update({k: v for k, v in o.items() if v is not None and k not in _SUMMED})
+            for sim in ("mujoco", "mjx"):
+                if o.get(f"{sim}_s") is None:
+                    continue
+                m[f"{sim}_s"] = m.get(f"{sim}_s", 0.0) + o[f"{sim}_s"]
+                m[f"{sim}_grasps"] = m.get(f"{sim}_grasps", 0) + o["grasps"]
+                m["grasps"] = max(m["grasps"], m[f"{sim}_grasps"])
+            if o.get("mjx_warm_s") and o.get("mjx_s") is not None:  # one run's compile apart
+                m["mjx_warm_s"] = m.get("mjx_warm_s", 0.0) + o["mjx_warm_s"]
+                m["mjx_warm_grasps"] = m.get("mjx_warm_grasps", 0) + o["grasps"]
+                m["mjx_compile_s"] = (m.get("mjx_compile_s", 0.0)
+                                      + max(0.0, o["mjx_s"] - o["mjx_warm_s"]))
         t = run["summary"].get("totals", {})
         tot.setdefault("protocol", t.get("protocol"))
         if "mjx" in run["summary"].get("simulators", []):
@@ -261,8 +277,8 @@ def _merge(paths: list[str]):
         tot["x_s"] += o.get("mjx_s") or 0.0
         if o.get("mjx_warm_s"):
             tot["x_warm_s"] += o["mjx_warm_s"]
-            tot["warm_rollouts"] += 6 * o["grasps"]
-            tot["x_compile_s"] += max(0.0, o["mjx_s"] - o["mjx_warm_s"])
+            tot["warm_rollouts"] += 6 * o["mjx_warm_grasps"]
+            tot["x_compile_s"] += o["mjx_compile_s"]
     tot["rollouts"] = 6 * len(rows)
     per_object = list(objs.values())
     warm = tot["warm_rollouts"] > 0
