@@ -15,7 +15,8 @@
 # benchmarks/results/mjx_agreement_h100.md: ~120-220 s an object of 104 grasps since the block
 # Hessian, compilation ~94 s of it; bottle 252 s, banana 426 s in session 33); the other three,
 # one object a call; session 34: torus (11 pieces) and mug (24) did not finish 104 grasps in
-# 540 s on an H100 (split them: mjx_agreement.py --grasps 52 --grasp-offset 0, then 52); the bowl's pairs are at
+# 540 s on an H100: split them, GRASPS=52 GRASP_OFFSET=0, then GRASP_OFFSET=52 (each writes
+# agreement_from<offset>.json; --merge adds the halves up); the bowl's pairs are at
 # SIZES=0.12 (T_AGREE=570):
 #   OBJ=torus SIZES=0.16 GRASPS=104 SIMS=mjx \
 #   GRASPS_FILE=$PWD/benchmarks/results/agree29_grasps.npz bash benchmarks/gpu_round.sh agree
@@ -34,8 +35,10 @@ for step in ${@:-agree pipeline}; do
       (cd benchmarks && timeout "${T_AGREE:-420}" python3 mjx_agreement.py --objects "$OBJ" \
         --sizes "${SIZES:-0.12,0.16,0.2,0.24}" --size-cycle --grasps "${GRASPS:-80}" \
         --steps 400 --self-margin "${SELF_MARGIN:-off}" --simulators "${SIMS:-mujoco,mjx}" \
-        ${WARM:+--warm} --grasps-file "${GRASPS_FILE:-$OUT/grasps.npz}" \
-        --out "$OUT/agreement.json") 2>&1 | log agreement.log ;;
+        ${WARM:+--warm} ${GRASP_OFFSET:+--grasp-offset "$GRASP_OFFSET"} \
+        --grasps-file "${GRASPS_FILE:-$OUT/grasps.npz}" \
+        --out "$OUT/agreement${GRASP_OFFSET:+_from$GRASP_OFFSET}.json") 2>&1 \
+        | log "agreement${GRASP_OFFSET:+_from$GRASP_OFFSET}.log" ;;
     pipeline)
       timeout "${T_PIPE:-300}" python3 benchmarks/pipeline.py --objects 13 --grasps 64 \
         --candidates 1 --steps 400 --mjx "${MJX:-0}" --json "$OUT/pipeline.json" 2>&1 \
