@@ -36,11 +36,11 @@ def scene():
         step = jax.jit(mjx.step)
         for _ in range(10):
             d = step(mx, d)
-        yield m, mx, d
+        yield m, mx, d, step
 
 
 def test_cone_blocks_cover_every_cone_row_once(scene):
-    _, _, d = scene
+    _, _, d, _ = scene
     c = d._impl.contact
     blocks = mjx_solver.cone_blocks(c.dim, c.efc_address)
     assert sorted(rows.shape[1] for _, rows in blocks) == [3, 4, 6]
@@ -49,28 +49,29 @@ def test_cone_blocks_cover_every_cone_row_once(scene):
 
 
 def test_block_hessian_equals_mjx_for_random_cone_blocks(scene):
-    _, mx, d = scene
+    _, mx, d, _ = scene
     rng = np.random.default_rng(0)
-    with jax.enable_x64(True):
-        d = mjx.forward(mx, d)
-        ctx = solver.Context.create(mx, d, grad=False)
+    with jax.enable_x64(True):  # compiled: MJX op by op in float64 took ~9 min on 2 cores
+        d = jax.jit(mjx.forward)(mx, d)
+        ctx = jax.jit(lambda d: solver.Context.create(mx, d, grad=False))(d)
         a = rng.normal(size=ctx.h.shape)
         ctx = ctx.replace(h=jnp.asarray(a @ np.swapaxes(a, 1, 2)),  # symmetric PSD blocks
                           active=jnp.asarray(rng.random(ctx.active.shape) < 0.5, float),
                           Ma=jnp.asarray(rng.normal(size=ctx.Ma.shape)))  # grad away from 0
-        ours = mjx_solver.update_gradient(mx, d, ctx)
-        ref = mjx_solver._ORIGINAL(mx, d, ctx)
+        ours = jax.jit(lambda d, c: mjx_solver.update_gradient(mx, d, c))(d, ctx)
+        ref = jax.jit(lambda d, c: mjx_solver._ORIGINAL(mx, d, c))(d, ctx)
     assert np.abs(np.asarray(ref.Mgrad)).max() > 1e-3
     np.testing.assert_allclose(ours.grad, ref.grad, rtol=0, atol=1e-12)
     np.testing.assert_allclose(ours.Mgrad, ref.Mgrad, rtol=1e-9, atol=1e-12)
 
 
 def test_patched_step_equals_mjx_step(scene):
-    _, mx, d = scene
-    with jax.enable_x64(True):
-        ref = mjx.step(mx, d)
+    _, mx, d, step = scene
+    with jax.enable_x64(True):  # both compiled (the patch acts when the step is traced)
+        ref = step(mx, d)
         with mjx_solver.patched():
-            ours = mjx.step(mx, d)
+            assert solver._update_gradient is mjx_solver.update_gradient
+            ours = jax.jit(lambda mx, d: mjx.step(mx, d))(mx, d)
     assert solver._update_gradient is mjx_solver._ORIGINAL
     assert np.abs(np.asarray(ref._impl.efc_force)).max() > 1.0  # contacts carry load
     np.testing.assert_allclose(ours.qacc, ref.qacc, rtol=1e-8, atol=1e-8)
