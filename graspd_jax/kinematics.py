@@ -89,19 +89,9 @@ def _put(new: jax.Array, old: jax.Array, rows: np.ndarray) -> jax.Array:
     return jnp.where(jnp.asarray(rows).reshape((-1,) + (1,) * (new.ndim - 1)), new, old)
 
 
-def body_poses(model, qpos: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """World positions (nbody, 3) and rotation matrices (nbody, 3, 3) of every body.
-
-    Args:
-      model: an ``mjx.Model`` for which `supports` is True.
-      qpos: (nq,) joint positions.
-    """
-    xpos, xmat, _, _ = forward(model, qpos)
-    return xpos, xmat
-
-
 def forward(model, qpos: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array]:
-    """`body_poses` and every joint's world anchor (njnt, 3) and axis (njnt, 3), as MuJoCo's
+    """World positions (nbody, 3) and rotation matrices (nbody, 3, 3) of every body, and every
+    joint's world anchor (njnt, 3) and axis (njnt, 3), as MuJoCo's
     ``xanchor``/``xaxis``: where and about (along) what the joint moves its body at this
     configuration (a free joint's rows are its body's position and zero).
 
@@ -125,7 +115,8 @@ def forward(model, qpos: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array, ja
     pos, mat = jnp.zeros((1, 3), dtype), eye[None]  # the world body
     prev = np.zeros(1, np.int32)
     out_pos, out_mat = [pos], [mat]
-    for lv in levels(model):
+    tree = levels(model)
+    for lv in tree:
         row = {int(b): i for i, b in enumerate(prev)}  # a parent lies one level up
         at = np.array([row[int(p)] for p in lv.parents], np.int32)
         pmat = mat[at]
@@ -159,7 +150,7 @@ def forward(model, qpos: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array, ja
         out_pos.append(pos)
         out_mat.append(mat)
         prev = lv.bodies
-    order = np.concatenate([np.zeros(1, np.int32)] + [lv.bodies for lv in levels(model)])
+    order = np.concatenate([np.zeros(1, np.int32)] + [lv.bodies for lv in tree])
     inverse = np.argsort(order)
     return (jnp.concatenate(out_pos)[inverse], jnp.concatenate(out_mat)[inverse],
             xanchor, xaxis)
@@ -203,7 +194,8 @@ def point_jacobian(model, xanchor: jax.Array, xaxis: jax.Array, points: jax.Arra
 
 def geom_poses(model, qpos: jax.Array, geom_ids: np.ndarray) -> tuple[jax.Array, jax.Array]:
     """World positions (G, 3) and rotation matrices (G, 3, 3) of the geoms ``geom_ids``."""
-    return geom_poses_of(model, *body_poses(model, qpos), geom_ids)
+    xpos, xmat, _, _ = forward(model, qpos)
+    return geom_poses_of(model, xpos, xmat, geom_ids)
 
 
 def geom_poses_of(model, xpos: jax.Array, xmat: jax.Array, geom_ids: np.ndarray
