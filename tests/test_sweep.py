@@ -448,7 +448,15 @@ def test_settings_file_and_flag_precedence(tmp_path):
     hand = types.SimpleNamespace(path="h.xml", sha256="0")
     assert sweep.fingerprint(s, hand) != sweep.fingerprint(
         dataclasses.replace(s, candidates=1), hand)  # results depend on it
-    assert default.screen == "closing" and s.screen == "closing"
+    assert default.screen == "closing"
+    assert s.screen == "score"  # --no-simulate: no MuJoCo rollout of the candidates either
+    closing = sweep.settings_from_args(parser.parse_args(
+        ["x", "--out", "o", "--no-simulate", "--screen", "closing"]))
+    assert closing.screen == "closing" and closing.eval_config.simulate is False
+    (tmp_path / "closing.toml").write_text('[sweep]\nscreen = "closing"\n')
+    from_file = sweep.settings_from_args(parser.parse_args(
+        ["x", "--out", "o", "--no-simulate", "--config", str(tmp_path / "closing.toml")]))
+    assert from_file.screen == "closing"
     by_score = sweep.settings_from_args(parser.parse_args(
         ["x", "--out", "o", "--config", str(toml), "--screen", "score"]))
     assert by_score.screen == "score"

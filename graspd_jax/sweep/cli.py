@@ -217,7 +217,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="delete the SDF-grid and decomposition caches ($GRASPD_JAX_CACHE, "
                         "default ~/.cache/graspd_jax) and exit")
     p.add_argument("--no-simulate", action="store_true",
-                   help="skip the MuJoCo rollouts (sim_* fields are NaN / False)")
+                   help="skip the MuJoCo rollouts (sim_* fields are NaN / False); the "
+                        "candidates are then kept by score unless --screen closing is given")
     p.add_argument("--simulator", choices=("mujoco", "mjx", "auto"),
                    help="rollout simulator ([evaluate] simulator): MuJoCo C on the CPU "
                         "(default, the reference), MJX batched on the accelerator, or auto "
