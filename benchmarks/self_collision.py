@@ -1,11 +1,16 @@
 """Self-collision models: cost and agreement with MuJoCo C's hand-hand contact depth.
 
     python benchmarks/self_collision.py [--batch 64] [--configs 48]
+    python benchmarks/self_collision.py --per-pair 3000     # where the spheres miss, per pair
 
 Prints, for the spheres inscribed in the geoms (`graspd_jax.self_collision`, the default) and
 for surface samples (every 4th, every one): compile time and run time of value + gradient
 of the summed depth over a batch of hand poses, and on random joint vectors (within limits)
 the deepest overlap each model reports beside MuJoCo's deepest hand-hand contact.
+
+With ``--per-pair N``: on N random joint vectors, every MuJoCo hand-hand contact 0-3 mm deep
+beside the spheres' deepest overlap of the same two geoms, and per geom pair the p95 and the
+largest of (MuJoCo - spheres): which pairs the inscribed spheres under-read.
 """
 
 from __future__ import annotations
@@ -29,8 +34,11 @@ def main() -> None:
     ap.add_argument("--batch", type=int, default=64)
     ap.add_argument("--configs", type=int, default=48)
     ap.add_argument("--num-points", type=int, default=768)
+    ap.add_argument("--per-pair", type=int, default=0, metavar="N")
     a = ap.parse_args()
     hand = gj.load_hand(num_points=a.num_points)
+    if a.per_pair:
+        return per_pair(hand, a.per_pair)
     print(f"jax {jax.__version__} {jax.devices()[0].device_kind}; {hand.sphere_geom.size} "
           f"spheres, {hand.self_pair_sphere.size} sphere-geom pairs; {a.num_points} samples x "
           f"{len(hand.geom_ids)} geoms")
@@ -88,6 +96,45 @@ def main() -> None:
         print(f"{name:9s} |ours - MuJoCo| mean {err[:, j].mean():.2f} p95 "
               f"{np.percentile(err[:, j], 95):.2f} max {err[:, j].max():.2f};  poses over 1 mm "
               f"read under half: {missed}")
+
+
+def per_pair(hand, n: int, max_depth: float = 3e-3) -> None:
+    """MuJoCo C's hand-hand contact depth against the spheres' (`pair_depths`, exact: no
+    ``mesh_nearest``) per geom pair, on n random joint vectors within the limits."""
+    m = mujoco.MjModel.from_xml_path(hand.path)
+    d = mujoco.MjData(m)
+    gid = np.asarray(hand.geom_ids)
+    ours_of = {int(g): k for k, g in enumerate(gid)}
+    name = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, int(g)) for g in gid]
+    ps, pg = np.asarray(hand.self_pair_sphere), np.asarray(hand.self_pair_geom)
+    sg = np.asarray(hand.sphere_geom)[ps]
+    rng = np.random.default_rng(0)
+    lo, hi = np.asarray(hand.lower), np.asarray(hand.upper)
+    q = np.concatenate([np.tile([0, 0, 0, 1, 0, 0, 0], (n, 1)), rng.uniform(lo, hi, (n, lo.size))],
+                       axis=1)
+    depth = np.asarray(jax.jit(jax.vmap(lambda x: sc.pair_depths(hand, *hl.geom_poses(hand, x))))(
+        jnp.asarray(q, jnp.float32)))
+    miss: dict[tuple[str, str], list[float]] = {}
+    for i in range(n):
+        d.qpos[:] = q[i]
+        mujoco.mj_forward(m, d)
+        for c in d.contact[: d.ncon]:
+            a, b = ours_of[int(c.geom[0])], ours_of[int(c.geom[1])]
+            if not 0.0 < -c.dist <= max_depth:
+                continue
+            pair = ((sg == a) & (pg == b)) | ((sg == b) & (pg == a))
+            key = tuple(sorted((name[a], name[b])))
+            miss.setdefault(key, []).append(-c.dist - depth[i][pair].max(initial=0.0))
+    rows = sorted(((np.percentile(v, 95), np.max(v), len(v), k) for k, v in miss.items()),
+                  reverse=True)
+    print(f"{n} random poses, MuJoCo hand-hand contacts 0-{max_depth * 1e3:g} mm deep; "
+          "MuJoCo - spheres per geom pair, mm:")
+    for p95, top, count, (ga, gb) in rows[:25]:
+        print(f"  {ga:>18} {gb:>18}  contacts {count:5d}  p95 {p95 * 1e3:5.2f}  "
+              f"max {top * 1e3:5.2f}")
+    every = np.concatenate([np.asarray(v) for v in miss.values()]) * 1e3
+    print(f"all {every.size} contacts: p95 {np.percentile(every, 95):.2f} mm, max {every.max():.2f}"
+          f" mm, {np.sum(every > 0.3)} over 0.3 mm")
 
 
 if __name__ == "__main__":
