@@ -247,46 +247,27 @@ def pair_depths(hand, xpos: jax.Array, xmat: jax.Array, mesh_nearest: int = 0) -
                 hand.geom_size[pg[k]], local)
             blocks.append(jnp.maximum(0.0, hand.sphere_radius[ps[k]] - sdf))
             order.append(k)
-        meshes = [np.flatnonzero(pg == b) for b in np.unique(pg[types == geometry.MESH])]
-        if meshes and all(0 < mesh_nearest < k.size for k in meshes):
-            blocks.append(_mesh_pair_depths(hand, centres, xpos, xmat, meshes, mesh_nearest))
-            order.extend(meshes)
-        else:
-            for k in meshes:  # a mesh geom: its own hull's planes, every pair
-                b, s = int(pg[k[0]]), ps[k]
-                local = (centres[s] - xpos[b]) @ xmat[b]  # R^T (c - p)
-                sdf = geometry.convex_sdf_points(
-                    local, hand.self_hull_planes[int(hand.geom_hull[b])])
+        for b in np.unique(pg[types == geometry.MESH]):  # a mesh geom: its own hull's planes
+            k = np.flatnonzero(pg == b)
+            s = ps[k]
+            local = (centres[s] - xpos[b]) @ xmat[b]  # R^T (c - p)
+            hull = int(hand.geom_hull[b])
+            if 0 < mesh_nearest < s.size:
+                blocks.append(_mesh_pair_depths(hand, local, s, hull, mesh_nearest))
+            else:
+                sdf = geometry.convex_sdf_points(local, hand.self_hull_planes[hull])
                 blocks.append(jnp.maximum(0.0, hand.sphere_radius[s] - sdf))
-                order.append(k)
+            order.append(k)
         return jnp.concatenate(blocks)[np.argsort(np.concatenate(order))]
 
 
-def _mesh_pair_depths(hand, centres: jax.Array, xpos: jax.Array, xmat: jax.Array,
-                      meshes: list[np.ndarray], k: int) -> jax.Array:
-    """`pair_depths` of the mesh geoms' pairs with ``mesh_nearest`` k, every mesh geom in one
-    batched block: meshes (B,) the pair indices of each mesh geom (each more than k).
-
-    Each geom's sphere list is padded to the longest, n (B, n) centres in its frame; the pads
-    never rank among the k nearest. Returns (sum of the lists' sizes,) in the order of
-    ``np.concatenate(meshes)``.
-    """
-    ps, pg = hand.self_pair_sphere, hand.self_pair_geom
-    geoms = np.array([pg[m[0]] for m in meshes])
-    n = max(m.size for m in meshes)
-    valid = np.arange(n)[None, :] < np.array([m.size for m in meshes])[:, None]  # (B, n)
-    spheres = np.zeros((len(meshes), n), np.int64)
-    for i, m in enumerate(meshes):
-        spheres[i, : m.size] = ps[m]
-    local = jnp.einsum("bni,bij->bnj", centres[spheres] - xpos[geoms][:, None], xmat[geoms])
-    radius = hand.sphere_radius[spheres]  # (B, n)
+def _mesh_pair_depths(hand, local: jax.Array, spheres: np.ndarray, hull: int,
+                      k: int) -> jax.Array:
+    """(n,) `pair_depths` of one mesh geom's pairs with ``mesh_nearest`` k: local (n, 3) the
+    spheres' centres in its frame, spheres (n,) their indices, hull its row of the hulls."""
+    radius = hand.sphere_radius[spheres]
     gap = jnp.sqrt(jnp.sum(local**2, axis=-1) + 1e-12) - radius  # to the geom origin
-    gap = jnp.where(valid, jax.lax.stop_gradient(gap), jnp.inf)
-    _, near = jax.lax.top_k(-gap, k)  # (B, k)
-    pts = jnp.take_along_axis(local, near[..., None], axis=1)
-    hulls = np.asarray(hand.geom_hull)[geoms]
-    sdf = jax.vmap(geometry.convex_sdf_points)(pts, hand.self_hull_planes[hulls])  # (B, k)
-    rows = np.arange(len(meshes))[:, None]
-    depth = jnp.zeros((len(meshes), n), local.dtype).at[rows, near].set(
-        jnp.maximum(0.0, jnp.take_along_axis(radius, near, axis=1) - sdf))
-    return depth[valid]
+    _, near = jax.lax.top_k(-jax.lax.stop_gradient(gap), k)
+    sdf = geometry.convex_sdf_points(local[near], hand.self_hull_planes[hull])
+    return jnp.zeros(spheres.size, local.dtype).at[near].set(
+        jnp.maximum(0.0, radius[near] - sdf))
