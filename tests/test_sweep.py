@@ -457,6 +457,10 @@ def test_settings_file_and_flag_precedence(tmp_path):
     from_file = sweep.settings_from_args(parser.parse_args(
         ["x", "--out", "o", "--no-simulate", "--config", str(tmp_path / "closing.toml")]))
     assert from_file.screen == "closing"
+    (tmp_path / "nosim.toml").write_text("[evaluate]\nsimulate = false\n")
+    no_sim_file = sweep.settings_from_args(parser.parse_args(
+        ["x", "--out", "o", "--config", str(tmp_path / "nosim.toml")]))
+    assert no_sim_file.screen == "score"  # simulation off in the file: the same rule
     by_score = sweep.settings_from_args(parser.parse_args(
         ["x", "--out", "o", "--config", str(toml), "--screen", "score"]))
     assert by_score.screen == "score"

@@ -165,17 +165,9 @@ def settings_from_args(args: argparse.Namespace) -> Settings:
                     scale=args.scale or options.scale, hand_path=args.hand or options.hand,
                     sizes=tuple(args.size or options.size),
                     candidates=args.candidates or options.candidates,
-                    screen=_screen(args, options, "screen" in sweep_section))
-
-
-def _screen(args: argparse.Namespace, options: SweepOptions, in_file: bool) -> str:
-    """The flag's or the settings file's screen; without either, ``--no-simulate`` keeps the
-    candidates by score (the closing screen is a MuJoCo rollout of every candidate)."""
-    if getattr(args, "screen", None):
-        return args.screen
-    if args.no_simulate and not in_file:
-        return "score"
-    return options.screen
+                    screen=(getattr(args, "screen", None)
+                            or (options.screen if "screen" in sweep_section else None)
+                            or (DEFAULT_SCREEN if eval_config.simulate else "score")))
 
 
 def check_hand(hand, config) -> str | None:
