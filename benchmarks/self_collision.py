@@ -43,11 +43,9 @@ def main() -> None:
           f"spheres, {hand.self_pair_sphere.size} sphere-geom pairs; {a.num_points} samples x "
           f"{len(hand.geom_ids)} geoms")
     rng = np.random.default_rng(0)
-    lo, hi = np.asarray(hand.lower), np.asarray(hand.upper)
 
     def poses(n):
-        wrist = np.tile([0, 0, 0, 1, 0, 0, 0], (n, 1))
-        return np.concatenate([wrist, rng.uniform(lo, hi, (n, lo.size))], 1)
+        return random_poses(hand, n, rng)
 
     def spheres(q):
         xp, xm = hl.geom_poses(hand, q)
@@ -98,6 +96,13 @@ def main() -> None:
               f"read under half: {missed}")
 
 
+def random_poses(hand, n: int, rng: np.random.Generator) -> np.ndarray:
+    """(n, 7 + J) qpos: the wrist at the origin, joints uniform within their limits."""
+    lo, hi = np.asarray(hand.lower), np.asarray(hand.upper)
+    wrist = np.tile([0, 0, 0, 1, 0, 0, 0], (n, 1))
+    return np.concatenate([wrist, rng.uniform(lo, hi, (n, lo.size))], 1)
+
+
 def per_pair(hand, n: int, max_depth: float = 3e-3) -> None:
     """MuJoCo C's hand-hand contact depth against the spheres' (`pair_depths`, exact: no
     ``mesh_nearest``) per geom pair, on n random joint vectors within the limits."""
@@ -108,10 +113,7 @@ def per_pair(hand, n: int, max_depth: float = 3e-3) -> None:
     name = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, int(g)) for g in gid]
     ps, pg = np.asarray(hand.self_pair_sphere), np.asarray(hand.self_pair_geom)
     sg = np.asarray(hand.sphere_geom)[ps]
-    rng = np.random.default_rng(0)
-    lo, hi = np.asarray(hand.lower), np.asarray(hand.upper)
-    q = np.concatenate([np.tile([0, 0, 0, 1, 0, 0, 0], (n, 1)), rng.uniform(lo, hi, (n, lo.size))],
-                       axis=1)
+    q = random_poses(hand, n, np.random.default_rng(0))
     depth = np.asarray(jax.jit(jax.vmap(lambda x: sc.pair_depths(hand, *hl.geom_poses(hand, x))))(
         jnp.asarray(q, jnp.float32)))
     miss: dict[tuple[str, str], list[float]] = {}
