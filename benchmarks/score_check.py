@@ -17,6 +17,7 @@ feature ranks the wrong way round) and the success of the top-k of each
 from __future__ import annotations
 
 import argparse
+import gzip
 import json
 from collections import defaultdict
 
@@ -42,11 +43,12 @@ def top_k(x: np.ndarray, held: np.ndarray, groups: list[np.ndarray], k: int) -> 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("files", nargs="+", help="quality.py --grasps-jsonl files")
+    ap.add_argument("files", nargs="+", help="quality.py --grasps-jsonl files (or .gz)")
     ap.add_argument("--top", default="2,5", help="comma-separated k of the top-k columns")
     a = ap.parse_args()
     ks = [int(k) for k in a.top.split(",") if k]
-    rows = [json.loads(line) for f in a.files for line in open(f) if line.strip()]
+    rows = [json.loads(line) for f in a.files
+            for line in (gzip.open(f, "rt") if f.endswith(".gz") else open(f)) if line.strip()]
     held = np.array([r["success"] for r in rows], bool)
     index = defaultdict(list)
     for i, r in enumerate(rows):
