@@ -147,9 +147,11 @@ def grasp_rows(obj_name, size, ablation, g, m) -> list[dict]:
     verdict (to check, or fit, the score against MuJoCo)."""
     n = len(g)
     tips, start_fail = _get(m, "fingertips_in_contact", n), _get(m, "sim_start_fail", n)
+    self_pen, sim_pen = _get(m, "self_penetration_mm", n), _get(m, "sim_penetration_mm", n)
     return [dict(object=obj_name, size=size, ablation=ablation, index=i,
                  success=bool(m.sim_success[i]), directions_held=float(m.sim_directions_held[i]),
                  tips_after_squeeze=float(tips[i]), start_fail=bool(start_fail[i]),
+                 self_penetration_mm=float(self_pen[i]), sim_penetration_mm=float(sim_pen[i]),
                  epsilon=float(m.epsilon[i]), score=float(g.score[i]),
                  **{f"feature_{k}": float(v[i]) for k, v in (g.features or {}).items()})
             for i in range(n)]

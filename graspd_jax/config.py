@@ -311,6 +311,11 @@ class HandConfig:
     pad's hull) against the this many of its paired spheres nearest it only
     (`self_collision.pair_depths`' ``mesh_nearest``; 0: all, ~214 a pad).
 
+    self_collision_margin: m, the "spheres" self-collision keeps every tested pair this far
+    apart (`self_collision.pair_depths`' ``margin``): the inscribed spheres under-read what
+    sticks out of them (a cylinder's rims, a box's corners) and MuJoCo's cylinder-box depth
+    over-reads, so pairs at exactly 0 in the spheres still read up to ~0.7 mm in MuJoCo.
+
     fingertip_density: samples per unit area on the fingertip links relative to the other
     links, at the same P (`hand.load_hand`). At 1 the Shadow Hand's distal pads get 11-15 of
     768 samples, ~10 mm apart: a pad's closest sample to a 9.2 cm sphere reads 1.66 mm (p50)
@@ -325,6 +330,7 @@ class HandConfig:
     self_collision_stride: int = 4
     object_in_hand_points: int = 64
     self_collision_mesh_nearest: int = 48
+    self_collision_margin: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -542,6 +548,7 @@ RULES: dict[str, dict[str, Rule]] = {
                "num_surface": _AT_LEAST_1},
     "hand": {"num_points": _AT_LEAST_1, "self_collision_stride": _AT_LEAST_1,
              "object_in_hand_points": _NONNEG, "self_collision_mesh_nearest": _NONNEG,
+             "self_collision_margin": _NONNEG,
              "fingertip_density": _POS},
     "contact": {"stiffness": _POS, "friction": _NONNEG, "dilation_start": _NONNEG,
                 "dilation_end_frac": _FRACTION, "leak_start": _FRACTION, "leak_end": _FRACTION,

@@ -217,7 +217,8 @@ def object_depths(hand, obj: sdf_lib.ObjectSDF, xpos: jax.Array, xmat: jax.Array
     return hand.sphere_radius - sdf_lib.sdf_values(obj, sphere_centres(hand, xpos, xmat))
 
 
-def pair_depths(hand, xpos: jax.Array, xmat: jax.Array, mesh_nearest: int = 0) -> jax.Array:
+def pair_depths(hand, xpos: jax.Array, xmat: jax.Array, mesh_nearest: int = 0,
+                margin: float = 0.0) -> jax.Array:
     """Overlap of every tested (sphere, geom) pair, m.
 
     Args:
@@ -229,9 +230,12 @@ def pair_depths(hand, xpos: jax.Array, xmat: jax.Array, mesh_nearest: int = 0) -
         (`Hand.hull_radius`); the others read 0. Exact while at most k of them reach the ball
         (in 8192 random joint vectors of the Shadow Hand, fingers crossed through each other
         included, at most 63 did, p99 39; far fewer at a grasp). 0: every pair (exact).
+      margin: m, added to every sphere's radius: a pair reads its overlap plus this much,
+        and a pair closer than this reads the shortfall (0: the overlap itself).
 
     Returns:
-      (K,) max(0, r_s - sdf_b(c_s)) per pair, in the order of the pairs (sorted by geom).
+      (K,) max(0, r_s + margin - sdf_b(c_s)) per pair, in the order of the pairs (sorted by
+      geom).
     """
     with jax.named_scope("self_collision.pair_depths"):
         ps, pg = hand.self_pair_sphere, hand.self_pair_geom
@@ -245,7 +249,7 @@ def pair_depths(hand, xpos: jax.Array, xmat: jax.Array, mesh_nearest: int = 0) -
             local = jnp.einsum("ki,kij->kj", centres[ps[k]] - xpos[pg[k]], xmat[pg[k]])
             sdf = jax.vmap(lambda size, x, t=int(t): geometry.primitive_sdf(t, size, x))(
                 hand.geom_size[pg[k]], local)
-            blocks.append(jnp.maximum(0.0, hand.sphere_radius[ps[k]] - sdf))
+            blocks.append(jnp.maximum(0.0, hand.sphere_radius[ps[k]] + margin - sdf))
             order.append(k)
         for b in np.unique(pg[types == geometry.MESH]):  # a mesh geom: its own hull's planes
             k = np.flatnonzero(pg == b)
@@ -253,19 +257,20 @@ def pair_depths(hand, xpos: jax.Array, xmat: jax.Array, mesh_nearest: int = 0) -
             local = (centres[s] - xpos[b]) @ xmat[b]  # R^T (c - p)
             hull = int(hand.geom_hull[b])
             if 0 < mesh_nearest < s.size:
-                blocks.append(_mesh_pair_depths(hand, local, s, hull, mesh_nearest))
+                blocks.append(_mesh_pair_depths(hand, local, s, hull, mesh_nearest, margin))
             else:
                 sdf = geometry.convex_sdf_points(local, hand.self_hull_planes[hull])
-                blocks.append(jnp.maximum(0.0, hand.sphere_radius[s] - sdf))
+                blocks.append(jnp.maximum(0.0, hand.sphere_radius[s] + margin - sdf))
             order.append(k)
         return jnp.concatenate(blocks)[np.argsort(np.concatenate(order))]
 
 
 def _mesh_pair_depths(hand, local: jax.Array, spheres: np.ndarray, hull: int,
-                      k: int) -> jax.Array:
+                      k: int, margin: float = 0.0) -> jax.Array:
     """(n,) `pair_depths` of one mesh geom's pairs with ``mesh_nearest`` k: local (n, 3) the
-    spheres' centres in its frame, spheres (n,) their indices, hull its row of the hulls."""
-    radius = hand.sphere_radius[spheres]
+    spheres' centres in its frame, spheres (n,) their indices, hull its row of the hulls,
+    margin added to the radii (m)."""
+    radius = hand.sphere_radius[spheres] + margin
     gap = jnp.sqrt(jnp.sum(local**2, axis=-1) + 1e-12) - radius  # to the geom origin
     _, near = jax.lax.top_k(-jax.lax.stop_gradient(gap), k)
     sdf = geometry.convex_sdf_points(local[near], hand.self_hull_planes[hull])

@@ -276,3 +276,32 @@ def test_mesh_nearest_keeps_every_overlap_of_the_pads(hand, configs, depths):
         checked += 1
         overlapping += int(np.any(want[on_pads] > 0))
     assert checked >= 0.8 * len(configs) and overlapping >= 5
+
+
+def test_margin_reads_mujocos_distance_short_of_it_on_capsule_pairs(hand, configs):
+    """With ``margin`` m every exact (capsule / sphere) geom pair reads max(0, m - dist), dist
+    MuJoCo's signed geom distance (negative: overlap): the shortfall of pairs closer than m
+    and the overlap plus m of those inside each other, within the valleys between the
+    spheres (3 % of a radius) and float32; pairs apart by more than m read 0."""
+    margin = 2e-3
+    f = jax.jit(lambda q: sc.pair_depths(hand, *H.geom_poses(hand, q), margin=margin))
+    m = mujoco.MjModel.from_xml_path(hand.path)
+    d = mujoco.MjData(m)
+    fromto = np.zeros(6)
+    types = np.asarray(hand.geom_type)
+    pa, pb = hand.sphere_geom[hand.self_pair_sphere], hand.self_pair_geom
+    near = overlap = 0
+    for q in configs[:16]:
+        d.qpos[:] = q
+        mujoco.mj_forward(m, d)
+        dep = np.asarray(f(jnp.asarray(q, jnp.float32)))
+        for ga, gb in {(int(a), int(b)) for a, b in zip(pa, pb)}:
+            if not (types[ga] in EXACT_TYPES and types[gb] in EXACT_TYPES):
+                continue
+            dist = mujoco.mj_geomDistance(m, d, int(hand.geom_ids[ga]), int(hand.geom_ids[gb]),
+                                          0.01, fromto)
+            got = dep[(pa == ga) & (pb == gb)].max()
+            assert abs(got - max(0.0, margin - dist)) <= 4e-4, (ga, gb, got, dist)
+            near += 0 < dist < margin
+            overlap += dist < 0
+    assert near >= 5 and overlap >= 5

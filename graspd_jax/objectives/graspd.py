@@ -172,8 +172,10 @@ def self_collision(ctx: Context) -> jax.Array:
 
     hand, hs = ctx.hand, ctx.hs
     if ctx.config.hand.self_collision_model == "spheres":
+        hc = ctx.config.hand
         return jnp.sum(self_collision_lib.pair_depths(
-            hand, hs.geom_pos, hs.geom_mat, ctx.config.hand.self_collision_mesh_nearest)) / _MM
+            hand, hs.geom_pos, hs.geom_mat, hc.self_collision_mesh_nearest,
+            hc.self_collision_margin)) / _MM
     k = ctx.config.hand.self_collision_stride
     return liu2020.l_self(hand, hs.geom_pos, hs.geom_mat, hs.points[::k],
                           hand.point_link[::k]) / _MM
