@@ -377,14 +377,19 @@ class Config:
 
     @staticmethod
     def liu2020() -> Config:
-        """Liu et al. 2020: exp(-Q1) + c_coll L_coll + c_self L_self + c_guide L_guide."""
+        """Liu et al. 2020: exp(-Q1) + c_coll L_coll + c_self L_self + c_guide L_guide, plus
+        the Grasp'D preset's object_in_hand and object_edges terms (0.3 each). L_coll sees
+        only hand samples inside the object, so thin and hollow objects went between them:
+        at 16 cm, 8 grasps, max penetration p95 mug 10.14 -> 0.16 mm, bowl 10.90 -> 0.38,
+        bottle 5.46 -> 0.08, banana 8.80 -> 0.60, plate 9.61 (8.92 without); held 9 -> 19
+        of 40 (benchmarks/results/quality38.md)."""
         w = LossWeights(
             force_match=0.0,
             task=0.0,
             penetration=0.0,
             sphere_penetration=0.0,
-            object_in_hand=0.0,
-            object_edges=0.0,
+            object_in_hand=0.3,
+            object_edges=0.3,
             self_collision=0.0,
             joint_limits=0.0,
             joint_prior=0.0,

@@ -94,11 +94,13 @@ def test_an_edge_between_the_samples_is_seen_at_its_depth(scene):
     assert np.all(np.isfinite(g)) and np.linalg.norm(g) > 0
 
 
-def test_the_term_is_off_at_weight_zero_and_in_the_liu_preset(scene):
+def test_the_term_is_off_at_weight_zero_and_on_in_both_presets(scene):
     hand, obj, params = scene
     from graspd_jax.objectives import registry
 
-    assert "object_edges" in [t.name for t in registry.active(gj.Config(), hand)]
-    for cfg in (gj.Config().replace(weights={"object_edges": 0.0}), gj.Config.liu2020()):
+    for cfg in (gj.Config(), gj.Config.liu2020()):
+        assert "object_edges" in [t.name for t in registry.active(cfg, hand)]
+    liu_off = gj.Config.liu2020().replace(weights={"object_edges": 0.0})
+    for cfg in (gj.Config().replace(weights={"object_edges": 0.0}), liu_off):
         assert "object_edges" not in [t.name for t in registry.active(cfg, hand)]
-    assert gj.Config.liu2020().final_stage().weights.object_edges > 0  # the final stage's
+    assert liu_off.final_stage().weights.object_edges > 0  # the final stage's

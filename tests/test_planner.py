@@ -38,7 +38,7 @@ def test_liu_preset_improves_q1(setup):
     key = jax.random.key(0)
     p0 = opt.initial_params(hand, obj, key=key, num_grasps=3, config=CONFIG)
     t0 = _terms(hand, obj, p0, CONFIG)
-    assert set(t0) == {"q1", "coll", "self_liu", "guide"}
+    assert set(t0) == {"q1", "coll", "self_liu", "guide", "object_in_hand", "object_edges"}
     g = opt.optimize(hand, obj, key=key, num_grasps=3, config=CONFIG)
     assert np.all(g.valid)
     # exp(-Q1) falls (Q1 rises) and the total loss falls for every grasp.
