@@ -315,8 +315,8 @@ class HandConfig:
     apart (`self_collision.pair_depths`' ``margin``): the inscribed spheres under-read what
     sticks out of them (a cylinder's rims, a box's corners) and MuJoCo's cylinder-box depth
     over-reads, so pairs at exactly 0 in the spheres still read up to ~0.7 mm in MuJoCo.
-    Default 0: 0.3 mm left as many grasps over 0.5 mm in MuJoCo and held 365 against 371 of
-    384 (six 12 cm pairs, 64 each; benchmarks/results/quality38.md).
+    Default 0: at 0.3 mm 2 of 6 pairs stayed over 0.5 mm p95 in MuJoCo (3 at 0) and 365
+    held against 371 of 384 (six 12 cm pairs, 64 each; benchmarks/results/quality38.md).
 
     fingertip_density: samples per unit area on the fingertip links relative to the other
     links, at the same P (`hand.load_hand`). At 1 the Shadow Hand's distal pads get 11-15 of
