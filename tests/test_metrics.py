@@ -4,6 +4,7 @@ disk round trips."""
 
 import itertools
 import math
+import warnings
 from types import SimpleNamespace
 
 import numpy as np
@@ -175,6 +176,23 @@ def test_epsilon_symmetric_sphere_grasp(mu):
     eps8, vol8 = M.q1_metrics(points, normals, mu=mu, num_edges=8, torque_length=SPHERE_R,
                               max_contacts=16)
     assert eps8 >= eps - 1e-9 and vol8 > vol
+
+
+def test_a_contact_without_a_normal_is_left_out():
+    """A zero-length normal (two contacts on the two sides of a thin wall, clustered) adds
+    no cone: the grasp keeps the epsilon of its other contacts, with no 0/0 on the way."""
+    points, normals = _sphere_contacts()
+    want = M.q1_metrics(points, normals, mu=0.5, num_edges=4, torque_length=SPHERE_R,
+                        max_contacts=16)
+    more_p = np.concatenate([points, [[0.3 * SPHERE_R, 0.0, 0.0]]])
+    more_n = np.concatenate([normals, np.zeros((1, 3))])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        got = M.q1_metrics(more_p, more_n, mu=0.5, num_edges=4, torque_length=SPHERE_R,
+                           max_contacts=16)
+        w = M.contact_wrenches(more_p, more_n, mu=0.5, num_edges=4, torque_length=SPHERE_R)
+    assert want[0] > 0 and got == pytest.approx(want, rel=1e-9)
+    assert w.shape == (len(points) * 4, 6) and np.all(np.isfinite(w))
 
 
 def test_epsilon_zero_for_one_sided_and_degenerate_contacts():

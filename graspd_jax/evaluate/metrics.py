@@ -105,9 +105,13 @@ def contact_wrenches(
       torque_length: torque scale, m.
 
     Returns:
-      (C * num_edges, 6) wrenches.
+      (C' * num_edges, 6) wrenches of the C' contacts whose normal has a direction (length
+      above _EPS: a clustered pair of contacts on the two sides of a thin wall averages to a
+      zero normal, which has no cone).
     """
-    n = normals / np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), _EPS)
+    length = np.linalg.norm(normals, axis=1, keepdims=True)
+    keep = length[:, 0] > _EPS
+    points, n = points[keep], normals[keep] / length[keep]
     helper = np.where(np.abs(n[:, :1]) < 0.9, np.array([[1.0, 0, 0]]), np.array([[0, 1.0, 0]]))
     t1 = np.cross(n, helper)
     t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
