@@ -170,13 +170,12 @@ def self_collision(ctx: Context) -> jax.Array:
     """Overlap of the links MuJoCo lets collide (`config.hand.self_collision_model`), mm."""
     from graspd_jax.objectives import liu2020
 
-    hand, hs = ctx.hand, ctx.hs
-    if ctx.config.hand.self_collision_model == "spheres":
-        hc = ctx.config.hand
+    hand, hs, hc = ctx.hand, ctx.hs, ctx.config.hand
+    if hc.self_collision_model == "spheres":
         return jnp.sum(self_collision_lib.pair_depths(
             hand, hs.geom_pos, hs.geom_mat, hc.self_collision_mesh_nearest,
             hc.self_collision_margin)) / _MM
-    k = ctx.config.hand.self_collision_stride
+    k = hc.self_collision_stride
     return liu2020.l_self(hand, hs.geom_pos, hs.geom_mat, hs.points[::k],
                           hand.point_link[::k]) / _MM
 
