@@ -309,7 +309,9 @@ class HandConfig:
 
     self_collision_mesh_nearest: the "spheres" self-collision tests each mesh geom (a distal
     pad's hull) against the this many of its paired spheres nearest it only
-    (`self_collision.pair_depths`' ``mesh_nearest``; 0: all, ~214 a pad).
+    (`self_collision.pair_depths`' ``mesh_nearest``; 0: all, ~950 a pad). Exact while at
+    most this many reach the pad's bounding ball: for 90 % of random joint vectors within
+    the limits, fingers through each other included (48: 77 %).
 
     self_collision_margin: m, the "spheres" self-collision keeps every tested pair this far
     apart (`self_collision.pair_depths`' ``margin``): the inscribed spheres under-read what
@@ -331,7 +333,7 @@ class HandConfig:
     self_collision_model: str = "spheres"
     self_collision_stride: int = 4
     object_in_hand_points: int = 64
-    self_collision_mesh_nearest: int = 48
+    self_collision_mesh_nearest: int = 96
     self_collision_margin: float = 0.0
 
 

@@ -46,6 +46,7 @@ DESCRIPTION_NAME = "hand.toml"  # the hand description beside the MJCF
 
 MIN_POINTS_PER_GEOM = 4
 _OVERSAMPLE = 16  # candidates per kept point for farthest-point sampling
+BURIED_DEPTH = 5e-4  # m: a self-collision surface point this deep in its own link is dropped
 TIP_PROBES_PER_GEOM = 128
 """Probe points per collision geom of a fingertip link (`tip_probes`): a farthest-point
 subset of a mesh geom's hull vertices (a primitive's surface samples). Against a locally flat
@@ -107,7 +108,9 @@ class Hand:
       link_exclusion: static (L, L) bool, True where link j is ignored for the self-collision
         of link i's points: exactly the body pairs MuJoCo's collision filter skips.
       sphere_local: (S, 3) centres of the spheres inscribed in the geoms, geom frame
-        (`self_collision`); sphere_radius: (S,); sphere_geom: static (S,) their geom.
+        (`self_collision`); sphere_radius: (S,); sphere_geom: static (S,) their geom;
+        solid_spheres: static, how many of them are inscribed spheres (the rest, radius 0,
+        are points on the surfaces the spheres leave uncovered).
       self_hull_planes: (H, F', 4) like hull_planes, reduced with
         `self_collision.HULL_TOLERANCE` (the self-collision's mesh SDF: fewer planes).
       self_pair_sphere, self_pair_geom: static (K,) the (sphere, geom) pairs the sphere
@@ -152,6 +155,7 @@ class Hand:
     self_hull_planes: jax.Array | None = None
     sphere_radius: jax.Array | None = None
     sphere_geom: np.ndarray | None = pytree.static(default=None)
+    solid_spheres: int = pytree.static(default=0)
     self_pair_sphere: np.ndarray | None = pytree.static(default=None)
     self_pair_geom: np.ndarray | None = pytree.static(default=None)
     probe_local: jax.Array | None = None
@@ -512,17 +516,31 @@ def load_hand(
         sha256=hashlib.sha256(path.read_bytes()).hexdigest(),
     )
     exclusion = _link_exclusion(hand, m)
-    sphere_geom, sphere_local, sphere_radius = self_collision.build_spheres(
+    sphere_geom, sphere_local, sphere_radius, solid = self_collision.build_spheres(
         geom_type, geom_size,
         [(hulls[h][0], planes[h]) if h >= 0 else None for h in geom_hull])
-    pair_sphere, pair_geom = self_collision.build_pairs(
-        sphere_geom, geom_type, np.asarray(geom_link), exclusion)
     hand = dataclasses.replace(
         hand, link_exclusion=exclusion,
         self_hull_planes=jnp.asarray(_stack_planes(self_planes), jnp.float32),
         sphere_local=jnp.asarray(sphere_local, jnp.float32),
         sphere_radius=jnp.asarray(sphere_radius, jnp.float32),
-        sphere_geom=sphere_geom, self_pair_sphere=pair_sphere, self_pair_geom=pair_geom)
+        sphere_geom=sphere_geom, solid_spheres=solid)
+    geom_pos, geom_mat = _random_geom_poses(hand, m, np.random.default_rng(0))
+    keep = np.arange(sphere_geom.size) < solid
+    keep[solid:] = ~_buried(hand, np.asarray(sphere_local[solid:]), sphere_geom[solid:],
+                            geom_pos[0], geom_mat[0])
+    pair_sphere, pair_geom = self_collision.build_pairs(
+        sphere_geom[keep], geom_type, np.asarray(geom_link), exclusion, solid)
+    hull_radius = np.array([np.max(np.linalg.norm(hulls[h][0], axis=1)) if h >= 0 else 0.0
+                            for h in geom_hull])
+    near = self_collision.reachable(
+        pair_sphere, pair_geom, sphere_geom[keep], np.asarray(sphere_local)[keep],
+        np.asarray(sphere_radius)[keep],
+        self_collision.bounding_radius(geom_type, geom_size, hull_radius), geom_pos, geom_mat)
+    pair_sphere, pair_geom = pair_sphere[near], pair_geom[near]
+    hand = dataclasses.replace(
+        hand, sphere_local=hand.sphere_local[keep], sphere_radius=hand.sphere_radius[keep],
+        sphere_geom=sphere_geom[keep], self_pair_sphere=pair_sphere, self_pair_geom=pair_geom)
     hand = _describe(hand, m, path.parent / DESCRIPTION_NAME, doc)
     hand = _with_tip_probes(hand, hulls, np.random.default_rng(seed))
     return _with_clearance_probes(hand, hulls)
@@ -545,6 +563,40 @@ def _with_clearance_probes(hand: Hand, hulls: list) -> Hand:
         hand, clearance_local=jnp.asarray(np.concatenate(local), jnp.float32),
         clearance_radius=jnp.asarray(np.concatenate(radius), jnp.float32),
         clearance_geom=np.concatenate(owner))
+
+
+def _random_geom_poses(hand: Hand, m: mujoco.MjModel, rng: np.random.Generator,
+                       n: int = self_collision.REACH_POSES) -> tuple[np.ndarray, np.ndarray]:
+    """World positions (n, G, 3) and orientations (n, G, 3, 3) of the collision geoms in n
+    random poses: the root at qpos0, every finger joint uniform within its limits (MuJoCo
+    C's kinematics; coupled joints drawn independently: a superset of the poses the
+    optimiser reaches)."""
+    d = mujoco.MjData(m)
+    adr = [int(m.joint(name).qposadr[0]) for name in hand.joint_names]
+    joints = rng.uniform(np.asarray(hand.lower), np.asarray(hand.upper), (n, len(adr)))
+    ids = np.asarray(hand.geom_ids)
+    pos, mat = np.empty((n, ids.size, 3)), np.empty((n, ids.size, 3, 3))
+    for i in range(n):
+        d.qpos[:] = m.qpos0
+        d.qpos[adr] = joints[i]
+        mujoco.mj_kinematics(m, d)
+        pos[i], mat[i] = d.geom_xpos[ids], d.geom_xmat[ids].reshape(-1, 3, 3)
+    return pos, mat
+
+
+def _buried(hand: Hand, local: np.ndarray, geom: np.ndarray, xpos: np.ndarray,
+            xmat: np.ndarray, depth: float = BURIED_DEPTH) -> np.ndarray:
+    """(n,) True for the points (local (n, 3) in the frames of the geoms ``geom`` (n,))
+    more than ``depth`` inside another geom of their own link: another link reaches them
+    only through that geom, whose own pairs read it. xpos (G, 3), xmat (G, 3, 3): the geoms'
+    poses in any one pose of the hand."""
+    world = np.einsum("nij,nj->ni", xmat[geom], local) + xpos[geom]
+    sdf = np.asarray(jax.jit(geom_sdf)(hand, jnp.asarray(xpos, jnp.float32),
+                              jnp.asarray(xmat, jnp.float32), jnp.asarray(world, jnp.float32)))
+    link = np.asarray(hand.geom_link)
+    other = (link[None, :] == link[geom][:, None]) & (np.arange(link.size)[None, :]
+                                                        != geom[:, None])
+    return np.any(other & (sdf < -depth), axis=1)
 
 
 def _hull_vertex_probes(hull: tuple[np.ndarray, np.ndarray]) -> np.ndarray:

@@ -109,17 +109,71 @@ def test_capsules_are_covered_within_three_percent_of_their_radius(hand):
         assert gap.max() <= 0.035 * r.max()
 
 
-def test_pairs_are_mujocos_colliding_links_only(hand):
+def test_pairs_are_mujocos_colliding_links_only(hand, mujoco_depths):
+    """Only links MuJoCo's filter lets collide are tested, and every link pair MuJoCo
+    finds in contact in the random poses is (the others are the pairs no pose brings
+    near each other: `self_collision.reachable`)."""
     link = np.asarray(hand.geom_link)
     a = link[hand.sphere_geom[hand.self_pair_sphere]]
     b = link[hand.self_pair_geom]
     assert np.all(a != b)
     assert not np.any(hand.link_exclusion[a, b])
-    # every colliding link pair is tested
     tested = {(min(i, j), max(i, j)) for i, j in zip(a, b)}
-    n = hand.num_links
-    colliding = {(i, j) for i in range(n) for j in range(i + 1, n) if not hand.link_exclusion[i, j]}
-    assert tested == colliding
+    touching = {key for pairs in mujoco_depths for key in pairs}
+    assert len(touching) >= 20 and touching <= tested
+
+
+def test_pairs_left_out_never_overlap(hand, configs):
+    """The pairs `self_collision.reachable` leaves out (their sphere never came within
+    5 mm of the geom's bounding ball in 2048 random poses) read 0 in other random poses:
+    per geom pair, the deepest overlap of every pair equals that of the pairs kept."""
+    import dataclasses
+
+    full = sc.build_pairs(hand.sphere_geom, hand.geom_type, hand.geom_link,
+                          hand.link_exclusion, hand.solid_spheres)
+    assert full[0].size > 1.5 * hand.self_pair_sphere.size  # the pruning is not vacuous
+    every = dataclasses.replace(hand, self_pair_sphere=full[0], self_pair_geom=full[1])
+
+    def deepest(h, q):
+        depth = sc.pair_depths(h, *H.geom_poses(h, q))
+        key = h.sphere_geom[h.self_pair_sphere] * len(h.geom_ids) + h.self_pair_geom
+        return jax.ops.segment_max(depth, jnp.asarray(key), len(h.geom_ids) ** 2)
+
+    f = jax.jit(jax.vmap(lambda q: (deepest(hand, q), deepest(every, q))))
+    kept, whole = (np.maximum(np.asarray(x), 0.0) for x in f(jnp.asarray(configs, jnp.float32)))
+    assert np.sum(whole > 1e-3) >= 50
+    np.testing.assert_array_equal(kept, whole)
+
+
+def test_shallow_contacts_of_every_pair_read_within_a_millimetre(hand):
+    """MuJoCo C's hand-hand contacts 0-3 mm deep (where a grasp's self-penetration lies)
+    in 600 random poses, every geom pair, pads, knuckle cylinders and palm boxes included:
+    the deepest overlap of the same two geoms here is short of MuJoCo's by at most 1 mm,
+    p95 0.3 mm (the surface points on what the inscribed spheres leave uncovered; without
+    them 2.2 mm and 0.45 mm: `benchmarks/self_collision.py --per-pair`)."""
+    rng = np.random.default_rng(11)
+    lo, hi = np.asarray(hand.lower), np.asarray(hand.upper)
+    q = np.concatenate([np.tile([0, 0, 0, 1, 0, 0, 0], (600, 1)),
+                        rng.uniform(lo, hi, (600, lo.size))], axis=1)
+    depth = np.asarray(jax.jit(jax.vmap(lambda x: sc.pair_depths(hand, *H.geom_poses(hand, x))))(
+        jnp.asarray(q, jnp.float32)))
+    ours_of = {int(g): k for k, g in enumerate(hand.geom_ids)}
+    pa, pb = hand.sphere_geom[hand.self_pair_sphere], hand.self_pair_geom
+    m = mujoco.MjModel.from_xml_path(hand.path)
+    d = mujoco.MjData(m)
+    short = []
+    for i in range(len(q)):
+        d.qpos[:] = q[i]
+        mujoco.mj_forward(m, d)
+        for c in d.contact[: d.ncon]:
+            if 0.0 < -c.dist <= 3e-3:
+                a, b = ours_of[int(c.geom[0])], ours_of[int(c.geom[1])]
+                same = ((pa == a) & (pb == b)) | ((pa == b) & (pb == a))
+                short.append(-c.dist - depth[i][same].max(initial=0.0))
+    short = np.asarray(short)
+    assert short.size >= 1000
+    assert short.max() <= 1e-3 and np.percentile(short, 95) <= 3e-4, (
+        short.max(), np.percentile(short, 95))
 
 
 def test_some_configs_self_collide(mujoco_depths):
@@ -231,9 +285,10 @@ def test_sphere_penetration_term_is_the_spheres_depth_in_an_analytic_ball(hand, 
     for i in range(2):
         p = jax.tree.map(lambda x, i=i: x[i], p0)
         xpos, xmat = poses(p)
-        c = np.asarray(sc.sphere_centres(hand, xpos, xmat), np.float64)
+        solid = hand.solid_spheres  # the inscribed spheres, not the radius-0 surface points
+        c = np.asarray(sc.sphere_centres(hand, xpos, xmat), np.float64)[:solid]
         d = np.linalg.norm(c, axis=1) - radius  # icosphere faces lie <= 0.1 mm inside
-        want = np.sum(np.maximum(0.0, (np.asarray(hand.sphere_radius) - d) * 1e3) ** 2)
+        want = np.sum(np.maximum(0.0, (np.asarray(hand.sphere_radius[:solid]) - d) * 1e3) ** 2)
         if i == 0:
             assert want > 100.0 and got[i] == pytest.approx(want, rel=0.05)
         else:
@@ -250,7 +305,9 @@ def test_mesh_nearest_keeps_every_overlap_of_the_pads(hand, configs, depths):
     """``mesh_nearest`` k (the loss's setting): each pad tested against its k nearest paired
     spheres gives the exact pair depths wherever at most k of them reach its bounding ball
     (the random joint vectors here: fingers through each other, so deep overlaps)."""
-    k = 48
+    from graspd_jax.config import HandConfig
+
+    k = HandConfig.self_collision_mesh_nearest
     mesh = [b for b in np.unique(hand.self_pair_geom) if hand.geom_type[b] == geometry.MESH]
 
     @jax.jit
