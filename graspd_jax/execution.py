@@ -261,17 +261,21 @@ def grasp_pose(hand: hand_lib.Hand, obj: sdf_lib.ObjectSDF,
                params: params_lib.GraspParams) -> GraspPose:
     """FK of one grasp and its dof Jacobian-transpose products (see `GraspPose`)."""
     rot = params_lib.wrist_matrix(params)
-    q = params_lib.joints(hand, params)
-    dofs = _dofs(hand, q)
+    return _pose_at(hand, obj, params.wrist_pos, rot, _dofs(hand, params_lib.joints(hand, params)))
+
+
+def _pose_at(hand: hand_lib.Hand, obj: sdf_lib.ObjectSDF, wrist_pos: jax.Array,
+             rot: jax.Array, dofs: jax.Array) -> GraspPose:
+    """`grasp_pose` of the wrist (wrist_pos (3,), rot (3, 3)) and the dofs (D,)."""
+    q = dof_joints(hand, dofs)
 
     if kinematics.supports(hand.model):  # analytic Jacobian: a small program to compile
-        points, jac_q = hand_lib.samples_and_jacobian(hand, params.wrist_pos, rot,
-                                                      dof_joints(hand, dofs))
+        points, jac_q = hand_lib.samples_and_jacobian(hand, wrist_pos, rot, q)
         jac = jnp.einsum("pkj,jd->pkd", jac_q, jnp.asarray(coupling(hand), dofs.dtype))
         jt = lambda f: jnp.einsum("pk,pkd->d", f, jac)  # noqa: E731
     else:  # autodiff through MJX's kinematics
-        points, vjp = jax.vjp(functools.partial(_points_at, hand, params.wrist_pos, rot), dofs)
-        jac = jax.jacfwd(functools.partial(_points_at, hand, params.wrist_pos, rot))(dofs)
+        points, vjp = jax.vjp(functools.partial(_points_at, hand, wrist_pos, rot), dofs)
+        jac = jax.jacfwd(functools.partial(_points_at, hand, wrist_pos, rot))(dofs)
         jt = lambda f: vjp(f)[0]  # noqa: E731
     dist, grad = jax.vmap(lambda x: sdf_lib.sdf_value_and_grad(obj, x))(points)
     near = dist < 2.0 * CONTACT_BAND_M
@@ -499,17 +503,19 @@ CLOSING_BAND_M = 0.004
 """Samples within this distance of the surface are closed and pressed by the squeeze."""
 _CLOSING_LAMBDA = 1e-5  # m^2: a dof moving no contact (|a| << 3 mm/rad) stays put
 _MAX_CLOSING = 0.3  # rad
+TOUCH_ITERATIONS = 3  # Gauss-Newton steps of `touching_joints`
+INSIDE_WEIGHT = 10.0  # of a sample `touching_joints` has pressed in, against 1 for a gap
 _MAX_OPENING = 1.0  # rad
 
 
 def _normal_motion(pose: GraspPose, mask: jax.Array, target: jax.Array,
                    limit: float) -> jax.Array:
-    """(D,) argmin_x sum_c (a_c . x - t_c)^2 + _CLOSING_LAMBDA |x|^2 over the samples c in
-    `mask` (P,), a_c = J_c^T n_c (`pose.normal_jac`: how the dofs move sample c along its
-    outward normal, m/rad), t_c = `target` (P,) the wanted outward motion, m; clipped to
-    +-`limit` rad."""
+    """(D,) argmin_x sum_c w_c (a_c . x - t_c)^2 + _CLOSING_LAMBDA |x|^2 over the samples c
+    in `mask` (P,) (bool, or the weights w_c), a_c = J_c^T n_c (`pose.normal_jac`: how the
+    dofs move sample c along its outward normal, m/rad), t_c = `target` (P,) the wanted
+    outward motion, m; clipped to +-`limit` rad."""
     a = pose.normal_jac
-    w = mask.astype(a.dtype)
+    w = jnp.asarray(mask).astype(a.dtype)
     lhs = (a * w[:, None]).T @ a + _CLOSING_LAMBDA * jnp.eye(a.shape[1], dtype=a.dtype)
     rhs = (a * w[:, None]).T @ target
     x = jnp.linalg.solve(lhs, rhs)
@@ -549,13 +555,31 @@ def touching_joints(hand: hand_lib.Hand, obj: sdf_lib.ObjectSDF,
     surface. With `execution.touch_grasp` this is the grasp that is executed: the approach
     ends with the contacts touching together (the pregrasp backs them off alike), and the
     squeeze only presses, where a 1.5 mm gap closed in the squeeze lets the first finger
-    that arrives push the free object alone."""
+    that arrives push the free object alone.
+
+    The closing is linear in the dofs; `TOUCH_ITERATIONS` Gauss-Newton steps re-read the
+    samples' distances at the new joints, each bringing the closed samples (those the first
+    closes) to the surface, or where they were if already inside it, a sample it has pressed
+    in weighed `INSIDE_WEIGHT` times a gap: on a 4 cm ball, 11 samples 1.4-4 mm off it, one
+    linear step left one 2.6 mm inside (the others 1.1 mm off on average), these 0.9 mm
+    (0.7 mm)."""
     pose = grasp_pose(hand, obj, params) if pose is None else pose
     f = jax.lax.stop_gradient(planned_forces(params, config, pose))
     has_force = jnp.sum(jnp.abs(f)) > 0
-    closing = jnp.where(has_force, _gap_closing(pose, f, 0.0), 0.0)
+    mask = (jnp.sum(jnp.abs(f), axis=-1) > 0) | (pose.dist < CLOSING_BAND_M)
+    floor = jax.lax.stop_gradient(jnp.minimum(pose.dist, 0.0))  # the depth a sample keeps
     lower, upper = _dofs(hand, hand.lower), _dofs(hand, hand.upper)
-    return dof_joints(hand, jnp.clip(pose.dofs + jax.lax.stop_gradient(closing), lower, upper))
+    start = jax.lax.stop_gradient(pose.dofs)
+
+    def step(_, dofs):
+        p = _pose_at(hand, obj, params.wrist_pos, pose.rot, dofs)
+        inside = p.dist < floor - 1e-4  # pressed past where it was: weighed to come out first
+        weight = jnp.where(mask, jnp.where(inside, INSIDE_WEIGHT, 1.0), 0.0)
+        x = dofs + _normal_motion(p, weight, -(p.dist - floor), _MAX_CLOSING)
+        return jnp.clip(start + jnp.clip(x - start, -_MAX_CLOSING, _MAX_CLOSING), lower, upper)
+
+    dofs = jax.lax.fori_loop(0, TOUCH_ITERATIONS, step, start)
+    return dof_joints(hand, jax.lax.stop_gradient(jnp.where(has_force, dofs, start)))
 
 
 def squeeze(hand: hand_lib.Hand, obj: sdf_lib.ObjectSDF, params: params_lib.GraspParams,
