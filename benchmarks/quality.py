@@ -158,7 +158,7 @@ def grasp_rows(obj_name, size, ablation, g, m) -> list[dict]:
 
 
 def run(names, sizes, grasps, steps, ablation, base, jsonl=None, grasps_jsonl=None,
-        candidates=1, screen="closing") -> list[dict]:
+        candidates=1, screen="closing", rounds=screening.DEFAULT_ROUNDS) -> list[dict]:
     cfg, ev, load = ablation_settings(ablation, base)
     screen = "score" if ablation == "score_screen" else screen
     load = {**objects.object_kwargs(cfg.object), **load}
@@ -172,7 +172,11 @@ def run(names, sizes, grasps, steps, ablation, base, jsonl=None, grasps_jsonl=No
             t1 = time.perf_counter()
             if candidates > 1 and screen == "closing":  # as the sweep: every candidate, then
                 g = gj.optimize(hand, obj, key=0, num_grasps=grasps * candidates, config=cfg)
-                g = gj.screen(hand, obj, g, grasps, config=ev)  # the best by their closing
+                g = screening.screen_rounds(  # the best by their closing, rounds as the sweep
+                    hand, obj, g, grasps, lambda r, obj=obj: gj.optimize(
+                        hand, obj, key=jax.random.fold_in(jax.random.key(0), r),
+                        num_grasps=grasps * candidates, config=cfg),
+                    rounds=rounds, config=ev)
             else:
                 g = gj.optimize(hand, obj, key=0, num_grasps=grasps, config=cfg,
                                 candidates=candidates)
@@ -206,6 +210,8 @@ def run(names, sizes, grasps, steps, ablation, base, jsonl=None, grasps_jsonl=No
                 eps=float(np.mean(m.epsilon)), vol=float(np.mean(m.volume)),
                 SD_mean=float(np.mean(disp)), SD_median=float(np.median(disp)),
                 score_mean=float(np.mean(g.score)),
+                rounds=int(g.features["screen_rounds"][0]) if "screen_rounds" in g.features
+                else 1,
                 load_s=t1 - t0, optimize_s=t2 - t1, evaluate_s=t3 - t2,
             ))
             r = rows[-1]
@@ -221,6 +227,7 @@ def run(names, sizes, grasps, steps, ablation, base, jsonl=None, grasps_jsonl=No
                   f"  simpen {r['simpen_p50']:.2f}/{r['simpen_p95']:.2f}"
                   f"  self {r['selfpen_p50']:.2f}/{r['selfpen_p95']:.2f}"
                   f"  tips>=3 {r['tips3']:.2f}  start-fail {r['start_fail']}"
+                  f"  rounds {r['rounds']}"
                   f"  ({r['optimize_s']:.1f}+{r['evaluate_s']:.1f} s)", flush=True)
     return rows
 
@@ -252,6 +259,9 @@ def main() -> None:
                     help="with --candidates > 1, keep the best by score x closing factor "
                          "(graspd_jax.screen, the sweep's default) or by the score alone")
     ap.add_argument("--steps", type=int, default=400)
+    ap.add_argument("--rounds", type=int, default=screening.DEFAULT_ROUNDS,
+                    help="with --screen closing: rounds of candidates at most while fewer "
+                         "than --grasps pass (the sweep's --rounds)")
     ap.add_argument("--objects", default="", help="comma-separated bundled object names")
     ap.add_argument("--preset", default="graspd")
     ap.add_argument("--ablations", default="none", help="comma-separated, or 'all'")
@@ -273,7 +283,7 @@ def main() -> None:
     for ab in ablations:
         print(f"--- ablation: {ab}", flush=True)
         rows = run(names, sizes, a.grasps, a.steps, ab, base, a.jsonl, a.grasps_jsonl,
-                   a.candidates, a.screen)
+                   a.candidates, a.screen, a.rounds)
         o = overall(rows)
         result["runs"][ab] = {"rows": rows, "overall": o}
         print(f"overall [{ab}] pairs {o['pairs']}  success {o['success']:.3f}  top5 "

@@ -76,3 +76,44 @@ def test_screen_keeps_the_best_by_score_times_factor(monkeypatch):
     bare = screening.screen(None, None, dataclasses.replace(g, score=None), 2)
     assert np.all(bare.score == 0.0)
     assert bare.wrist_pos[:, 0].tolist() == [1, 2]  # the factor alone: 4 tips before 1
+
+
+def test_screen_rounds_draws_more_candidates_until_enough_close_well(monkeypatch):
+    """Round r's candidates are 4 grasps of which one closes well (drift 0.1 cm against 3 cm):
+    3 kept need rounds 0, 1 and 2; the 3 kept are those, best first, each marked with its
+    round; with rounds=2 the third kept is the best of the rest; where round 0 has enough,
+    no further round is drawn."""
+    def closing(hand, obj, grasps, config=None):  # good: wrist_pos[:, 1] == 1
+        good = grasps.wrist_pos[:, 1] == 1.0
+        n = len(good)
+        return _closing(np.where(good, 0.1, 3.0), np.zeros(n), np.where(good, 4, 0))
+
+    monkeypatch.setattr(screening, "closing_of", closing)
+
+    def candidates(r, good=(2,)):
+        g = _grasps(4, [0.5, 0.6, 0.4, 0.3])
+        return dataclasses.replace(g, wrist_pos=np.stack(
+            [np.full(4, 10.0 * r) + np.arange(4), np.isin(np.arange(4), good) * 1.0,
+             np.zeros(4)], axis=1))
+
+    drawn = []
+
+    def more(r):
+        drawn.append(r)
+        return candidates(r)
+
+    best = screening.screen_rounds(None, None, candidates(0), 3, more, rounds=4)
+    assert drawn == [1, 2]
+    assert np.all(best.wrist_pos[:, 1] == 1.0)  # the three that close well
+    assert sorted(best.features["screen_round"].tolist()) == [0.0, 1.0, 2.0]
+    assert np.all(best.features["screen_rounds"] == 3.0)
+    assert np.all(best.features["closing_factor"] >= screening.PASS_FACTOR)
+    drawn.clear()
+    capped = screening.screen_rounds(None, None, candidates(0), 3, more, rounds=2)
+    assert drawn == [1]
+    assert capped.wrist_pos[:2, 1].tolist() == [1.0, 1.0] and capped.wrist_pos[2, 1] == 0.0
+    drawn.clear()
+    enough = screening.screen_rounds(None, None, candidates(0, good=(0, 1, 3)), 3, more)
+    assert drawn == [] and np.all(enough.wrist_pos[:, 1] == 1.0)
+    one = screening.screen(None, None, candidates(0, good=(0, 1, 3)), 3)
+    np.testing.assert_array_equal(enough.wrist_pos, one.wrist_pos)

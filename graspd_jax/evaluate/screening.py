@@ -33,6 +33,12 @@ rotation and fingertips touching, 1040 grasps of 10 bundled objects (104 each, o
 each object, held out one object at a time: AUC 0.88-1.00, mean 0.95 (drift alone 0.92; the
 optimiser's score 0.81-0.85 on other sets). ``benchmarks/results/screen.md``."""
 MAX_TIPS = 5
+PASS_FACTOR = 0.5
+"""Closing factor from which a candidate counts as passing the screen (:func:`screen_rounds`).
+On the 64 of 256 kept for the box at 20 and 24 cm (H200 table, benchmarks/results/
+quality38.md) 17 of the 19 and 8 of the 8 above it held, 2 of 45 and 1 of 56 below it."""
+DEFAULT_ROUNDS = 4
+"""Rounds of candidates :func:`screen_rounds` draws at most (the sweep's ``--rounds``)."""
 
 
 def closing_factor(result: simulate.ClosingResult) -> np.ndarray:
@@ -89,3 +95,43 @@ def screen(hand, obj, grasps, num_grasps: int, *, config: EvalConfig | None = No
     order = np.lexsort((np.arange(n), -factor, -score))
     return dataclasses.replace(grasps, score=score, features=features).take(
         order[: int(num_grasps)])
+
+
+def screen_rounds(hand, obj, grasps, num_grasps: int, more, *, rounds: int = DEFAULT_ROUNDS,
+                  config: EvalConfig | None = None, pass_factor: float = PASS_FACTOR):
+    """:func:`screen` over candidates drawn in rounds, for objects where few close well.
+
+    The candidates ``grasps`` are screened; while fewer than ``num_grasps`` of all screened
+    so far pass (closing factor >= ``pass_factor``) and fewer than ``rounds`` rounds ran,
+    ``more(r)`` (r = 1, 2, ...) gives the next round's candidates (e.g. the optimiser with the
+    r-th key folded in), screened alike. One round where enough pass: :func:`screen`.
+
+    Args:
+      hand, obj, grasps, num_grasps, config: as for :func:`screen`.
+      more: ``r -> Grasps``, round r's candidates.
+      rounds: at most this many rounds (1: :func:`screen`).
+      pass_factor: the closing factor a candidate passes from.
+
+    Returns:
+      Grasps: the ``num_grasps`` best of every round's candidates, as :func:`screen` orders
+      them, ``features["screen_round"]`` the round each came from and
+      ``features["screen_rounds"]`` how many rounds ran (the same for all).
+    """
+    from graspd_jax.batching import _concat
+
+    pool, r = [], 0
+    while True:
+        g = screen(hand, obj, grasps, len(grasps), config=config)
+        pool.append(dataclasses.replace(g, features={
+            **g.features, "screen_round": np.full(len(g), float(r))}))
+        r += 1
+        passed = sum(int(np.sum(p.features["closing_factor"] >= pass_factor)) for p in pool)
+        if passed >= num_grasps or r >= rounds:
+            break
+        grasps = more(r)
+    every = _concat(pool) if len(pool) > 1 else pool[0]
+    factor, score = every.features["closing_factor"], np.asarray(every.score, np.float64)
+    order = np.lexsort((np.arange(len(every)), -factor, -score))
+    kept = every.take(order[: int(num_grasps)])
+    return dataclasses.replace(kept, features={
+        **kept.features, "screen_rounds": np.full(len(kept), float(r))})

@@ -41,6 +41,7 @@ from graspd_jax.sweep.pipeline import (
 from graspd_jax.sweep.settings import (
     DEFAULT_CANDIDATES,
     DEFAULT_GRASPS,
+    DEFAULT_ROUNDS,
     RESULT_PACKAGES,
     SCREENS,
     Settings,
@@ -183,6 +184,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "by the score times how well each candidate's approach and squeeze, "
                         "simulated once in MuJoCo, hold the object in place; 'score': by the "
                         "optimiser's predicted-success score alone")
+    p.add_argument("--rounds", type=_positive_int, metavar="R",
+                   help="with the closing screen: while fewer than N of the candidates close "
+                        "well (closing factor >= 0.5), optimise another K x N, up to R rounds "
+                        f"in all (default {DEFAULT_ROUNDS}; 1: one round)")
     p.add_argument("--steps", type=_positive_int, metavar="S",
                    help="optimisation steps per grasp (default: the preset's, 800)")
     p.add_argument("--seed", type=int, metavar="K", help="random seed (default 0)")

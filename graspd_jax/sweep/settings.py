@@ -32,6 +32,9 @@ SCREENS = ("closing", "score")
 closing factor (``graspd_jax.screen``: each candidate's approach and squeeze simulated once
 in MuJoCo C), ``"score"`` by the optimiser's predicted-success score alone."""
 DEFAULT_SCREEN = "closing"
+DEFAULT_ROUNDS = 4
+"""Rounds of candidates the closing screen draws at most, while too few pass it
+(``graspd_jax.evaluate.screening.screen_rounds``; its DEFAULT_ROUNDS)."""
 _EXCLUDED_FROM_FINGERPRINT = ("num_workers", "backend", "cache_dir", "mjx_batch",
                               "verify_fraction", "verify_seed")
 """EvalConfig fields that change how fast, not what, is computed (the MJX verification
@@ -48,18 +51,22 @@ class SweepOptions:
       candidates: k; k * grasps are optimised per object and the grasps with the highest
         predicted-success score kept (`graspd_jax.optimize(candidates=)`).
       screen: how they are chosen (`SCREENS`).
+      rounds: with the closing screen, while fewer than ``grasps`` of the candidates pass it,
+        another ``k * grasps`` are optimised, up to this many rounds in all
+        (``graspd_jax.evaluate.screening.screen_rounds``).
     """
 
     grasps: int = DEFAULT_GRASPS
     candidates: int = DEFAULT_CANDIDATES
     screen: str = DEFAULT_SCREEN
+    rounds: int = DEFAULT_ROUNDS
     seed: int = 0
     scale: float = 1.0
     hand: str | None = None
     size: tuple[float, ...] = ()
 
 
-SWEEP_RULES = {"grasps": (1, None, True), "candidates": (1, None, True),
+SWEEP_RULES = {"grasps": (1, None, True), "candidates": (1, None, True), "rounds": (1, None, True),
                "scale": (0.0, None, False)}
 
 
@@ -75,6 +82,7 @@ class Settings:
       sizes: bounding-box diagonals each mesh is swept at, m (empty: at ``scale`` only).
       candidates: grasps optimised per grasp kept (the best by predicted success).
       screen: how the kept grasps are chosen among candidates (`SCREENS`).
+      rounds: rounds of candidates the closing screen draws at most (`SweepOptions`).
     """
 
     config: object
@@ -86,6 +94,7 @@ class Settings:
     sizes: tuple[float, ...] = ()
     candidates: int = 1
     screen: str = "score"
+    rounds: int = 1
 
     @property
     def optimised(self) -> int:
@@ -167,7 +176,8 @@ def settings_from_args(args: argparse.Namespace) -> Settings:
                     candidates=args.candidates or options.candidates,
                     screen=(getattr(args, "screen", None)
                             or (options.screen if "screen" in sweep_section else None)
-                            or (DEFAULT_SCREEN if eval_config.simulate else "score")))
+                            or (DEFAULT_SCREEN if eval_config.simulate else "score")),
+                    rounds=getattr(args, "rounds", None) or options.rounds)
 
 
 def check_hand(hand, config) -> str | None:
@@ -211,6 +221,8 @@ def settings_dict(settings: Settings, hand) -> dict:
         "evaluate": settings.eval_config.as_dict(),
         "sweep": {"grasps": settings.grasps, "candidates": settings.candidates,
                   "screen": settings.screen if settings.candidates > 1 else None,
+                  "rounds": settings.rounds if settings.candidates > 1
+                  and settings.screen == "closing" else None,
                   "seed": settings.seed, "scale": settings.scale,
                   "sizes": list(settings.sizes),
                   "hand_path": str(hand.path), "hand_sha256": hand.sha256},

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import datetime
 import os
+import threading
 import time
 import traceback
 from pathlib import Path
@@ -16,6 +17,11 @@ import numpy as np
 from graspd_jax import results as results_lib
 from graspd_jax.sweep.discovery import ObjectEntry, object_seed
 from graspd_jax.sweep.settings import Settings
+
+OPTIMISER_LOCK = threading.Lock()
+"""Held while a batch is optimised: the evaluate stage's further screening rounds
+(:func:`round_candidates`) and the optimise stage's next object take turns, so the batch plan's
+memory estimate holds."""
 
 
 class AllInvalidError(RuntimeError):
@@ -127,10 +133,25 @@ def optimize_one(hand, obj, entry, settings, console, recorder, stats):
         kw = dict(num_grasps=settings.optimised, candidates=1)
     else:
         kw = dict(num_grasps=settings.grasps, candidates=settings.candidates)
-    grasps = batching.optimize_in_batches(
-        hand, obj, key=object_seed(settings.seed, entry.object_id), config=settings.config,
-        plan=plan, on_chunk=on_chunk, **kw)
+    with OPTIMISER_LOCK:
+        grasps = batching.optimize_in_batches(
+            hand, obj, key=object_seed(settings.seed, entry.object_id), config=settings.config,
+            plan=plan, on_chunk=on_chunk, **kw)
     return grasps, time.perf_counter() - t0, history
+
+
+def round_candidates(hand, obj, entry, settings, r: int):
+    """The r-th further round of one object's candidates for the closing screen
+    (`graspd_jax.evaluate.screening.screen_rounds`): ``settings.optimised`` grasps, their keys
+    split from the object's seed with r folded in."""
+    import jax
+
+    from graspd_jax import batching
+
+    key = jax.random.fold_in(jax.random.key(object_seed(settings.seed, entry.object_id)), r)
+    with OPTIMISER_LOCK:  # the optimise stage's next object waits: one batch in memory
+        return batching.optimize_in_batches(hand, obj, key=key, num_grasps=settings.optimised,
+                                            config=settings.config)
 
 
 def screens(settings: Settings) -> bool:
@@ -149,13 +170,18 @@ def evaluate_and_write(hand, obj, entry, grasps, opt_s, settings, out, fp, confi
         candidates' closing, :func:`screens`), ``evaluate`` and ``write`` times (None: not
         recorded).
     """
-    from graspd_jax.evaluate import evaluate, screen
+    from graspd_jax.evaluate import evaluate
+    from graspd_jax.evaluate.screening import screen_rounds
 
     t0 = time.perf_counter()
     truth = getattr(obj, "ground_truth", None)  # sensed objects: score on the true mesh
     if screens(settings) and len(grasps.loss) > settings.grasps:
-        # the candidates close on the object the optimiser saw (a sensed object's estimate)
-        grasps = screen(hand, obj, grasps, settings.grasps, config=settings.eval_config)
+        # the candidates close on the object the optimiser saw (a sensed object's estimate);
+        # where too few close well, more rounds of them (this thread, the optimiser's lock)
+        grasps = screen_rounds(
+            hand, obj, grasps, settings.grasps,
+            lambda r: round_candidates(hand, obj, entry, settings, r),
+            rounds=settings.rounds, config=settings.eval_config)
     t_eval = time.perf_counter()
     metrics = evaluate(hand, obj if truth is None else truth, grasps,
                        config=settings.eval_config)
