@@ -315,8 +315,9 @@ def test_closing_screen_keeps_the_candidate_that_closes_best(corpus, first, tmp_
     shutil.copy(corpus / "good" / "cube.obj", src)
     one = ["--grasps", "1", "--steps", "4", "--resolution", "24", "--quiet"]
     runs = {}
-    for name, flags in (("all", FAST + ["--quiet"]),
-                        ("closing", one + ["--candidates", "2", "--screen", "closing"])):
+    screened = one + ["--candidates", "2", "--screen", "closing"]
+    for name, flags in (("all", FAST + ["--quiet"]), ("closing", screened + ["--rounds", "1"]),
+                        ("rounds", screened + ["--rounds", "2"])):
         code, _, _ = _sweep([src, "--out", tmp_path / name, *flags])
         assert code == 0
         runs[name] = results.load_object_result(results.object_path(tmp_path / name, "cube"))
@@ -340,6 +341,13 @@ def test_closing_screen_keeps_the_candidate_that_closes_best(corpus, first, tmp_
     row = runs["closing"].rows()[0]
     assert row["feature_closing_factor"] == pytest.approx(factor[by_closing])
     assert runs["closing"].config["sweep"]["screen"] == "closing"
+    # --rounds 2: a second round of 2 candidates (other keys) only if neither closed well
+    again = runs["rounds"]
+    passed = int(np.sum(factor >= screening.PASS_FACTOR))
+    assert again["feature_screen_rounds"][0] == (1.0 if passed >= 1 else 2.0)
+    assert again.config["sweep"]["rounds"] == 2
+    if passed:
+        np.testing.assert_array_equal(again["joints"][0], runs["closing"]["joints"][0])
     run = json.loads((tmp_path / "closing" / "run.json").read_text())
     assert run["stages"]["screen"]["busy_s"] > 0
     assert "screen" not in json.loads((tmp_path / "all" / "run.json").read_text())["stages"]
