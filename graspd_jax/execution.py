@@ -532,6 +532,12 @@ def opposed_tip_samples(hand: hand_lib.Hand, dist: jax.Array, others: int) -> ja
     return jnp.zeros(dist.shape, bool).at[chosen].set(True)
 
 
+def _closing_mask(pose: GraspPose, f: jax.Array) -> jax.Array:
+    """(P,) bool: the samples a closing moves, those carrying planned force f (P, 3) or within
+    `CLOSING_BAND_M` of the surface."""
+    return (jnp.sum(jnp.abs(f), axis=-1) > 0) | (pose.dist < CLOSING_BAND_M)
+
+
 def _gap_closing(pose: GraspPose, f: jax.Array, depth: float = 0.0,
                  extra: jax.Array | None = None) -> jax.Array:
     """(D,) the `_normal_motion` that brings every sample carrying planned force or within
@@ -540,7 +546,7 @@ def _gap_closing(pose: GraspPose, f: jax.Array, depth: float = 0.0,
     # every sample near the surface, not only those the plan loads: a link that touches
     # without planned force would otherwise stay put while the others press (on MuJoCo's
     # geometry, pressing all links within 4 mm held 3 of 8 bottle grasps, the loaded ones 2)
-    mask = (jnp.sum(jnp.abs(f), axis=-1) > 0) | (pose.dist < CLOSING_BAND_M)
+    mask = _closing_mask(pose, f)
     if extra is not None:
         mask = mask | extra
     gap = jnp.maximum(pose.dist, 0.0) + depth
@@ -566,19 +572,20 @@ def touching_joints(hand: hand_lib.Hand, obj: sdf_lib.ObjectSDF,
     pose = grasp_pose(hand, obj, params) if pose is None else pose
     f = jax.lax.stop_gradient(planned_forces(params, config, pose))
     has_force = jnp.sum(jnp.abs(f)) > 0
-    mask = (jnp.sum(jnp.abs(f), axis=-1) > 0) | (pose.dist < CLOSING_BAND_M)
+    mask = _closing_mask(pose, f)
     floor = jax.lax.stop_gradient(jnp.minimum(pose.dist, 0.0))  # the depth a sample keeps
     lower, upper = _dofs(hand, hand.lower), _dofs(hand, hand.upper)
     start = jax.lax.stop_gradient(pose.dofs)
 
-    def step(_, dofs):
-        p = _pose_at(hand, obj, params.wrist_pos, pose.rot, dofs)
+    def step(p, dofs):
         inside = p.dist < floor - 1e-4  # pressed past where it was: weighed to come out first
         weight = jnp.where(mask, jnp.where(inside, INSIDE_WEIGHT, 1.0), 0.0)
         x = dofs + _normal_motion(p, weight, -(p.dist - floor), _MAX_CLOSING)
         return jnp.clip(start + jnp.clip(x - start, -_MAX_CLOSING, _MAX_CLOSING), lower, upper)
 
-    dofs = jax.lax.fori_loop(0, TOUCH_ITERATIONS, step, start)
+    dofs = step(pose, start)  # the first from the pose given, the others re-read at theirs
+    dofs = jax.lax.fori_loop(1, TOUCH_ITERATIONS, lambda _, d: step(
+        _pose_at(hand, obj, params.wrist_pos, pose.rot, d), d), dofs)
     return dof_joints(hand, jax.lax.stop_gradient(jnp.where(has_force, dofs, start)))
 
 

@@ -310,15 +310,16 @@ def reachable(pair_sphere: np.ndarray, pair_geom: np.ndarray, sphere_geom: np.nd
     return near
 
 
-def sphere_centres(hand, xpos: jax.Array, xmat: jax.Array) -> jax.Array:
+def sphere_centres(hand, xpos: jax.Array, xmat: jax.Array, n: int | None = None) -> jax.Array:
     """(S, 3) world centres of the inscribed spheres (radii: ``hand.sphere_radius``).
 
     Args:
       hand: a `hand.Hand` with its spheres.
       xpos: (G, 3) geom positions. xmat: (G, 3, 3) geom orientations.
+      n: static, only the first n (None: all).
     """
-    sg = hand.sphere_geom
-    return jnp.einsum("sij,sj->si", xmat[sg], hand.sphere_local) + xpos[sg]
+    sg = hand.sphere_geom[:n]
+    return jnp.einsum("sij,sj->si", xmat[sg], hand.sphere_local[:n]) + xpos[sg]
 
 
 def object_depths(hand, obj: sdf_lib.ObjectSDF, xpos: jax.Array, xmat: jax.Array) -> jax.Array:
@@ -331,9 +332,7 @@ def object_depths(hand, obj: sdf_lib.ObjectSDF, xpos: jax.Array, xmat: jax.Array
       xpos: (G, 3) geom positions. xmat: (G, 3, 3) geom orientations.
     """
     n = hand.solid_spheres or hand.sphere_geom.size
-    sg = hand.sphere_geom[:n]
-    centres = jnp.einsum("sij,sj->si", xmat[sg], hand.sphere_local[:n]) + xpos[sg]
-    return hand.sphere_radius[:n] - sdf_lib.sdf_values(obj, centres)
+    return hand.sphere_radius[:n] - sdf_lib.sdf_values(obj, sphere_centres(hand, xpos, xmat, n))
 
 
 def pair_depths(hand, xpos: jax.Array, xmat: jax.Array, mesh_nearest: int = 0,

@@ -91,10 +91,15 @@ def screen(hand, obj, grasps, num_grasps: int, *, config: EvalConfig | None = No
                     closing_rotation_deg=np.asarray(r.rotation_deg, np.float64),
                     closing_fingertips=np.asarray(r.fingertips_in_contact, np.float64),
                     closing_factor=factor)
-    # by the product, then (grasps scored 0 elsewhere, e.g. loaded) by the factor, then order
-    order = np.lexsort((np.arange(n), -factor, -score))
-    return dataclasses.replace(grasps, score=score, features=features).take(
-        order[: int(num_grasps)])
+    return _best(dataclasses.replace(grasps, score=score, features=features), num_grasps)
+
+
+def _best(screened, num_grasps: int):
+    """The ``num_grasps`` best of screened grasps: by score x closing factor (their ``score``),
+    then (grasps scored 0 elsewhere, e.g. loaded) by the factor, then in order."""
+    factor = screened.features["closing_factor"]
+    order = np.lexsort((np.arange(len(factor)), -factor, -np.asarray(screened.score)))
+    return screened.take(order[: int(num_grasps)])
 
 
 def screen_rounds(hand, obj, grasps, num_grasps: int, more, *, rounds: int = DEFAULT_ROUNDS,
@@ -129,9 +134,6 @@ def screen_rounds(hand, obj, grasps, num_grasps: int, more, *, rounds: int = DEF
         if passed >= num_grasps or r >= rounds:
             break
         grasps = more(r)
-    every = _concat(pool) if len(pool) > 1 else pool[0]
-    factor, score = every.features["closing_factor"], np.asarray(every.score, np.float64)
-    order = np.lexsort((np.arange(len(every)), -factor, -score))
-    kept = every.take(order[: int(num_grasps)])
+    kept = _best(_concat(pool), num_grasps)
     return dataclasses.replace(kept, features={
         **kept.features, "screen_rounds": np.full(len(kept), float(r))})
