@@ -78,6 +78,24 @@ def test_screen_keeps_the_best_by_score_times_factor(monkeypatch):
     assert bare.wrist_pos[:, 0].tolist() == [1, 2]  # the factor alone: 4 tips before 1
 
 
+def test_screen_keeps_grasps_that_pass_before_those_that_do_not(monkeypatch):
+    """A grasp whose closing passes (factor >= PASS_FACTOR) but with a low score is kept
+    before one with a higher score x factor that does not pass; within each group, score x
+    factor."""
+    r = _closing([0.2, 1.5, 0.2, 1.0], [2.0, 6.0, 2.0, 8.0], [4, 1, 4, 1])
+    f = screening.closing_factor(r)
+    assert f[0] > 0.9 and f[2] > 0.9 and f[1] < screening.PASS_FACTOR and \
+        f[3] < screening.PASS_FACTOR
+    monkeypatch.setattr(screening, "closing_of", lambda hand, obj, grasps, config=None: r)
+    g = _grasps(4, [0.05, 0.9, 0.04, 0.95])
+    assert g.score[1] * f[1] > g.score[0] * f[0]  # the product alone would keep 1 first
+    best = screening.screen(None, None, g, 4)
+    assert best.wrist_pos[:, 0].tolist() == [0, 2, 3, 1]
+    # pass_factor 0: no grasp is set apart, the product alone ranks
+    prod = screening.screen(None, None, g, 4, pass_factor=0.0)
+    assert prod.wrist_pos[:, 0].tolist() == np.argsort(-(g.score * f), kind="stable").tolist()
+
+
 def test_screen_rounds_draws_more_candidates_until_enough_close_well(monkeypatch):
     """Round r's candidates are 4 grasps of which one closes well (drift 0.1 cm against 3 cm):
     3 kept need rounds 0, 1 and 2; the 3 kept are those, best first, each marked with its
@@ -117,3 +135,10 @@ def test_screen_rounds_draws_more_candidates_until_enough_close_well(monkeypatch
     assert drawn == [] and np.all(enough.wrist_pos[:, 1] == 1.0)
     one = screening.screen(None, None, candidates(0, good=(0, 1, 3)), 3)
     np.testing.assert_array_equal(enough.wrist_pos, one.wrist_pos)
+
+
+def test_the_sweeps_default_rounds_are_the_screens():
+    from graspd_jax.sweep import settings
+
+    assert settings.DEFAULT_ROUNDS == screening.DEFAULT_ROUNDS
+    assert settings.SweepOptions().rounds == screening.DEFAULT_ROUNDS

@@ -7,7 +7,8 @@ see: in most failures the object is pushed away or turned while the fingers clos
 pull (``benchmarks/results/squeeze_plan.md``). :func:`screen` runs that closing once per
 candidate (:func:`graspd_jax.evaluate.simulate.closing`: the protocol's start, approach and
 squeeze, no pull; 200 of the protocol's up to 3200 steps a direction, one rollout instead of
-six) and multiplies the score by :func:`closing_factor` before keeping the best.
+six) and multiplies the score by :func:`closing_factor`; the grasps kept are those that pass
+(factor >= :data:`PASS_FACTOR`) first, each group best first by that product.
 
     grasps = gj.optimize(hand, obj, key=0, num_grasps=32, config=config)   # candidates
     best = gj.screen(hand, obj, grasps, 8)                                 # the 8 kept
@@ -36,9 +37,14 @@ MAX_TIPS = 5
 PASS_FACTOR = 0.5
 """Closing factor from which a candidate counts as passing the screen (:func:`screen_rounds`).
 On the 64 of 256 kept for the box at 20 and 24 cm (H200 table, benchmarks/results/
-quality38.md) 17 of the 19 and 8 of the 8 above it held, 2 of 45 and 1 of 56 below it."""
-DEFAULT_ROUNDS = 4
-"""Rounds of candidates :func:`screen_rounds` draws at most (the sweep's ``--rounds``)."""
+quality38.md) 17 of the 19 and 8 of the 8 above it held, 2 of 45 and 1 of 56 below it. Over
+the 3328 kept in session 40's table (``quality40.md``), 3120 of the 3227 above it held, 26 of
+the 101 below it: a grasp that passes is kept before one that does not, whatever their
+scores (:func:`screen`)."""
+DEFAULT_ROUNDS = 8
+"""Rounds of candidates :func:`screen_rounds` draws at most (the sweep's ``--rounds``). In
+session 40's table 4 rounds left the box at 24 cm with 28 passing of 1024 candidates, about 7
+a round, 24 of them held: half the 64 kept were grasps that do not pass."""
 
 
 def closing_factor(result: simulate.ClosingResult) -> np.ndarray:
@@ -67,14 +73,17 @@ def closing_of(hand, obj, grasps, config: EvalConfig | None = None) -> simulate.
     return dataclasses.replace(r, finite=r.finite & finite)
 
 
-def screen(hand, obj, grasps, num_grasps: int, *, config: EvalConfig | None = None):
-    """The ``num_grasps`` best of ``grasps`` by score x :func:`closing_factor`, best first.
+def screen(hand, obj, grasps, num_grasps: int, *, config: EvalConfig | None = None,
+           pass_factor: float = PASS_FACTOR):
+    """The ``num_grasps`` best of ``grasps``: those whose :func:`closing_factor` passes
+    (>= ``pass_factor``) first, then the rest, each by score x factor, best first.
 
     Args:
       hand, obj: as for :func:`graspd_jax.evaluate.evaluate`.
       grasps: :class:`graspd_jax.Grasps`, the candidates (e.g. ``optimize(num_grasps=k n)``).
       num_grasps: n, the grasps kept.
       config: the protocol (default ``EvalConfig()``).
+      pass_factor: the closing factor a candidate passes from.
 
     Returns:
       Grasps: n of them, best first (ties by the factor, then the input order), ``score``
@@ -91,14 +100,17 @@ def screen(hand, obj, grasps, num_grasps: int, *, config: EvalConfig | None = No
                     closing_rotation_deg=np.asarray(r.rotation_deg, np.float64),
                     closing_fingertips=np.asarray(r.fingertips_in_contact, np.float64),
                     closing_factor=factor)
-    return _best(dataclasses.replace(grasps, score=score, features=features), num_grasps)
+    return _best(dataclasses.replace(grasps, score=score, features=features), num_grasps,
+                 pass_factor)
 
 
-def _best(screened, num_grasps: int):
-    """The ``num_grasps`` best of screened grasps: by score x closing factor (their ``score``),
-    then (grasps scored 0 elsewhere, e.g. loaded) by the factor, then in order."""
+def _best(screened, num_grasps: int, pass_factor: float):
+    """The ``num_grasps`` best of screened grasps: those whose closing factor passes first,
+    each group by score x closing factor (their ``score``), then (grasps scored 0 elsewhere,
+    e.g. loaded) by the factor, then in order."""
     factor = screened.features["closing_factor"]
-    order = np.lexsort((np.arange(len(factor)), -factor, -np.asarray(screened.score)))
+    order = np.lexsort((np.arange(len(factor)), -factor, -np.asarray(screened.score),
+                        factor < pass_factor))
     return screened.take(order[: int(num_grasps)])
 
 
@@ -126,7 +138,7 @@ def screen_rounds(hand, obj, grasps, num_grasps: int, more, *, rounds: int = DEF
 
     pool, r = [], 0
     while True:
-        g = screen(hand, obj, grasps, len(grasps), config=config)
+        g = screen(hand, obj, grasps, len(grasps), config=config, pass_factor=pass_factor)
         pool.append(dataclasses.replace(g, features={
             **g.features, "screen_round": np.full(len(g), float(r))}))
         r += 1
@@ -134,6 +146,6 @@ def screen_rounds(hand, obj, grasps, num_grasps: int, more, *, rounds: int = DEF
         if passed >= num_grasps or r >= rounds:
             break
         grasps = more(r)
-    kept = _best(_concat(pool), num_grasps)
+    kept = _best(_concat(pool), num_grasps, pass_factor)
     return dataclasses.replace(kept, features={
         **kept.features, "screen_rounds": np.full(len(kept), float(r))})

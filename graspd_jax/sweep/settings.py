@@ -32,9 +32,10 @@ SCREENS = ("closing", "score")
 closing factor (``graspd_jax.screen``: each candidate's approach and squeeze simulated once
 in MuJoCo C), ``"score"`` by the optimiser's predicted-success score alone."""
 DEFAULT_SCREEN = "closing"
-DEFAULT_ROUNDS = 4
+DEFAULT_ROUNDS = 8
 """Rounds of candidates the closing screen draws at most, while too few pass it
-(``graspd_jax.evaluate.screening.screen_rounds``; its DEFAULT_ROUNDS)."""
+(``graspd_jax.evaluate.screening.screen_rounds``; its DEFAULT_ROUNDS, the same number: not
+imported, so that the settings load without MuJoCo)."""
 _EXCLUDED_FROM_FINGERPRINT = ("num_workers", "backend", "cache_dir", "mjx_batch",
                               "verify_fraction", "verify_seed")
 """EvalConfig fields that change how fast, not what, is computed (the MJX verification
