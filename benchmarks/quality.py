@@ -8,7 +8,7 @@ For every (object, size) — the object rescaled so its bounding-box diagonal is
 grasps are optimised (seed 0, default settings unless an ablation changes one; with
 `--candidates K`, K times as many and the best kept: by score x closing factor, as the sweep
 does, with further rounds of K times as many while too few close well (`--rounds`, the
-sweep's default 4; the row's ``rounds`` says how many ran), or with `--screen score` by the
+sweep's default 8; the row's ``rounds`` says how many ran), or with `--screen score` by the
 predicted-success score alone) and evaluated
 with the rollout protocol of DESIGN.md (MuJoCo C). Printed per (object, size): success of all
 grasps and of the top-5 by the predicted-success score, p50/p95 of max penetration (our
