@@ -6,16 +6,16 @@
 
 For every (object, size) — the object rescaled so its bounding-box diagonal is the size — the
 grasps are optimised (seed 0, default settings unless an ablation changes one; with
-`--candidates K`, K times as many and the best kept: by score x closing factor, as the sweep
-does, with further rounds of K times as many while too few close well (`--rounds`, the
-sweep's default 8; the row's ``rounds`` says how many ran), or with `--screen score` by the
-predicted-success score alone) and evaluated
-with the rollout protocol of DESIGN.md (MuJoCo C). Printed per (object, size): success of all
-grasps and of the top-5 by the predicted-success score, p50/p95 of max penetration (our
-metric and MuJoCo's contact depth on the simulated geometry), self-penetration, the share of
-grasps with >= 3 fingertips in contact after the squeeze, start-check failures; then the
-overall rows and the Grasp'D table (CA, IV, CA/IV, epsilon, Vol, SD; SD of failed grasps
-capped at the 5 cm success threshold, median beside mean).
+`--candidates K`, K times as many and the best kept: by the closing screen (those that pass
+first, each by score x closing factor), as the sweep does, with further rounds of K times
+as many while too few close well (`--rounds`, the sweep's default 8; the row's ``rounds``
+says how many ran), or with `--screen score` by the predicted-success score alone) and
+evaluated with the rollout protocol of DESIGN.md (MuJoCo C). Printed per (object, size):
+success of all grasps and of the top-5 by the predicted-success score, p50/p95 of max
+penetration (our metric and MuJoCo's contact depth on the simulated geometry),
+self-penetration, the share of grasps with >= 3 fingertips in contact after the squeeze,
+start-check failures; then the overall rows and the Grasp'D table (CA, IV, CA/IV, epsilon,
+Vol, SD; SD of failed grasps capped at the 5 cm success threshold, median beside mean).
 
 Ablations (`--ablations`): each switches one change off alone —
   no_final       final zero-penetration stage off (final.fraction = 0)
@@ -258,7 +258,8 @@ def main() -> None:
     ap.add_argument("--candidates", type=int, default=1,
                     help="optimise this many times --grasps and keep the best by score")
     ap.add_argument("--screen", default="closing", choices=("closing", "score"),
-                    help="with --candidates > 1, keep the best by score x closing factor "
+                    help="with --candidates > 1, keep the best by the closing screen (passing "
+                         "first, then score x closing factor) "
                          "(graspd_jax.screen, the sweep's default) or by the score alone")
     ap.add_argument("--steps", type=int, default=400)
     ap.add_argument("--rounds", type=int, default=screening.DEFAULT_ROUNDS,

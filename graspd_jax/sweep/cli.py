@@ -181,8 +181,9 @@ def build_parser() -> argparse.ArgumentParser:
                         f"predicted-success score (default {DEFAULT_CANDIDATES}; 1 keeps all)")
     p.add_argument("--screen", choices=SCREENS,
                    help="how the N kept are chosen among the candidates: 'closing' (default): "
-                        "by the score times how well each candidate's approach and squeeze, "
-                        "simulated once in MuJoCo, hold the object in place; 'score': by the "
+                        "those whose approach and squeeze, simulated once in MuJoCo, hold the "
+                        "object in place first, each by the score times how well they do; "
+                        "'score': by the "
                         "optimiser's predicted-success score alone")
     p.add_argument("--rounds", type=_positive_int, metavar="R",
                    help="with the closing screen: while fewer than N of the candidates close "

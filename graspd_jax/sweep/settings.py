@@ -28,9 +28,10 @@ DEFAULT_CANDIDATES = 4
 """Candidates optimised per grasp kept: on held-out grasps the best quarter by the score held
 about twice as often as all of them (benchmarks/results/candidates.md)."""
 SCREENS = ("closing", "score")
-"""How the kept grasps are chosen among the candidates: ``"closing"`` by the score times the
-closing factor (``graspd_jax.screen``: each candidate's approach and squeeze simulated once
-in MuJoCo C), ``"score"`` by the optimiser's predicted-success score alone."""
+"""How the kept grasps are chosen among the candidates: ``"closing"`` those that pass the closing
+screen first, each by the score times the closing factor (``graspd_jax.screen``: each
+candidate's approach and squeeze simulated once in MuJoCo C), ``"score"`` by the optimiser's
+predicted-success score alone."""
 DEFAULT_SCREEN = "closing"
 DEFAULT_ROUNDS = 8
 """Rounds of candidates the closing screen draws at most, while too few pass it
