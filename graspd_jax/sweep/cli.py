@@ -183,8 +183,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="how the N kept are chosen among the candidates: 'closing' (default): "
                         "those whose approach and squeeze, simulated once in MuJoCo, hold the "
                         "object in place first, each by the score times how well they do; "
-                        "'score': by the "
-                        "optimiser's predicted-success score alone")
+                        "'score': by the optimiser's predicted-success score alone")
     p.add_argument("--rounds", type=_positive_int, metavar="R",
                    help="with the closing screen: while fewer than N of the candidates close "
                         "well (closing factor >= 0.5), optimise another K x N, up to R rounds "
