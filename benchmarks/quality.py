@@ -194,7 +194,9 @@ def run(names, sizes, grasps, steps, ablation, base, jsonl=None, grasps_jsonl=No
             t3 = time.perf_counter()
             n = len(g)
             succ = np.asarray(m.sim_success, bool)
-            order = np.argsort(-np.asarray(g.score), kind="stable")
+            # best first: the screen's order (its tiers, then score), else by score
+            order = (np.arange(n) if "screen_tier" in g.features
+                     else np.argsort(-np.asarray(g.score), kind="stable"))
             tips = _get(m, "fingertips_in_contact", n)
             disp = np.minimum(np.asarray(m.sim_displacement_cm_max, np.float64), SD_CAP_CM)
             rows.append(dict(

@@ -13,13 +13,15 @@ from graspd_jax.evaluate.simulate import ClosingResult
 from graspd_jax.optim.optimizer import Grasps
 
 
-def _closing(drift, rot, tips, start_fail=None, finite=None) -> ClosingResult:
+def _closing(drift, rot, tips, start_fail=None, finite=None, self_mm=None) -> ClosingResult:
     n = len(drift)
     return ClosingResult(drift_cm=np.asarray(drift, float), rotation_deg=np.asarray(rot, float),
                          fingertips_in_contact=np.asarray(tips),
                          start_fail=np.zeros(n, bool) if start_fail is None else
                          np.asarray(start_fail),
-                         finite=np.ones(n, bool) if finite is None else np.asarray(finite))
+                         finite=np.ones(n, bool) if finite is None else np.asarray(finite),
+                         self_penetration_mm=np.zeros(n) if self_mm is None else
+                         np.asarray(self_mm, float))
 
 
 def _sigmoid(z):
@@ -60,7 +62,8 @@ def test_screen_keeps_the_best_by_score_times_factor(monkeypatch):
                  start_fail=[0, 0, 0, 0, 1])
     monkeypatch.setattr(screening, "closing_of", lambda hand, obj, grasps, config=None: r)
     g = _grasps(5, [0.9, 0.5, 0.5, 0.8, 0.95])
-    best = screening.screen(None, None, g, 3)
+    loose = dict(min_tips=0, max_self_penetration_mm=np.inf)  # no tier within the passing
+    best = screening.screen(None, None, g, 3, **loose)
     f = screening.closing_factor(r)
     expected = np.argsort(-(g.score * f), kind="stable")[:3]
     # the score's favourites (0, 4) close badly or fail the start check; 1 and 2 tie
@@ -73,7 +76,7 @@ def test_screen_keeps_the_best_by_score_times_factor(monkeypatch):
     np.testing.assert_array_equal(best.features["escape_margin"], expected)  # kept
     assert len(best.loss) == 3
     # no optimiser score (grasps from elsewhere, scored 0): the factor alone ranks them
-    bare = screening.screen(None, None, dataclasses.replace(g, score=None), 2)
+    bare = screening.screen(None, None, dataclasses.replace(g, score=None), 2, **loose)
     assert np.all(bare.score == 0.0)
     assert bare.wrist_pos[:, 0].tolist() == [1, 2]  # the factor alone: 4 tips before 1
 
@@ -91,9 +94,34 @@ def test_screen_keeps_grasps_that_pass_before_those_that_do_not(monkeypatch):
     assert g.score[1] * f[1] > g.score[0] * f[0]  # the product alone would keep 1 first
     best = screening.screen(None, None, g, 4)
     assert best.wrist_pos[:, 0].tolist() == [0, 2, 3, 1]
-    # pass_factor 0: no grasp is set apart, the product alone ranks
-    prod = screening.screen(None, None, g, 4, pass_factor=0.0)
+    # pass_factor 0, no tip or self-penetration tier: the product alone ranks
+    prod = screening.screen(None, None, g, 4, pass_factor=0.0, min_tips=0,
+                            max_self_penetration_mm=np.inf)
     assert prod.wrist_pos[:, 0].tolist() == np.argsort(-(g.score * f), kind="stable").tolist()
+
+
+def test_screen_keeps_passing_grasps_with_three_tips_and_no_self_penetration_first(
+        monkeypatch):
+    """Of five passing grasps, those with >= MIN_TIPS fingertips and <= MAX_SELF_PENETRATION_MM
+    (tier 0) come before the other passing ones (tier 1: 2 tips; 0.8 mm; a non-finite depth),
+    whatever their scores, and those before a grasp that does not pass (tier 2); each tier by
+    score x factor. The tiers are saved; with min_tips 0 and no depth limit, passing alone."""
+    r = _closing([0.1, 0.1, 0.1, 0.1, 0.1, 4.0], [1.0] * 6, [2, 3, 4, 5, 3, 1],
+                 self_mm=[0.0, 0.8, 0.5, 0.1, np.nan, 0.0])
+    f = screening.closing_factor(r)
+    assert np.all(f[:5] >= screening.PASS_FACTOR) and f[5] < screening.PASS_FACTOR
+    monkeypatch.setattr(screening, "closing_of", lambda hand, obj, grasps, config=None: r)
+    g = _grasps(6, [0.9, 0.95, 0.1, 0.2, 0.99, 1.0])
+    best = screening.screen(None, None, g, 6)
+    assert best.wrist_pos[:, 0].tolist() == [3, 2, 4, 1, 0, 5]
+    np.testing.assert_array_equal(best.features["screen_tier"], [0, 0, 1, 1, 1, 2])
+    np.testing.assert_array_equal(best.features["closing_self_penetration_mm"],
+                                  np.asarray(r.self_penetration_mm)[[3, 2, 4, 1, 0, 5]])
+    tiers = screening.screen_tier(f, r.fingertips_in_contact, r.self_penetration_mm)
+    np.testing.assert_array_equal(tiers, [1, 1, 0, 0, 1, 2])
+    loose = screening.screen(None, None, g, 6, min_tips=0, max_self_penetration_mm=np.inf)
+    passing = [int(i) for i in np.argsort(-(g.score * f)[:5], kind="stable")]
+    assert loose.wrist_pos[:, 0].tolist() == passing + [5]
 
 
 def test_screen_rounds_draws_more_candidates_until_enough_close_well(monkeypatch):

@@ -286,6 +286,7 @@ def test_closing_is_the_protocols_closing_stepped_by_mj_step(world):
     full = S.simulate(scene, pos, quat, pre, gra, squ, config=QUICK,
                       pregrasp_wrist_pos=pos_pre, pregrasp_wrist_quat=quat)
     assert np.array_equal(full.fingertips_in_contact, r.fingertips_in_contact)
+    np.testing.assert_array_equal(r.self_penetration_mm, full.self_penetration_mm)
     assert full.success.tolist() == [True, False, False]
     # non-finite grasps are simulated far from the object and flagged
     bad = S.closing(scene, np.array([[np.nan, 0.0, 0.0]]), quat[:1], pre[:1], gra[:1],

@@ -329,8 +329,11 @@ def test_closing_screen_keeps_the_candidate_that_closes_best(corpus, first, tmp_
         "pregrasp_joints", "squeeze_joints")}, joint_names=tuple(both["joint_names"]))
     hand = load_hand()
     obj = load_object(src / "cube.obj", 1.0, resolution=24)
-    factor = screening.closing_factor(screening.closing_of(hand, obj, grasps, EvalConfig()))
-    by_closing = int(np.argmax(both["score"] * factor))
+    closed = screening.closing_of(hand, obj, grasps, EvalConfig())
+    factor = screening.closing_factor(closed)
+    tier = screening.screen_tier(factor, closed.fingertips_in_contact,
+                                 closed.self_penetration_mm)
+    by_closing = int(np.lexsort((-(both["score"] * factor), tier))[0])
     np.testing.assert_array_equal(runs["closing"]["joints"][0], both["joints"][by_closing])
     assert runs["closing"]["score"][0] == pytest.approx(
         both["score"][by_closing] * factor[by_closing], rel=1e-9)
@@ -776,3 +779,20 @@ def test_three_processes_share_one_folder_one_killed(corpus, tmp_path):
     for pid, succeeded in survivors.items():  # each result a survivor wrote is in the folder
         assert writers[pid] == succeeded
     assert sum(writers.values()) == len(ids) and set(writers) <= {*survivors, victim.pid}
+
+
+def test_top_k_of_screened_grasps_follow_the_screens_tiers():
+    """The summary's top-k rank screened grasps as the screen kept them (tier, then score),
+    unscreened ones by the score alone."""
+    import importlib
+
+    finalize = importlib.import_module("graspd_jax.sweep.finalize")
+
+    class _Result(dict):
+        feature_names = ("screen_tier",)
+
+    r = _Result(score=np.array([0.9, 0.2, 0.5, 0.8]),
+                feature_screen_tier=np.array([1.0, 0.0, 0.0, 2.0]))
+    assert np.argsort(finalize._rank_key(r), kind="stable").tolist() == [2, 1, 0, 3]
+    r.feature_names = ()
+    np.testing.assert_array_equal(finalize._rank_key(r), -r["score"])

@@ -7,8 +7,11 @@ see: in most failures the object is pushed away or turned while the fingers clos
 pull (``benchmarks/results/squeeze_plan.md``). :func:`screen` runs that closing once per
 candidate (:func:`graspd_jax.evaluate.simulate.closing`: the protocol's start, approach and
 squeeze, no pull; 200 of the protocol's up to 3200 steps a direction, one rollout instead of
-six) and multiplies the score by :func:`closing_factor`; the grasps kept are those that pass
-(factor >= :data:`PASS_FACTOR`) first, each group best first by that product.
+six) and multiplies the score by :func:`closing_factor`. The grasps kept are, in three tiers,
+each best first by that product: those that pass (factor >= :data:`PASS_FACTOR`) with at least
+:data:`MIN_TIPS` fingertips on the object after the squeeze and at most
+:data:`MAX_SELF_PENETRATION_MM` of hand–hand penetration at the grasp (both read in MuJoCo C by
+the same closing); then the other passing grasps; then the rest.
 
     grasps = gj.optimize(hand, obj, key=0, num_grasps=32, config=config)   # candidates
     best = gj.screen(hand, obj, grasps, 8)                                 # the 8 kept
@@ -41,6 +44,17 @@ quality38.md) 17 of the 19 and 8 of the 8 above it held, 2 of 45 and 1 of 56 bel
 the 3328 kept in session 40's table (``quality40.md``), 3120 of the 3227 above it held, 26 of
 the 101 below it: a grasp that passes is kept before one that does not, whatever their
 scores (:func:`screen`)."""
+MIN_TIPS = 3
+"""Fingertips on the object after the closing's squeeze from which a passing grasp is kept in
+the first tier (:func:`screen`): issue 8's fingertip opposition (>= 3 for 90 % of grasps). In
+session 40's table 87.4 % of the kept had 3 or more; the independent evaluation of issue 8
+held 60 % of grasps with 2 tips, 78 % with 3, 93 % with 4."""
+MAX_SELF_PENETRATION_MM = 0.5
+"""Hand–hand penetration at the grasp pose, MuJoCo's deepest hand–hand contact (mm), up to which
+a passing grasp is kept in the first tier (:func:`screen`): issue 8's target (<= 0.5 mm). In
+session 40's table 6 of the 52 (object, size) pairs had a p95 over it (bowl and plate at 12-20
+cm, worst 0.60 mm), grasps the optimiser's model reads at 0.0-0.49 mm
+(``benchmarks/results/self40.md``)."""
 DEFAULT_ROUNDS = 8
 """Rounds of candidates :func:`screen_rounds` draws at most (the sweep's ``--rounds``). In
 session 40's table 4 rounds left the box at 24 cm with 28 passing of 1024 candidates, about 7
@@ -74,9 +88,12 @@ def closing_of(hand, obj, grasps, config: EvalConfig | None = None) -> simulate.
 
 
 def screen(hand, obj, grasps, num_grasps: int, *, config: EvalConfig | None = None,
-           pass_factor: float = PASS_FACTOR):
-    """The ``num_grasps`` best of ``grasps``: those whose :func:`closing_factor` passes
-    (>= ``pass_factor``) first, then the rest, each by score x factor, best first.
+           pass_factor: float = PASS_FACTOR, min_tips: int = MIN_TIPS,
+           max_self_penetration_mm: float = MAX_SELF_PENETRATION_MM):
+    """The ``num_grasps`` best of ``grasps`` by their closing: first those that pass (closing
+    factor >= ``pass_factor``) with >= ``min_tips`` fingertips after the squeeze and <=
+    ``max_self_penetration_mm`` hand–hand penetration at the grasp, then the other passing
+    grasps, then the rest; each tier by score x factor, best first.
 
     Args:
       hand, obj: as for :func:`graspd_jax.evaluate.evaluate`.
@@ -84,38 +101,62 @@ def screen(hand, obj, grasps, num_grasps: int, *, config: EvalConfig | None = No
       num_grasps: n, the grasps kept.
       config: the protocol (default ``EvalConfig()``).
       pass_factor: the closing factor a candidate passes from.
+      min_tips, max_self_penetration_mm: what sets the first tier apart from the other
+        passing grasps (0 and ``inf``: nothing, passing grasps rank by the product alone).
 
     Returns:
       Grasps: n of them, best first (ties by the factor, then the input order), ``score``
       multiplied by the closing factor, ``features`` with ``closing_drift_cm``,
-      ``closing_rotation_deg``, ``closing_fingertips`` and ``closing_factor`` added.
+      ``closing_rotation_deg``, ``closing_fingertips``, ``closing_self_penetration_mm``,
+      ``closing_factor`` and ``screen_tier`` (0, 1, 2) added.
     """
     r = closing_of(hand, obj, grasps, config)
     factor = closing_factor(r)
     n = len(factor)
     base = np.ones(n) if grasps.score is None else np.asarray(grasps.score, np.float64)
     score = np.where(np.isfinite(base), base, 0.0) * factor
+    tips = np.asarray(r.fingertips_in_contact, np.float64)
+    self_mm = np.asarray(r.self_penetration_mm, np.float64)
     features = dict(grasps.features or {})
     features.update(closing_drift_cm=np.asarray(r.drift_cm, np.float64),
                     closing_rotation_deg=np.asarray(r.rotation_deg, np.float64),
-                    closing_fingertips=np.asarray(r.fingertips_in_contact, np.float64),
-                    closing_factor=factor)
-    return _best(dataclasses.replace(grasps, score=score, features=features), num_grasps,
-                 pass_factor)
+                    closing_fingertips=tips, closing_self_penetration_mm=self_mm,
+                    closing_factor=factor,
+                    screen_tier=screen_tier(factor, tips, self_mm, pass_factor=pass_factor,
+                                            min_tips=min_tips,
+                                            max_self_penetration_mm=max_self_penetration_mm))
+    return _best(dataclasses.replace(grasps, score=score, features=features), num_grasps)
 
 
-def _best(screened, num_grasps: int, pass_factor: float):
-    """The ``num_grasps`` best of screened grasps: those whose closing factor passes first,
-    each group by score x closing factor (their ``score``), then (grasps scored 0 elsewhere,
-    e.g. loaded) by the factor, then in order."""
+def screen_tier(factor, tips, self_penetration_mm, *, pass_factor: float = PASS_FACTOR,
+                min_tips: int = MIN_TIPS,
+                max_self_penetration_mm: float = MAX_SELF_PENETRATION_MM) -> np.ndarray:
+    """(n,) float: 0 for a grasp that passes (``factor`` >= ``pass_factor``) with >=
+    ``min_tips`` fingertips and <= ``max_self_penetration_mm`` hand–hand penetration (NaN
+    counts as infinite), 1 for another passing grasp, 2 for the rest."""
+    factor = np.asarray(factor, np.float64)
+    passed = factor >= pass_factor
+    self_mm = np.asarray(self_penetration_mm, np.float64)
+    self_mm = np.where(np.isnan(self_mm), np.inf, self_mm)
+    first = (passed & (np.asarray(tips, np.float64) >= min_tips)
+             & (self_mm <= max_self_penetration_mm))
+    return np.where(first, 0.0, np.where(passed, 1.0, 2.0))
+
+
+def _best(screened, num_grasps: int):
+    """The ``num_grasps`` best of screened grasps: by ``screen_tier``, each tier by score x
+    closing factor (their ``score``), then (grasps scored 0 elsewhere, e.g. loaded) by the
+    factor, then in order."""
     factor = screened.features["closing_factor"]
     order = np.lexsort((np.arange(len(factor)), -factor, -np.asarray(screened.score),
-                        factor < pass_factor))
+                        screened.features["screen_tier"]))
     return screened.take(order[: int(num_grasps)])
 
 
 def screen_rounds(hand, obj, grasps, num_grasps: int, more, *, rounds: int = DEFAULT_ROUNDS,
-                  config: EvalConfig | None = None, pass_factor: float = PASS_FACTOR):
+                  config: EvalConfig | None = None, pass_factor: float = PASS_FACTOR,
+                  min_tips: int = MIN_TIPS,
+                  max_self_penetration_mm: float = MAX_SELF_PENETRATION_MM):
     """:func:`screen` over candidates drawn in rounds, for objects where few close well.
 
     The candidates ``grasps`` are screened; while fewer than ``num_grasps`` of all screened
@@ -124,7 +165,8 @@ def screen_rounds(hand, obj, grasps, num_grasps: int, more, *, rounds: int = DEF
     r-th key folded in), screened alike. One round where enough pass: :func:`screen`.
 
     Args:
-      hand, obj, grasps, num_grasps, config: as for :func:`screen`.
+      hand, obj, grasps, num_grasps, config, min_tips, max_self_penetration_mm: as for
+        :func:`screen`.
       more: ``r -> Grasps``, round r's candidates.
       rounds: at most this many rounds (1: :func:`screen`).
       pass_factor: the closing factor a candidate passes from.
@@ -138,7 +180,8 @@ def screen_rounds(hand, obj, grasps, num_grasps: int, more, *, rounds: int = DEF
 
     pool, r = [], 0
     while True:
-        g = screen(hand, obj, grasps, len(grasps), config=config, pass_factor=pass_factor)
+        g = screen(hand, obj, grasps, len(grasps), config=config, pass_factor=pass_factor,
+                   min_tips=min_tips, max_self_penetration_mm=max_self_penetration_mm)
         pool.append(dataclasses.replace(g, features={
             **g.features, "screen_round": np.full(len(g), float(r))}))
         r += 1
@@ -146,6 +189,6 @@ def screen_rounds(hand, obj, grasps, num_grasps: int, more, *, rounds: int = DEF
         if passed >= num_grasps or r >= rounds:
             break
         grasps = more(r)
-    kept = _best(_concat(pool), num_grasps, pass_factor)
+    kept = _best(_concat(pool), num_grasps)
     return dataclasses.replace(kept, features={
         **kept.features, "screen_rounds": np.full(len(kept), float(r))})

@@ -767,6 +767,8 @@ class ClosingResult:
       fingertips_in_contact: (n,) int, fingertip bodies touching it after the squeeze.
       start_fail: (n,) bool, as ``SimResult.start_fail`` (the pregrasp check).
       finite: (n,) bool, the grasp's poses and joints are finite.
+      self_penetration_mm: (n,) deepest hand–hand contact at the grasp pose, as
+        ``SimResult.self_penetration_mm``.
     """
 
     drift_cm: np.ndarray
@@ -774,6 +776,7 @@ class ClosingResult:
     fingertips_in_contact: np.ndarray
     start_fail: np.ndarray
     finite: np.ndarray
+    self_penetration_mm: np.ndarray
 
 
 def closing(
@@ -818,7 +821,7 @@ def closing(
     tips = _tips_touching(scene, st.data, final, st.pos, st.quat)
     return ClosingResult(drift_cm=drift, rotation_deg=rot, fingertips_in_contact=tips,
                          start_fail=_start_fail(st.pen_pre, None, n, config),
-                         finite=st.finite)
+                         finite=st.finite, self_penetration_mm=st.pen_self * 1e3)
 
 
 def _tips_touching(scene: SimScene, data: mujoco.MjData, states: np.ndarray, pos: np.ndarray,

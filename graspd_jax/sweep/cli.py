@@ -182,7 +182,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--screen", choices=SCREENS,
                    help="how the N kept are chosen among the candidates: 'closing' (default): "
                         "those whose approach and squeeze, simulated once in MuJoCo, hold the "
-                        "object in place first, each by the score times how well they do; "
+                        "object in place first (those with >= 3 fingertips on it and <= 0.5 "
+                        "mm of self-penetration before the others), each by the score times "
+                        "how well they do; "
                         "'score': by the optimiser's predicted-success score alone")
     p.add_argument("--rounds", type=_positive_int, metavar="R",
                    help="with the closing screen: while fewer than N of the candidates close "

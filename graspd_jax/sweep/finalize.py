@@ -58,8 +58,7 @@ def finalize(out: str | os.PathLike, thresholds: dict | None = None, *,
             if fingerprint is not None else ())
     for r in kept:
         rows.extend(r.rows())
-        # ranked by the predicted-success score (best first), as summary_rows ranks by "loss"
-        per_object[r.object_id] = (results_lib.metrics_from_result(r), -np.asarray(r["score"]))
+        per_object[r.object_id] = (results_lib.metrics_from_result(r), _rank_key(r))
         if thresholds is None:
             thresholds = r.thresholds
     results_lib.write_text(out / "grasps.jsonl", results_lib.to_jsonl(rows))
@@ -104,3 +103,17 @@ def verification_totals(out: Path, fp: str | None = None,
             "success_agreement": tot["success_agree"] / tot["grasps"] if tot["grasps"]
             else None, "displacement_diff_cm_max": diff_max, "disagree": disagree,
             "reference": "mujoco (C)", "tested": "mjx"}
+
+
+def _rank_key(r) -> np.ndarray:
+    """(n,) ascending key ranking an object's grasps best first for the top-k rows (as
+    ``summary_rows`` ranks by "loss"): the predicted-success score, within the closing
+    screen's tiers when the grasps were screened (``feature_screen_tier``: the order the
+    screen kept them in)."""
+    key = -np.asarray(r["score"], np.float64)
+    if "screen_tier" not in r.feature_names:
+        return key
+    order = np.lexsort((key, np.asarray(r["feature_screen_tier"], np.float64)))
+    rank = np.empty(len(order))
+    rank[order] = np.arange(len(order))
+    return rank

@@ -29,7 +29,8 @@ DEFAULT_CANDIDATES = 4
 about twice as often as all of them (benchmarks/results/candidates.md)."""
 SCREENS = ("closing", "score")
 """How the kept grasps are chosen among the candidates: ``"closing"`` those that pass the closing
-screen first, each by the score times the closing factor (``graspd_jax.screen``: each
+screen first (and of those, the ones with 3 fingertips on the object and no self-penetration
+over 0.5 mm first), each by the score times the closing factor (``graspd_jax.screen``: each
 candidate's approach and squeeze simulated once in MuJoCo C), ``"score"`` by the optimiser's
 predicted-success score alone."""
 DEFAULT_SCREEN = "closing"
