@@ -48,7 +48,10 @@ MIN_TIPS = 3
 """Fingertips on the object after the closing's squeeze from which a passing grasp is kept in
 the first tier (:func:`screen`): issue 8's fingertip opposition (>= 3 for 90 % of grasps). In
 session 40's table 87.4 % of the kept had 3 or more; the independent evaluation of issue 8
-held 60 % of grasps with 2 tips, 78 % with 3, 93 % with 4."""
+held 60 % of grasps with 2 tips, 78 % with 3, 93 % with 4. Of that table's kept grasps, the
+passing ones with >= 3 tips and <= :data:`MAX_SELF_PENETRATION_MM` held 97.1 % (2829), those
+with fewer tips 94.1 % (337), those over the depth 90.2 % (61)
+(``benchmarks/results/tiers41.md``)."""
 MAX_SELF_PENETRATION_MM = 0.5
 """Hand–hand penetration at the grasp pose, MuJoCo's deepest hand–hand contact (mm), up to which
 a passing grasp is kept in the first tier (:func:`screen`): issue 8's target (<= 0.5 mm). In
