@@ -180,22 +180,6 @@ def plan_batches(hand: hand_lib.Hand, obj: GraspObject, num_grasps: int, config:
                      bytes_per_grasp=per, budget_bytes=budget, source=source)
 
 
-def _concat(parts: list[optimizer.Grasps]) -> optimizer.Grasps:
-    if len(parts) == 1:
-        return parts[0]
-    cat = lambda name: np.concatenate([getattr(g, name) for g in parts])  # noqa: E731
-    return dataclasses.replace(
-        parts[0],
-        wrist_pos=cat("wrist_pos"), wrist_quat=cat("wrist_quat"), joints=cat("joints"),
-        pregrasp_wrist_pos=cat("pregrasp_wrist_pos"),
-        pregrasp_wrist_quat=cat("pregrasp_wrist_quat"),
-        pregrasp_joints=cat("pregrasp_joints"), squeeze_joints=cat("squeeze_joints"),
-        loss=cat("loss"), valid=cat("valid"), score=cat("score"),
-        terms={k: np.concatenate([g.terms[k] for g in parts]) for k in parts[0].terms},
-        features={k: np.concatenate([g.features[k] for g in parts]) for k in parts[0].features},
-    )
-
-
 def optimize_in_batches(
     hand: hand_lib.Hand,
     obj: GraspObject,
@@ -240,5 +224,5 @@ def optimize_in_batches(
             callback = lambda s, p, loss, b=b: on_chunk(b, s, p, loss)  # noqa: E731
         parts.append(optimizer.optimize(hand, obj, key=keys[lo:hi], num_grasps=hi - lo,
                                         config=inner, on_chunk=callback))
-    grasps = dataclasses.replace(_concat(parts), seed=seed)
+    grasps = dataclasses.replace(optimizer.Grasps.concat(parts), seed=seed)
     return optimizer.keep_best(grasps, num_grasps, candidates)

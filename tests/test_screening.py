@@ -170,3 +170,22 @@ def test_the_sweeps_default_rounds_are_the_screens():
 
     assert settings.DEFAULT_ROUNDS == screening.DEFAULT_ROUNDS
     assert settings.SweepOptions().rounds == screening.DEFAULT_ROUNDS
+
+
+def test_grasps_concat_undoes_take():
+    """``Grasps.concat`` of consecutive ``take`` slices is the grasps they came from (every
+    array field, terms and features), as the screen's rounds pool them."""
+    g = _grasps(5, [0.1, 0.2, 0.3, 0.4, 0.5])
+    g = dataclasses.replace(g, terms={"task": np.arange(5.0)})
+    back = Grasps.concat([g.take(slice(0, 2)), g.take(slice(2, 3)), g.take(slice(3, 5))])
+    for f in dataclasses.fields(Grasps):
+        a, b = getattr(g, f.name), getattr(back, f.name)
+        if isinstance(a, dict):
+            assert a.keys() == b.keys()
+            for k in a:
+                np.testing.assert_array_equal(a[k], b[k])
+        elif isinstance(a, np.ndarray):
+            np.testing.assert_array_equal(a, b)
+        else:
+            assert a == b
+    assert Grasps.concat([g]) is g

@@ -179,7 +179,7 @@ def screen_rounds(hand, obj, grasps, num_grasps: int, more, *, rounds: int = DEF
       them, ``features["screen_round"]`` the round each came from and
       ``features["screen_rounds"]`` how many rounds ran (the same for all).
     """
-    from graspd_jax.batching import _concat
+    from graspd_jax.optim.optimizer import Grasps
 
     pool, r = [], 0
     while True:
@@ -192,6 +192,6 @@ def screen_rounds(hand, obj, grasps, num_grasps: int, more, *, rounds: int = DEF
         if passed >= num_grasps or r >= rounds:
             break
         grasps = more(r)
-    kept = _best(_concat(pool), num_grasps)
+    kept = _best(Grasps.concat(pool), num_grasps)
     return dataclasses.replace(kept, features={
         **kept.features, "screen_rounds": np.full(len(kept), float(r))})

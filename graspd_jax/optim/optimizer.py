@@ -97,6 +97,24 @@ class Grasps:
             valid=self.valid[idx],
         )
 
+    @staticmethod
+    def concat(parts: list[Grasps]) -> Grasps:
+        """The grasps of every part, in order (the first part's names, seed and keys)."""
+        if len(parts) == 1:
+            return parts[0]
+        cat = lambda name: np.concatenate([getattr(g, name) for g in parts])  # noqa: E731
+        return dataclasses.replace(
+            parts[0],
+            wrist_pos=cat("wrist_pos"), wrist_quat=cat("wrist_quat"), joints=cat("joints"),
+            pregrasp_wrist_pos=cat("pregrasp_wrist_pos"),
+            pregrasp_wrist_quat=cat("pregrasp_wrist_quat"),
+            pregrasp_joints=cat("pregrasp_joints"), squeeze_joints=cat("squeeze_joints"),
+            loss=cat("loss"), valid=cat("valid"), score=cat("score"),
+            terms={k: np.concatenate([g.terms[k] for g in parts]) for k in parts[0].terms},
+            features={k: np.concatenate([g.features[k] for g in parts])
+                      for k in parts[0].features},
+        )
+
     def best(self, n: int) -> Grasps:
         """The n grasps with the highest `score`, best first (ties keep seed order; invalid
         grasps score 0, so they come last)."""
