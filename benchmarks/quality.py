@@ -195,7 +195,9 @@ def run(names, sizes, grasps, steps, ablation, base, jsonl=None, grasps_jsonl=No
             n = len(g)
             succ = np.asarray(m.sim_success, bool)
             # best first: the screen's order (its tiers, then score), else by score
-            order = (np.arange(n) if "screen_tier" in g.features
+            order = (screening.ranking(g.score, g.features["closing_factor"],
+                                       g.features["screen_tier"])
+                     if "screen_tier" in g.features
                      else np.argsort(-np.asarray(g.score), kind="stable"))
             tips = _get(m, "fingertips_in_contact", n)
             disp = np.minimum(np.asarray(m.sim_displacement_cm_max, np.float64), SD_CAP_CM)

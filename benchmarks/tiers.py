@@ -28,13 +28,13 @@ from graspd_jax.evaluate import EvalConfig, screening
 
 
 def kept(screened, n: int, tiers: bool) -> np.ndarray:
-    """Indices of the n kept of screened candidates, best first."""
+    """Indices of the n kept of screened candidates, best first: the screen's order, with
+    its tiers or with passing alone (no fingertip or self-penetration tier)."""
     f = screened.features
-    tier = f["screen_tier"] if tiers else np.where(
-        f["closing_factor"] >= screening.PASS_FACTOR, 1.0, 2.0)
-    order = np.lexsort((np.arange(len(tier)), -f["closing_factor"],
-                        -np.asarray(screened.score), tier))
-    return order[:n]
+    tier = f["screen_tier"] if tiers else screening.screen_tier(
+        f["closing_factor"], f["closing_fingertips"], f["closing_self_penetration_mm"],
+        min_tips=0, max_self_penetration_mm=np.inf)
+    return screening.ranking(screened.score, f["closing_factor"], tier)[:n]
 
 
 def row(m, idx) -> dict:

@@ -789,9 +789,10 @@ def test_top_k_of_screened_grasps_follow_the_screens_tiers():
     finalize = importlib.import_module("graspd_jax.sweep.finalize")
 
     class _Result(dict):
-        feature_names = ("screen_tier",)
+        feature_names = ("closing_factor", "screen_tier")
 
     r = _Result(score=np.array([0.9, 0.2, 0.5, 0.8]),
+                feature_closing_factor=np.array([0.9, 0.6, 0.7, 0.3]),
                 feature_screen_tier=np.array([1.0, 0.0, 0.0, 2.0]))
     assert np.argsort(finalize._rank_key(r), kind="stable").tolist() == [2, 1, 0, 3]
     r.feature_names = ()

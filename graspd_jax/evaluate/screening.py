@@ -146,13 +146,19 @@ def screen_tier(factor, tips, self_penetration_mm, *, pass_factor: float = PASS_
     return np.where(first, 0.0, np.where(passed, 1.0, 2.0))
 
 
+def ranking(score, factor, tier) -> np.ndarray:
+    """(n,) indices of screened grasps, best first: by ``tier`` (:func:`screen_tier`), each
+    tier by ``score`` (score x closing factor) descending, then (grasps scored 0 elsewhere,
+    e.g. loaded) by the closing ``factor``, then in order. The order :func:`screen` keeps."""
+    factor = np.asarray(factor, np.float64)
+    return np.lexsort((np.arange(len(factor)), -factor, -np.asarray(score, np.float64),
+                       np.asarray(tier, np.float64)))
+
+
 def _best(screened, num_grasps: int):
-    """The ``num_grasps`` best of screened grasps: by ``screen_tier``, each tier by score x
-    closing factor (their ``score``), then (grasps scored 0 elsewhere, e.g. loaded) by the
-    factor, then in order."""
-    factor = screened.features["closing_factor"]
-    order = np.lexsort((np.arange(len(factor)), -factor, -np.asarray(screened.score),
-                        screened.features["screen_tier"]))
+    """The ``num_grasps`` best of screened grasps (:func:`ranking`)."""
+    f = screened.features
+    order = ranking(screened.score, f["closing_factor"], f["screen_tier"])
     return screened.take(order[: int(num_grasps)])
 
 
@@ -188,7 +194,7 @@ def screen_rounds(hand, obj, grasps, num_grasps: int, more, *, rounds: int = DEF
         pool.append(dataclasses.replace(g, features={
             **g.features, "screen_round": np.full(len(g), float(r))}))
         r += 1
-        passed = sum(int(np.sum(p.features["closing_factor"] >= pass_factor)) for p in pool)
+        passed = sum(int(np.sum(p.features["screen_tier"] <= 1)) for p in pool)
         if passed >= num_grasps or r >= rounds:
             break
         grasps = more(r)

@@ -107,13 +107,14 @@ def verification_totals(out: Path, fp: str | None = None,
 
 def _rank_key(r) -> np.ndarray:
     """(n,) ascending key ranking an object's grasps best first for the top-k rows (as
-    ``summary_rows`` ranks by "loss"): the predicted-success score, within the closing
-    screen's tiers when the grasps were screened (``feature_screen_tier``: the order the
-    screen kept them in)."""
-    key = -np.asarray(r["score"], np.float64)
+    ``summary_rows`` ranks by "loss"): the predicted-success score, or, when the grasps were
+    screened (``feature_screen_tier``), the closing screen's order
+    (``graspd_jax.evaluate.screening.ranking``)."""
     if "screen_tier" not in r.feature_names:
-        return key
-    order = np.lexsort((key, np.asarray(r["feature_screen_tier"], np.float64)))
+        return -np.asarray(r["score"], np.float64)
+    from graspd_jax.evaluate import screening
+
+    order = screening.ranking(r["score"], r["feature_closing_factor"], r["feature_screen_tier"])
     rank = np.empty(len(order))
     rank[order] = np.arange(len(order))
     return rank
