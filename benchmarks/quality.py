@@ -8,8 +8,9 @@ For every (object, size) — the object rescaled so its bounding-box diagonal is
 grasps are optimised (seed 0, default settings unless an ablation changes one; with
 `--candidates K`, K times as many and the best kept: by the closing screen (those that pass
 first, each by score x closing factor), as the sweep does, with further rounds of K times
-as many while too few close well (`--rounds`, the sweep's default 8; the row's ``rounds``
-says how many ran), or with `--screen score` by the predicted-success score alone) and
+as many while too few close well (`--rounds`, the sweep's default 8; `--until-tier`, the
+screen's tier that counts; the row's ``rounds`` says how many ran), or with `--screen
+score` by the predicted-success score alone) and
 evaluated with the rollout protocol of DESIGN.md (MuJoCo C). Printed per (object, size):
 success of all grasps and of the top-5 by the predicted-success score, p50/p95 of max
 penetration (our metric and MuJoCo's contact depth on the simulated geometry),
@@ -160,7 +161,8 @@ def grasp_rows(obj_name, size, ablation, g, m) -> list[dict]:
 
 
 def run(names, sizes, grasps, steps, ablation, base, jsonl=None, grasps_jsonl=None,
-        candidates=1, screen="closing", rounds=screening.DEFAULT_ROUNDS) -> list[dict]:
+        candidates=1, screen="closing", rounds=screening.DEFAULT_ROUNDS,
+        until_tier=screening.UNTIL_TIER) -> list[dict]:
     cfg, ev, load = ablation_settings(ablation, base)
     screen = "score" if ablation == "score_screen" else screen
     load = {**objects.object_kwargs(cfg.object), **load}
@@ -178,7 +180,7 @@ def run(names, sizes, grasps, steps, ablation, base, jsonl=None, grasps_jsonl=No
                     hand, obj, g, grasps, lambda r, obj=obj: gj.optimize(
                         hand, obj, key=jax.random.fold_in(jax.random.key(0), r),
                         num_grasps=grasps * candidates, config=cfg),
-                    rounds=rounds, config=ev)
+                    rounds=rounds, config=ev, until_tier=until_tier)
             else:
                 g = gj.optimize(hand, obj, key=0, num_grasps=grasps, config=cfg,
                                 candidates=candidates)
@@ -269,6 +271,10 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=screening.DEFAULT_ROUNDS,
                     help="with --screen closing: rounds of candidates at most while fewer "
                          "than --grasps pass (the sweep's --rounds)")
+    ap.add_argument("--until-tier", type=int, default=screening.UNTIL_TIER, choices=(0, 1),
+                    help="with --screen closing: the rounds go on until --grasps candidates "
+                         "are in this tier or better (0: passing with >= 3 fingertips and no "
+                         "self-penetration; 1: passing)")
     ap.add_argument("--objects", default="", help="comma-separated bundled object names")
     ap.add_argument("--preset", default="graspd")
     ap.add_argument("--ablations", default="none", help="comma-separated, or 'all'")
@@ -290,7 +296,7 @@ def main() -> None:
     for ab in ablations:
         print(f"--- ablation: {ab}", flush=True)
         rows = run(names, sizes, a.grasps, a.steps, ab, base, a.jsonl, a.grasps_jsonl,
-                   a.candidates, a.screen, a.rounds)
+                   a.candidates, a.screen, a.rounds, a.until_tier)
         o = overall(rows)
         result["runs"][ab] = {"rows": rows, "overall": o}
         print(f"overall [{ab}] pairs {o['pairs']}  success {o['success']:.3f}  top5 "

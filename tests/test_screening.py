@@ -165,6 +165,40 @@ def test_screen_rounds_draws_more_candidates_until_enough_close_well(monkeypatch
     np.testing.assert_array_equal(enough.wrist_pos, one.wrist_pos)
 
 
+def test_screen_rounds_go_on_until_enough_are_in_the_first_tier(monkeypatch):
+    """Every candidate closes well (drift 0.1 cm); round r's wrist_pos[:, 1] == 1 ones keep 4
+    fingertips on the object, the others 2 (tier 1). With 3 kept and one 4-tip candidate a
+    round, the default rounds run until 3 are in tier 0 (rounds 0-2) and keep those; with
+    until_tier=1 round 0's 4 passing candidates are enough."""
+    def closing(hand, obj, grasps, config=None):
+        good = grasps.wrist_pos[:, 1] == 1.0
+        return _closing(np.full(len(good), 0.1), np.zeros(len(good)), np.where(good, 4, 2))
+
+    monkeypatch.setattr(screening, "closing_of", closing)
+
+    def candidates(r):
+        g = _grasps(4, [0.5, 0.6, 0.4, 0.3])
+        return dataclasses.replace(g, wrist_pos=np.stack(
+            [np.full(4, 10.0 * r) + np.arange(4), (np.arange(4) == 3) * 1.0, np.zeros(4)],
+            axis=1))
+
+    drawn = []
+
+    def more(r):
+        drawn.append(r)
+        return candidates(r)
+
+    assert screening.UNTIL_TIER == 0
+    best = screening.screen_rounds(None, None, candidates(0), 3, more, rounds=8)
+    assert drawn == [1, 2]
+    assert np.all(best.features["screen_tier"] == 0)
+    assert sorted(best.wrist_pos[:, 0].tolist()) == [3.0, 13.0, 23.0]
+    drawn.clear()
+    passing = screening.screen_rounds(None, None, candidates(0), 3, more, until_tier=1)
+    assert drawn == []
+    assert passing.features["screen_tier"].tolist() == [0.0, 1.0, 1.0]
+
+
 def test_the_sweeps_default_rounds_are_the_screens():
     from graspd_jax.sweep import settings
 

@@ -344,12 +344,12 @@ def test_closing_screen_keeps_the_candidate_that_closes_best(corpus, first, tmp_
     row = runs["closing"].rows()[0]
     assert row["feature_closing_factor"] == pytest.approx(factor[by_closing])
     assert runs["closing"].config["sweep"]["screen"] == "closing"
-    # --rounds 2: a second round of 2 candidates (other keys) only if neither closed well
+    # --rounds 2: a second round of 2 candidates (other keys) only if neither is in tier 0
     again = runs["rounds"]
-    passed = int(np.sum(factor >= screening.PASS_FACTOR))
-    assert again["feature_screen_rounds"][0] == (1.0 if passed >= 1 else 2.0)
+    first = int(np.sum(tier <= screening.UNTIL_TIER))
+    assert again["feature_screen_rounds"][0] == (1.0 if first >= 1 else 2.0)
     assert again.config["sweep"]["rounds"] == 2
-    if passed:
+    if first:
         np.testing.assert_array_equal(again["joints"][0], runs["closing"]["joints"][0])
     run = json.loads((tmp_path / "closing" / "run.json").read_text())
     assert run["stages"]["screen"]["busy_s"] > 0

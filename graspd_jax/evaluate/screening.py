@@ -58,6 +58,13 @@ a passing grasp is kept in the first tier (:func:`screen`): issue 8's target (<=
 session 40's table 6 of the 52 (object, size) pairs had a p95 over it (bowl and plate at 12-20
 cm, worst 0.60 mm), grasps the optimiser's model reads at 0.0-0.49 mm
 (``benchmarks/results/self40.md``)."""
+UNTIL_TIER = 0
+"""The tier (:func:`screen_tier`) :func:`screen_rounds` draws rounds until ``num_grasps`` are
+in it or better: 0, passing with >= :data:`MIN_TIPS` fingertips and <=
+:data:`MAX_SELF_PENETRATION_MM`; 1, passing (before session 42). In session 42's H200 table
+(``benchmarks/results/quality42.md``) four pairs stopped after one round with tier-1 grasps
+kept, 34 of them, 30 held (tier 0: 95.0 %), and those pairs held the table's lowest fingertip
+share (mug 16 cm, 0.78) and its one self-penetration p95 over 0.5 mm (bowl 16 cm, 0.61)."""
 DEFAULT_ROUNDS = 8
 """Rounds of candidates :func:`screen_rounds` draws at most (the sweep's ``--rounds``). In
 session 40's table 4 rounds left the box at 24 cm with 28 passing of 1024 candidates, about 7
@@ -165,13 +172,15 @@ def _best(screened, num_grasps: int):
 def screen_rounds(hand, obj, grasps, num_grasps: int, more, *, rounds: int = DEFAULT_ROUNDS,
                   config: EvalConfig | None = None, pass_factor: float = PASS_FACTOR,
                   min_tips: int = MIN_TIPS,
-                  max_self_penetration_mm: float = MAX_SELF_PENETRATION_MM):
+                  max_self_penetration_mm: float = MAX_SELF_PENETRATION_MM,
+                  until_tier: int = UNTIL_TIER):
     """:func:`screen` over candidates drawn in rounds, for objects where few close well.
 
     The candidates ``grasps`` are screened; while fewer than ``num_grasps`` of all screened
-    so far pass (closing factor >= ``pass_factor``) and fewer than ``rounds`` rounds ran,
+    so far are in tier ``until_tier`` or better (:func:`screen_tier`; 0: passing with the
+    fingertips and no self-penetration, 1: passing) and fewer than ``rounds`` rounds ran,
     ``more(r)`` (r = 1, 2, ...) gives the next round's candidates (e.g. the optimiser with the
-    r-th key folded in), screened alike. One round where enough pass: :func:`screen`.
+    r-th key folded in), screened alike. One round where enough are: :func:`screen`.
 
     Args:
       hand, obj, grasps, num_grasps, config, min_tips, max_self_penetration_mm: as for
@@ -179,6 +188,7 @@ def screen_rounds(hand, obj, grasps, num_grasps: int, more, *, rounds: int = DEF
       more: ``r -> Grasps``, round r's candidates.
       rounds: at most this many rounds (1: :func:`screen`).
       pass_factor: the closing factor a candidate passes from.
+      until_tier: 0 or 1, the tier whose count stops the rounds (:data:`UNTIL_TIER`).
 
     Returns:
       Grasps: the ``num_grasps`` best of every round's candidates, as :func:`screen` orders
@@ -194,8 +204,8 @@ def screen_rounds(hand, obj, grasps, num_grasps: int, more, *, rounds: int = DEF
         pool.append(dataclasses.replace(g, features={
             **g.features, "screen_round": np.full(len(g), float(r))}))
         r += 1
-        passed = sum(int(np.sum(p.features["screen_tier"] <= 1)) for p in pool)
-        if passed >= num_grasps or r >= rounds:
+        enough = sum(int(np.sum(p.features["screen_tier"] <= until_tier)) for p in pool)
+        if enough >= num_grasps or r >= rounds:
             break
         grasps = more(r)
     kept = _best(Grasps.concat(pool), num_grasps)
