@@ -188,8 +188,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "'score': by the optimiser's predicted-success score alone")
     p.add_argument("--rounds", type=_positive_int, metavar="R",
                    help="with the closing screen: while fewer than N of the candidates close "
-                        "well (closing factor >= 0.5), optimise another K x N, up to R rounds "
-                        f"in all (default {DEFAULT_ROUNDS}; 1: one round)")
+                        "well (closing factor >= 0.5) with >= 3 fingertips and <= 0.5 mm of "
+                        "self-penetration, optimise another K x N, up to R rounds in all "
+                        f"(default {DEFAULT_ROUNDS}; 1: one round)")
     p.add_argument("--steps", type=_positive_int, metavar="S",
                    help="optimisation steps per grasp (default: the preset's, 800)")
     p.add_argument("--seed", type=int, metavar="K", help="random seed (default 0)")

@@ -35,8 +35,9 @@ candidate's approach and squeeze simulated once in MuJoCo C), ``"score"`` by the
 predicted-success score alone."""
 DEFAULT_SCREEN = "closing"
 DEFAULT_ROUNDS = 8
-"""Rounds of candidates the closing screen draws at most, while too few pass it
-(``graspd_jax.evaluate.screening.screen_rounds``; its DEFAULT_ROUNDS, the same number: not
+"""Rounds of candidates the closing screen draws at most, while too few are in its first tier
+(pass, >= 3 fingertips, <= 0.5 mm self-penetration:
+``graspd_jax.evaluate.screening.screen_rounds``; its DEFAULT_ROUNDS, the same number: not
 imported, so that the settings load without MuJoCo)."""
 _EXCLUDED_FROM_FINGERPRINT = ("num_workers", "backend", "cache_dir", "mjx_batch",
                               "verify_fraction", "verify_seed")
@@ -54,8 +55,8 @@ class SweepOptions:
       candidates: k; k * grasps are optimised per object and the grasps with the highest
         predicted-success score kept (`graspd_jax.optimize(candidates=)`).
       screen: how they are chosen (`SCREENS`).
-      rounds: with the closing screen, while fewer than ``grasps`` of the candidates pass it,
-        another ``k * grasps`` are optimised, up to this many rounds in all
+      rounds: with the closing screen, while fewer than ``grasps`` of the candidates are in
+        its first tier, another ``k * grasps`` are optimised, up to this many rounds in all
         (``graspd_jax.evaluate.screening.screen_rounds``).
     """
 

@@ -177,7 +177,8 @@ def evaluate_and_write(hand, obj, entry, grasps, opt_s, settings, out, fp, confi
     truth = getattr(obj, "ground_truth", None)  # sensed objects: score on the true mesh
     if screens(settings) and len(grasps.loss) > settings.grasps:
         # the candidates close on the object the optimiser saw (a sensed object's estimate);
-        # where too few close well, more rounds of them (this thread, the optimiser's lock)
+        # where too few close well (the first tier), more rounds of them (this thread, the
+        # optimiser's lock)
         grasps = screen_rounds(
             hand, obj, grasps, settings.grasps,
             lambda r: round_candidates(hand, obj, entry, settings, r),
