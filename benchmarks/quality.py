@@ -270,7 +270,7 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=400)
     ap.add_argument("--rounds", type=int, default=screening.DEFAULT_ROUNDS,
                     help="with --screen closing: rounds of candidates at most while fewer "
-                         "than --grasps pass (the sweep's --rounds)")
+                         "than --grasps are in --until-tier (the sweep's --rounds)")
     ap.add_argument("--until-tier", type=int, default=screening.UNTIL_TIER, choices=(0, 1),
                     help="with --screen closing: the rounds go on until --grasps candidates "
                          "are in this tier or better (0: passing with >= 3 fingertips and no "
