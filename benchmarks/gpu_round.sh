@@ -2,7 +2,7 @@
 # One GPU lease's figures for issue 10, most needed first, each step time-boxed so that a
 # 10-minute call returns what finished (every script writes its file as it goes).
 #   OUT=out bash benchmarks/gpu_round.sh [agree|pipeline|profile|throughput ...]
-# (default: agree pipeline). mujoco, mujoco-mjx, trimesh, clarabel, coacd, libigl, websockets
+# (default: agree pipeline; also quality, repeat: see their comments). mujoco, mujoco-mjx, trimesh, clarabel, coacd, libigl, websockets
 # must be importable (on a bare GPU machine: pip install --target from carried wheels, then
 # PYTHONPATH). Learned on one H200 (2026-12-21): the optimiser compiles in ~25-30 s a batch
 # size; the first object of a sweep or agreement run pays ~130-160 s (both stages, evaluation);
@@ -26,6 +26,8 @@
 set -u
 OUT=${OUT:-bench_out}; mkdir -p "$OUT"
 export PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_PREALLOCATE=false
+RES=${RES:-/tmp/gpu_round_res}
+export JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-/tmp/jax_cache}
 OBJ=${OBJ:-sphere,box,cylinder,capsule,cone,pyramid,wedge,torus,banana,bottle,plate,bowl,mug}
 log() { grep -v "Failed to import" | tee "$OUT/$1"; }
 python3 -c "import jax, mujoco; print('jax', jax.__version__, 'mujoco', mujoco.__version__, jax.devices())" | log env.txt
@@ -50,5 +52,23 @@ for step in ${@:-agree pipeline}; do
       timeout "${T_THR:-200}" python3 benchmarks/throughput.py --batches 1024 4096 8192 \
         --steps 400 --chunk 20 --quality-n 0 --json "$OUT/throughput.json" 2>&1 \
         | log throughput.log ;;
+    quality)  # issue 8's table: the bundled objects x SIZES x 64 grasps, 4 candidates, 800 steps.
+      # Rows and grasps gather in $RES, kept across calls on a warm machine: --resume goes on
+      # where the last call stopped; --overlap evaluates a pair while the next is optimised.
+      # QOBJ: a subset of the objects (default all); each call returns the whole table so far.
+      mkdir -p "$RES"
+      timeout "${T_QUAL:-560}" python3 benchmarks/quality.py --objects "${QOBJ:-}" \
+        --sizes "${SIZES:-0.12,0.16,0.2,0.24}" --grasps 64 --candidates 4 --steps 800 \
+        --jsonl "$RES/quality_gpu.jsonl" --grasps-jsonl "$RES/quality_gpu_grasps.jsonl" \
+        --resume --overlap 2>&1 | tee -a "$RES/quality_gpu.log" | log "quality_${TAG:-a}.log"
+      cp "$RES/quality_gpu.jsonl" "$RES/quality_gpu.log" "$OUT/"
+      gzip -c "$RES/quality_gpu_grasps.jsonl" > "$OUT/quality_gpu_grasps.jsonl.gz" ;;
+    repeat)  # same seed, new process: sphere 12 cm again, its grasps against the table's
+      rm -f "$RES/repeat.jsonl" "$RES/repeat_grasps.jsonl"
+      timeout "${T_REP:-200}" python3 benchmarks/quality.py --objects sphere --sizes 0.12 \
+        --grasps 64 --candidates 4 --steps 800 --jsonl "$RES/repeat.jsonl" \
+        --grasps-jsonl "$RES/repeat_grasps.jsonl" 2>&1 | log repeat.log
+      python3 benchmarks/same_grasps.py "$RES/quality_gpu_grasps.jsonl" \
+        "$RES/repeat_grasps.jsonl" --object sphere --size 0.12 2>&1 | log same_grasps.txt ;;
   esac
 done

@@ -53,9 +53,12 @@ while 18 GB were free (one ablation's process holds ~21k memory maps; vm.max_map
 from __future__ import annotations
 
 import argparse
+import concurrent.futures
 import dataclasses
+import functools
 import inspect
 import json
+import os
 import platform
 import time
 
@@ -162,15 +165,26 @@ def grasp_rows(obj_name, size, ablation, g, m) -> list[dict]:
 
 def run(names, sizes, grasps, steps, ablation, base, jsonl=None, grasps_jsonl=None,
         candidates=1, screen="closing", rounds=screening.DEFAULT_ROUNDS,
-        until_tier=screening.UNTIL_TIER) -> list[dict]:
+        until_tier=screening.UNTIL_TIER, done=frozenset(), overlap=False) -> list[dict]:
+    """Optimise, screen and evaluate every (object, size); return one row per pair.
+
+    ``done``: (object, size, ablation) triples to skip (``--resume``). ``overlap``: evaluate
+    pair k in a worker thread while pair k+1 is optimised (the rows, grasps and their order
+    are the same; ``evaluate_s`` is then measured alongside the next pair's optimisation).
+    """
     cfg, ev, load = ablation_settings(ablation, base)
     screen = "score" if ablation == "score_screen" else screen
     load = {**objects.object_kwargs(cfg.object), **load}
     hand = gj.load_hand(**gj.hand.hand_kwargs(cfg.hand))
     rows = []
     paths = [p for p in assets.bundled_paths() if not names or p.stem in names]
+    pool = concurrent.futures.ThreadPoolExecutor(1) if overlap else None
+    pending = None
     for path in paths:
         for size in sizes:
+            if (path.stem, round(size, 6), ablation) in done:
+                print(f"{path.stem:>10} {size:.2f}  already in the rows: skipped", flush=True)
+                continue
             t0 = time.perf_counter()
             obj = load_sized(path, size, **load)
             t1 = time.perf_counter()
@@ -192,52 +206,70 @@ def run(names, sizes, grasps, steps, ablation, base, jsonl=None, grasps_jsonl=No
                     "closing_rotation_deg": r.rotation_deg,
                     "closing_fingertips": r.fingertips_in_contact.astype(np.float64),
                     "closing_factor": screening.closing_factor(r)})
-            m = gj.evaluate(hand, obj, g, config=ev)
-            t3 = time.perf_counter()
-            n = len(g)
-            succ = np.asarray(m.sim_success, bool)
-            # best first: the screen's order (its tiers, then score), else by score
-            order = (screening.ranking(g.score, g.features["closing_factor"],
-                                       g.features["screen_tier"])
-                     if "screen_tier" in g.features
-                     else np.argsort(-np.asarray(g.score), kind="stable"))
-            tips = _get(m, "fingertips_in_contact", n)
-            disp = np.minimum(np.asarray(m.sim_displacement_cm_max, np.float64), SD_CAP_CM)
-            rows.append(dict(
-                object=path.stem, size=size, ablation=ablation, n=n,
-                success=float(np.mean(succ)), top5=float(np.mean(succ[order[:5]])),
-                pen_p50=_pct(m.max_penetration_mm, 50), pen_p95=_pct(m.max_penetration_mm, 95),
-                pen_mean=float(np.mean(m.max_penetration_mm)),
-                simpen_p50=_pct(_get(m, "sim_penetration_mm", n), 50),
-                simpen_p95=_pct(_get(m, "sim_penetration_mm", n), 95),
-                selfpen_p50=_pct(_get(m, "self_penetration_mm", n), 50),
-                selfpen_p95=_pct(_get(m, "self_penetration_mm", n), 95),
-                tips3=float(np.mean(tips >= 3)) if np.all(np.isfinite(tips)) else float("nan"),
-                start_fail=int(np.nansum(_get(m, "sim_start_fail", n))),
-                CA=float(np.mean(m.contact_area_cm2)), IV=float(np.mean(m.penetration_volume_cm3)),
-                eps=float(np.mean(m.epsilon)), vol=float(np.mean(m.volume)),
-                SD_mean=float(np.mean(disp)), SD_median=float(np.median(disp)),
-                score_mean=float(np.mean(g.score)),
-                rounds=int(g.features["screen_rounds"][0]) if "screen_rounds" in g.features
-                else 1,
-                load_s=t1 - t0, optimize_s=t2 - t1, evaluate_s=t3 - t2,
-            ))
-            r = rows[-1]
-            if grasps_jsonl:
-                with open(grasps_jsonl, "a") as f:
-                    for row in grasp_rows(path.stem, size, ablation, g, m):
-                        f.write(json.dumps(row, default=float) + "\n")
-            if jsonl:  # one line per (object, size) as it finishes: a cut-off run keeps them
-                with open(jsonl, "a") as f:
-                    f.write(json.dumps(r, default=float) + "\n")
-            print(f"{r['object']:>10} {size:.2f}  success {r['success']:.2f}  top5 {r['top5']:.2f}"
-                  f"  pen p50/p95 {r['pen_p50']:.2f}/{r['pen_p95']:.2f} mm"
-                  f"  simpen {r['simpen_p50']:.2f}/{r['simpen_p95']:.2f}"
-                  f"  self {r['selfpen_p50']:.2f}/{r['selfpen_p95']:.2f}"
-                  f"  tips>=3 {r['tips3']:.2f}  start-fail {r['start_fail']}"
-                  f"  rounds {r['rounds']}"
-                  f"  ({r['optimize_s']:.1f}+{r['evaluate_s']:.1f} s)", flush=True)
+            finish = functools.partial(_evaluate_pair, hand, obj, g, ev, path.stem, size,
+                                       ablation, (t1 - t0, t2 - t1), rows, jsonl, grasps_jsonl)
+            if pool is None:
+                finish()
+            else:  # one pair in evaluation at a time, in order
+                if pending is not None:
+                    pending.result()
+                pending = pool.submit(finish)
+    if pending is not None:
+        pending.result()
+    if pool is not None:
+        pool.shutdown()
     return rows
+
+
+def _evaluate_pair(hand, obj, g, ev, name, size, ablation, times, rows, jsonl, grasps_jsonl):
+    """Evaluate one pair's grasps, append its row to ``rows`` and to the JSONL files."""
+    load_s, optimize_s = times
+    t2 = time.perf_counter()
+    m = gj.evaluate(hand, obj, g, config=ev)
+    t3 = time.perf_counter()
+    n = len(g)
+    succ = np.asarray(m.sim_success, bool)
+    # best first: the screen's order (its tiers, then score), else by score
+    order = (screening.ranking(g.score, g.features["closing_factor"],
+                               g.features["screen_tier"])
+             if "screen_tier" in g.features
+             else np.argsort(-np.asarray(g.score), kind="stable"))
+    tips = _get(m, "fingertips_in_contact", n)
+    disp = np.minimum(np.asarray(m.sim_displacement_cm_max, np.float64), SD_CAP_CM)
+    rows.append(dict(
+        object=name, size=size, ablation=ablation, n=n,
+        success=float(np.mean(succ)), top5=float(np.mean(succ[order[:5]])),
+        pen_p50=_pct(m.max_penetration_mm, 50), pen_p95=_pct(m.max_penetration_mm, 95),
+        pen_mean=float(np.mean(m.max_penetration_mm)),
+        simpen_p50=_pct(_get(m, "sim_penetration_mm", n), 50),
+        simpen_p95=_pct(_get(m, "sim_penetration_mm", n), 95),
+        selfpen_p50=_pct(_get(m, "self_penetration_mm", n), 50),
+        selfpen_p95=_pct(_get(m, "self_penetration_mm", n), 95),
+        tips3=float(np.mean(tips >= 3)) if np.all(np.isfinite(tips)) else float("nan"),
+        start_fail=int(np.nansum(_get(m, "sim_start_fail", n))),
+        CA=float(np.mean(m.contact_area_cm2)), IV=float(np.mean(m.penetration_volume_cm3)),
+        eps=float(np.mean(m.epsilon)), vol=float(np.mean(m.volume)),
+        SD_mean=float(np.mean(disp)), SD_median=float(np.median(disp)),
+        score_mean=float(np.mean(g.score)),
+        rounds=int(g.features["screen_rounds"][0]) if "screen_rounds" in g.features
+        else 1,
+        load_s=load_s, optimize_s=optimize_s, evaluate_s=t3 - t2,
+    ))
+    r = rows[-1]
+    if grasps_jsonl:
+        with open(grasps_jsonl, "a") as f:
+            for row in grasp_rows(name, size, ablation, g, m):
+                f.write(json.dumps(row, default=float) + "\n")
+    if jsonl:  # one line per (object, size) as it finishes: a cut-off run keeps them
+        with open(jsonl, "a") as f:
+            f.write(json.dumps(r, default=float) + "\n")
+    print(f"{r['object']:>10} {size:.2f}  success {r['success']:.2f}  top5 {r['top5']:.2f}"
+          f"  pen p50/p95 {r['pen_p50']:.2f}/{r['pen_p95']:.2f} mm"
+          f"  simpen {r['simpen_p50']:.2f}/{r['simpen_p95']:.2f}"
+          f"  self {r['selfpen_p50']:.2f}/{r['selfpen_p95']:.2f}"
+          f"  tips>=3 {r['tips3']:.2f}  start-fail {r['start_fail']}"
+          f"  rounds {r['rounds']}"
+          f"  ({r['optimize_s']:.1f}+{r['evaluate_s']:.1f} s)", flush=True)
 
 
 def overall(rows: list[dict]) -> dict:
@@ -284,7 +316,17 @@ def main() -> None:
     ap.add_argument("--jsonl", default=None, help="append each (object, size) row here")
     ap.add_argument("--grasps-jsonl", default=None,
                     help="append one row per grasp here (score, features, verdict)")
+    ap.add_argument("--resume", action="store_true",
+                    help="skip the (object, size, ablation) rows already in --jsonl")
+    ap.add_argument("--overlap", action="store_true",
+                    help="evaluate each pair (MuJoCo C, CPU threads) while the next is "
+                         "optimised (same rows; for an accelerator)")
     a = ap.parse_args()
+    done = frozenset()
+    if a.resume and a.jsonl and os.path.exists(a.jsonl):
+        with open(a.jsonl) as f:
+            rows = [json.loads(line) for line in f if line.strip()]
+        done = frozenset((r["object"], round(r["size"], 6), r["ablation"]) for r in rows)
     sizes = [float(s) for s in a.sizes.split(",") if s]
     names = [s for s in a.objects.split(",") if s]
     ablations = ABLATIONS if a.ablations == "all" else tuple(a.ablations.split(","))
@@ -296,7 +338,10 @@ def main() -> None:
     for ab in ablations:
         print(f"--- ablation: {ab}", flush=True)
         rows = run(names, sizes, a.grasps, a.steps, ab, base, a.jsonl, a.grasps_jsonl,
-                   a.candidates, a.screen, a.rounds, a.until_tier)
+                   a.candidates, a.screen, a.rounds, a.until_tier, done, a.overlap)
+        if not rows:
+            print(f"nothing left to run for [{ab}]", flush=True)
+            continue
         o = overall(rows)
         result["runs"][ab] = {"rows": rows, "overall": o}
         print(f"overall [{ab}] pairs {o['pairs']}  success {o['success']:.3f}  top5 "
