@@ -66,7 +66,7 @@ import jax
 import numpy as np
 
 import graspd_jax as gj
-from graspd_jax import assets, objects
+from graspd_jax import assets, determinism, objects
 from graspd_jax.config import Config
 from graspd_jax.evaluate import EvalConfig, screening
 
@@ -321,7 +321,12 @@ def main() -> None:
     ap.add_argument("--overlap", action="store_true",
                     help="evaluate each pair (MuJoCo C, CPU threads) while the next is "
                          "optimised (same rows; for an accelerator)")
+    ap.add_argument("--deterministic", action=argparse.BooleanOptionalAction, default=True,
+                    help="the sweep's: XLA flags for same-seed, same-grasps runs on a GPU "
+                         "(graspd_jax.determinism; slower optimiser there)")
     a = ap.parse_args()
+    if a.deterministic:  # before the first computation: XLA reads its flags once
+        determinism.deterministic_gpu()
     done = frozenset()
     if a.resume and a.jsonl and os.path.exists(a.jsonl):
         with open(a.jsonl) as f:
@@ -334,6 +339,7 @@ def main() -> None:
     base = base.replace(**json.loads(a.set))
     print(f"jax {jax.__version__} {jax.devices()[0].device_kind}; {platform.node()}; preset "
           f"{a.preset}; {a.grasps} grasps x {a.steps} steps; sizes {sizes}", flush=True)
+    print(f"XLA_FLAGS {os.environ.get('XLA_FLAGS', '')!r}", flush=True)
     result = {"settings": vars(a), "devices": str(jax.devices()), "runs": {}}
     for ab in ablations:
         print(f"--- ablation: {ab}", flush=True)

@@ -131,6 +131,8 @@ def test_good_and_bad_meshes(first, corpus):
     run = json.loads((out / "run.json").read_text())
     assert run["skipped_files"] == {".txt": 1, ".docx": 1}  # README.txt; notes.docx in bad/
     assert run["stats"]["succeeded"] == 3 and run["stats"]["failed"] == len(BAD)
+    # in-process on the CPU (backend already started): deterministic asked, no flags needed
+    assert run["deterministic"]["asked"] is True
 
 
 def test_depth_folder_and_point_cloud_are_swept_like_meshes(first, tmp_path):

@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from graspd_jax import determinism
 from graspd_jax import results as results_lib
 from graspd_jax.sweep.console import Console
 from graspd_jax.sweep.discovery import discover, distinct_from_folder, file_sha256, select_shard
@@ -194,6 +195,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--steps", type=_positive_int, metavar="S",
                    help="optimisation steps per grasp (default: the preset's, 800)")
     p.add_argument("--seed", type=int, metavar="K", help="random seed (default 0)")
+    p.add_argument("--deterministic", action=argparse.BooleanOptionalAction, default=True,
+                   help="on a GPU, XLA flags that make a seed give the same grasps in every "
+                        "run (graspd_jax.determinism; default on; the optimiser is then "
+                        "several times slower on a GPU: --no-deterministic for speed; the CPU "
+                        "is deterministic either way)")
     p.add_argument("--scale", type=_positive_float, metavar="X",
                    help="factor from mesh file units to metres, e.g. 0.001 for mm (default 1)")
     p.add_argument("--size", type=_sizes, metavar="D1,D2,...",
@@ -321,6 +327,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Runs the sweep. Returns the exit code (see the epilog of :func:`build_parser`)."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    if args.deterministic:  # before anything starts a JAX backend (XLA reads its flags once)
+        try:
+            determinism.deterministic_gpu()
+        except RuntimeError as e:
+            raise _settings_error(str(e)) from None
     if args.clear_cache:
         from graspd_jax import cache as cache_lib
 
@@ -419,6 +430,9 @@ def run(args: argparse.Namespace, settings: Settings, hand, argv: Sequence[str] 
         "fingerprint": fp, "result_versions": result_versions, "shard": [shard_i, shard_n],
         "host": results_lib.HOST, "pid": os.getpid(), "versions": versions(),
         "devices": _devices(), "platform": platform.platform(),
+        "deterministic": {"asked": args.deterministic,
+                          "gpu_flags_set": determinism.flags_set(),
+                          "xla_flags": os.environ.get("XLA_FLAGS", "")},
         "skipped_files": dict(skipped), "cache": cache_info(),
     }
     run_name = f"runs/{started.replace(':', '')}-{results_lib.HOST}-{os.getpid()}.json"
