@@ -44,7 +44,8 @@ def starts(tmp_path_factory):
 
 def test_opposition_axis_is_a_unit_vector_in_the_palm_plane():
     hand = gj.load_hand(num_points=256)
-    axis = np.asarray(init_poses.opposition_axis(hand, execution.open_joints(hand)))
+    # jitted, as inside the initial poses (op by op it takes ~5x as long on 2 cores)
+    axis = np.asarray(jax.jit(init_poses.opposition_axis)(hand, execution.open_joints(hand)))
     assert np.linalg.norm(axis) == pytest.approx(1.0, abs=1e-5)
     assert abs(axis @ np.asarray(hand.palm_normal_local)) < 1e-5
 

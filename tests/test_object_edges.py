@@ -72,11 +72,16 @@ def test_an_edge_between_the_samples_is_seen_at_its_depth(scene):
     in the object; the term equals its brute-force sum over every edge sample."""
     hand, obj, params = scene
     q = params_lib.qpos(hand, params)
-    xpos, xmat = hand_lib.geom_poses(hand, q)
-    d_edges = np.asarray(hand_lib.hand_sdf(hand, xpos, xmat, obj.sdf.edges))
+
+    @jax.jit  # one program: op by op these take several times as long on 2 cores
+    def readings(q):
+        xpos, xmat = hand_lib.geom_poses(hand, q)
+        pts = hand_lib.surface_points(hand, q)[0]
+        return (hand_lib.hand_sdf(hand, xpos, xmat, obj.sdf.edges),
+                jax.vmap(lambda x: sdf_lib.sdf_value(obj.sdf, x))(pts))
+
+    d_edges, d_hand = map(np.asarray, readings(q))
     assert abs(d_edges.min() + DEPTH) < 5e-5, d_edges.min()
-    pts = hand_lib.surface_points(hand, q)[0]
-    d_hand = np.asarray(jax.vmap(lambda x: sdf_lib.sdf_value(obj.sdf, x))(pts))
     assert d_hand.min() > -DEPTH / 2, d_hand.min()
 
     zero = {f.name: 0.0 for f in dataclasses.fields(LossWeights)}

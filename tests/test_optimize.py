@@ -58,11 +58,11 @@ def _initial_loss(hand, obj, key):
         keys, hand, obj.sdf, jnp.asarray(hand_lib.default_open_joints(hand)), config=CONFIG
     )
     sched = losses_lib.schedule(jnp.asarray(CONFIG.optim.steps - 1), CONFIG)
-    f = jax.vmap(
+    f = jax.jit(jax.vmap(  # jitted: op by op, the loss took 77 s to dispatch on 2 cores, 8 s so
         lambda p: losses_lib.total_loss(
             losses_lib.grasp_terms(p, hand, obj.sdf, sched, CONFIG), CONFIG
         )
-    )
+    ))
     return np.asarray(f(params))
 
 
