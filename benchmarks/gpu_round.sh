@@ -2,7 +2,7 @@
 # One GPU lease's figures for issue 10, most needed first, each step time-boxed so that a
 # 10-minute call returns what finished (every script writes its file as it goes).
 #   OUT=out bash benchmarks/gpu_round.sh [agree|pipeline|profile|throughput ...]
-# (default: agree pipeline; also quality, repeat: see their comments). mujoco, mujoco-mjx, trimesh, clarabel, coacd, libigl, websockets
+# (default: agree pipeline; also quality, repeat, detcost: see their comments). mujoco, mujoco-mjx, trimesh, clarabel, coacd, libigl, websockets
 # must be importable (on a bare GPU machine: pip install --target from carried wheels, then
 # PYTHONPATH). Learned on one H200 (2026-12-21): the optimiser compiles in ~25-30 s a batch
 # size; the first object of a sweep or agreement run pays ~130-160 s (both stages, evaluation);
@@ -63,6 +63,9 @@ for step in ${@:-agree pipeline}; do
         --resume --overlap 2>&1 | tee -a "$RES/quality_gpu.log" | log "quality_${TAG:-a}.log"
       cp "$RES/quality_gpu.jsonl" "$RES/quality_gpu.log" "$OUT/"
       gzip -c "$RES/quality_gpu_grasps.jsonl" > "$OUT/quality_gpu_grasps.jsonl.gz" ;;
+    detcost)  # the deterministic flags' cost, flag by flag (each variant its own process)
+      timeout "${T_DET:-400}" python3 benchmarks/determinism_cost.py --batch 256 --steps 400 \
+        --timeout 95 --json "$OUT/determinism_cost.json" 2>&1 | log determinism_cost.log ;;
     repeat)  # same seed, new process: sphere 12 cm again, its grasps against the table's
       rm -f "$RES/repeat.jsonl" "$RES/repeat_grasps.jsonl"
       timeout "${T_REP:-200}" python3 benchmarks/quality.py --objects sphere --sizes 0.12 \
