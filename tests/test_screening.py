@@ -204,6 +204,8 @@ def test_the_sweeps_default_rounds_are_the_screens():
 
     assert settings.DEFAULT_ROUNDS == screening.DEFAULT_ROUNDS
     assert settings.SweepOptions().rounds == screening.DEFAULT_ROUNDS
+    assert settings.DEFAULT_UNTIL_TIER == screening.UNTIL_TIER
+    assert settings.SweepOptions().until_tier == screening.UNTIL_TIER
 
 
 def test_grasps_concat_undoes_take():

@@ -58,6 +58,8 @@ CASES = [
     ("s.toml", "[sweep]\ngraps = 3\n", [], "s.toml: [sweep] unknown setting 'graps'"),
     ("s.toml", "[sweep]\ncandidates = 0\n", [],
      "s.toml: [sweep] candidates must be >= 1, got 0"),
+    ("s.toml", "[sweep]\nuntil_tier = 2\n", [],
+     "s.toml: [sweep] until_tier must be in [0, 1], got 2"),
     ("s.toml", "[optim]\nsteps = 5\nsteps 6\n", [], "s.toml:3: TOML syntax error: Expected '='"),
     ("s.yaml", "optim:\n  steps: [1, 2\n", [], "s.yaml:3: YAML syntax error: expected ','"),
     ("s.yaml", "optim:\n  steps: 0\n", [], "s.yaml: [optim] steps must be >= 1, got 0"),
@@ -124,3 +126,29 @@ def test_clear_cache_flag_empties_the_cache(tmp_path, monkeypatch, capsys):
     assert f"removed {len(cache_lib.KINDS)} cache entries" in capsys.readouterr().out
     assert cache_lib.cache_info(tmp_path)["entries"] == 0
     assert (tmp_path / "keep.txt").read_text() == "mine"
+
+
+def test_until_tier_from_flag_and_file_and_in_the_fingerprint_only_when_not_default(tmp_path):
+    """``--until-tier`` / ``[sweep] until_tier`` reach the settings (the flag wins); the
+    default leaves the settings' JSON, and so earlier folders' fingerprints, as they were."""
+    import types
+
+    from graspd_jax.sweep.cli import build_parser
+    from graspd_jax.sweep.settings import fingerprint, settings_dict, settings_from_args
+
+    hand = types.SimpleNamespace(path="hand.xml", sha256="0" * 64)
+    parse = build_parser().parse_args
+    base = settings_from_args(parse(["--bundled", "--out", "o"]))
+    assert base.until_tier == 0 and "until_tier" not in settings_dict(base, hand)["sweep"]
+    one = settings_from_args(parse(["--bundled", "--out", "o", "--until-tier", "1"]))
+    assert one.until_tier == 1 and settings_dict(one, hand)["sweep"]["until_tier"] == 1
+    assert fingerprint(one, hand) != fingerprint(base, hand)
+    cfg = tmp_path / "s.toml"
+    cfg.write_text("[sweep]\nuntil_tier = 1\n")
+    assert settings_from_args(parse(["--bundled", "--out", "o", "--config", str(cfg)])
+                              ).until_tier == 1
+    assert settings_from_args(parse(["--bundled", "--out", "o", "--config", str(cfg),
+                                     "--until-tier", "0"])).until_tier == 0
+    score = settings_from_args(parse(["--bundled", "--out", "o", "--until-tier", "1",
+                                      "--screen", "score"]))
+    assert "until_tier" not in settings_dict(score, hand)["sweep"]  # no rounds: no effect

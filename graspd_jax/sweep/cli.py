@@ -192,6 +192,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "well (closing factor >= 0.5) with >= 3 fingertips and <= 0.5 mm of "
                         "self-penetration, optimise another K x N, up to R rounds in all "
                         f"(default {DEFAULT_ROUNDS}; 1: one round)")
+    p.add_argument("--until-tier", type=int, choices=(0, 1), metavar="T",
+                   help="with the closing screen: the tier the rounds count: 0 (default), "
+                        "close well with >= 3 fingertips and <= 0.5 mm of self-penetration; "
+                        "1, close well (fewer rounds, fewer fingertip grasps)")
     p.add_argument("--steps", type=_positive_int, metavar="S",
                    help="optimisation steps per grasp (default: the preset's, 800)")
     p.add_argument("--seed", type=int, metavar="K", help="random seed (default 0)")

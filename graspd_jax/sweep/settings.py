@@ -39,6 +39,10 @@ DEFAULT_ROUNDS = 8
 (pass, >= 3 fingertips, <= 0.5 mm self-penetration:
 ``graspd_jax.evaluate.screening.screen_rounds``; its DEFAULT_ROUNDS, the same number: not
 imported, so that the settings load without MuJoCo)."""
+DEFAULT_UNTIL_TIER = 0
+"""The screen's tier the rounds count (0: pass with >= 3 fingertips and <= 0.5 mm
+self-penetration; 1: pass): ``screening.UNTIL_TIER``, the same number, not imported (as
+DEFAULT_ROUNDS)."""
 _EXCLUDED_FROM_FINGERPRINT = ("num_workers", "backend", "cache_dir", "mjx_batch",
                               "verify_fraction", "verify_seed")
 """EvalConfig fields that change how fast, not what, is computed (the MJX verification
@@ -58,12 +62,15 @@ class SweepOptions:
       rounds: with the closing screen, while fewer than ``grasps`` of the candidates are in
         its first tier, another ``k * grasps`` are optimised, up to this many rounds in all
         (``graspd_jax.evaluate.screening.screen_rounds``).
+      until_tier: the tier the rounds count (``DEFAULT_UNTIL_TIER``): 0, the first (pass,
+        >= 3 fingertips, <= 0.5 mm self-penetration); 1, passing (fewer rounds).
     """
 
     grasps: int = DEFAULT_GRASPS
     candidates: int = DEFAULT_CANDIDATES
     screen: str = DEFAULT_SCREEN
     rounds: int = DEFAULT_ROUNDS
+    until_tier: int = DEFAULT_UNTIL_TIER
     seed: int = 0
     scale: float = 1.0
     hand: str | None = None
@@ -71,6 +78,7 @@ class SweepOptions:
 
 
 SWEEP_RULES = {"grasps": (1, None, True), "candidates": (1, None, True), "rounds": (1, None, True),
+               "until_tier": (0, 1, True),
                "scale": (0.0, None, False)}
 
 
@@ -87,6 +95,7 @@ class Settings:
       candidates: grasps optimised per grasp kept (the best by predicted success).
       screen: how the kept grasps are chosen among candidates (`SCREENS`).
       rounds: rounds of candidates the closing screen draws at most (`SweepOptions`).
+      until_tier: the screen's tier the rounds count (`SweepOptions`).
     """
 
     config: object
@@ -99,6 +108,7 @@ class Settings:
     candidates: int = 1
     screen: str = "score"
     rounds: int = 1
+    until_tier: int = DEFAULT_UNTIL_TIER
 
     @property
     def optimised(self) -> int:
@@ -181,7 +191,9 @@ def settings_from_args(args: argparse.Namespace) -> Settings:
                     screen=(getattr(args, "screen", None)
                             or (options.screen if "screen" in sweep_section else None)
                             or (DEFAULT_SCREEN if eval_config.simulate else "score")),
-                    rounds=getattr(args, "rounds", None) or options.rounds)
+                    rounds=getattr(args, "rounds", None) or options.rounds,
+                    until_tier=(options.until_tier if getattr(args, "until_tier", None) is None
+                                else args.until_tier))
 
 
 def check_hand(hand, config) -> str | None:
@@ -220,6 +232,7 @@ def check_hand(hand, config) -> str | None:
 
 def settings_dict(settings: Settings, hand) -> dict:
     """JSON-ready settings: optimiser config, evaluation config, sweep parameters."""
+    screens = settings.candidates > 1 and settings.screen == "closing"
     return {
         "optimizer": settings.config.to_dict(),
         "evaluate": settings.eval_config.as_dict(),
@@ -227,6 +240,9 @@ def settings_dict(settings: Settings, hand) -> dict:
                   "screen": settings.screen if settings.candidates > 1 else None,
                   "rounds": settings.rounds if settings.candidates > 1
                   and settings.screen == "closing" else None,
+                  # only where not the default: the fingerprint of earlier folders holds
+                  **({"until_tier": settings.until_tier}
+                     if settings.until_tier != DEFAULT_UNTIL_TIER and screens else {}),
                   "seed": settings.seed, "scale": settings.scale,
                   "sizes": list(settings.sizes),
                   "hand_path": str(hand.path), "hand_sha256": hand.sha256},
