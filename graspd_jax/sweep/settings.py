@@ -238,8 +238,7 @@ def settings_dict(settings: Settings, hand) -> dict:
         "evaluate": settings.eval_config.as_dict(),
         "sweep": {"grasps": settings.grasps, "candidates": settings.candidates,
                   "screen": settings.screen if settings.candidates > 1 else None,
-                  "rounds": settings.rounds if settings.candidates > 1
-                  and settings.screen == "closing" else None,
+                  "rounds": settings.rounds if screens else None,
                   # only where not the default: the fingerprint of earlier folders holds
                   **({"until_tier": settings.until_tier}
                      if settings.until_tier != DEFAULT_UNTIL_TIER and screens else {}),
