@@ -56,11 +56,14 @@ for step in ${@:-agree pipeline}; do
       # Rows and grasps gather in $RES, kept across calls on a warm machine: --resume goes on
       # where the last call stopped; --overlap evaluates a pair while the next is optimised.
       # QOBJ: a subset of the objects (default all); each call returns the whole table so far.
+      # QARGS: more quality.py flags, e.g. --no-deterministic (XLA's defaults: ~7x faster
+      # optimiser on an H200, not reproducible; quality43.md).
       mkdir -p "$RES"
       timeout "${T_QUAL:-560}" python3 benchmarks/quality.py --objects "${QOBJ:-}" \
         --sizes "${SIZES:-0.12,0.16,0.2,0.24}" --grasps 64 --candidates 4 --steps 800 \
         --jsonl "$RES/quality_gpu.jsonl" --grasps-jsonl "$RES/quality_gpu_grasps.jsonl" \
-        --resume --overlap 2>&1 | tee -a "$RES/quality_gpu.log" | log "quality_${TAG:-a}.log"
+        --resume --overlap ${QARGS:-} 2>&1 | tee -a "$RES/quality_gpu.log" \
+        | log "quality_${TAG:-a}.log"
       cp "$RES/quality_gpu.jsonl" "$RES/quality_gpu.log" "$OUT/"
       gzip -c "$RES/quality_gpu_grasps.jsonl" > "$OUT/quality_gpu_grasps.jsonl.gz" ;;
     detcost)  # the deterministic flags' cost, flag by flag (each variant its own process)
