@@ -17,7 +17,8 @@ grasps x 800 steps took ~34 s with them against ~5 s without on the H200 (the Mu
 evaluation is unchanged). XLA reads its flags once, when JAX first starts a backend, so they
 must be set before the first computation: :func:`deterministic_gpu` does that, and the sweep
 calls it first (``--no-deterministic`` leaves XLA's defaults). On the CPU the flags change
-nothing.
+nothing. Not measured yet: MJX rollouts (``--simulator mjx``) under them, and which of the two
+flags costs what (`benchmarks/determinism_cost.py`).
 """
 
 from __future__ import annotations
