@@ -72,3 +72,17 @@ def test_sweep_turns_them_on_by_default():
 
     assert build_parser().parse_args(["--bundled", "--out", "x"]).deterministic is True
     assert build_parser().parse_args(["--no-deterministic"]).deterministic is False
+
+
+def test_sweep_after_a_gpu_backend_started_stops_with_one_line(monkeypatch, capsys):
+    from graspd_jax.sweep import cli
+
+    monkeypatch.setenv("XLA_FLAGS", "")
+    monkeypatch.setattr(determinism, "_backends_started", lambda: True)
+    monkeypatch.setattr(jax, "devices", lambda: [types.SimpleNamespace(platform="gpu")])
+    with pytest.raises(SystemExit) as e:
+        cli.main(["--bundled", "--out", "never_made"])
+    assert e.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and err.startswith("error: deterministic_gpu()")
+    assert err.endswith("(or pass --no-deterministic)")

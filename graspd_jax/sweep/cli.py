@@ -335,7 +335,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         try:
             determinism.deterministic_gpu()
         except RuntimeError as e:
-            raise _settings_error(str(e)) from None
+            raise _settings_error(f"{e} (or pass --no-deterministic)") from None
     if args.clear_cache:
         from graspd_jax import cache as cache_lib
 
