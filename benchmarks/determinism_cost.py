@@ -29,6 +29,7 @@ import sys
 import tempfile
 from pathlib import Path
 
+from graspd_jax import determinism
 from graspd_jax.determinism import GPU_DETERMINISTIC_FLAGS
 
 VARIANTS = {
@@ -43,9 +44,8 @@ HERE = Path(__file__).resolve().parent
 def run_variant(flags: tuple[str, ...], batch: int, steps: int, chunk: int,
                 timeout: float) -> dict:
     """One throughput.py process with XLA_FLAGS = the caller's minus ours, plus ``flags``."""
-    ours = {f.split("=")[0] for f in GPU_DETERMINISTIC_FLAGS}
-    keep = [w for w in os.environ.get("XLA_FLAGS", "").split() if w.split("=")[0] not in ours]
-    env = {**os.environ, "XLA_FLAGS": " ".join([*keep, *flags])}
+    env = {**os.environ, "XLA_FLAGS": determinism.with_flags(os.environ.get("XLA_FLAGS", ""),
+                                                             flags)}
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "t.json"
         cmd = [sys.executable, str(HERE / "throughput.py"), "--batches", str(batch),

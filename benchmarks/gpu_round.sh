@@ -2,8 +2,8 @@
 # One GPU lease's figures for issue 10, most needed first, each step time-boxed so that a
 # 10-minute call returns what finished (every script writes its file as it goes).
 #   OUT=out bash benchmarks/gpu_round.sh [agree|pipeline|profile|throughput ...]
-# (default: agree pipeline; also quality, repeat, detcost: see their comments). mujoco, mujoco-mjx, trimesh, clarabel, coacd, libigl, websockets
-# must be importable (on a bare GPU machine: pip install --target from carried wheels, then
+# (default: agree pipeline; also quality, repeat, detcost: see their comments). mujoco,
+# mujoco-mjx, trimesh, clarabel, coacd, libigl, websockets must be importable (on a bare GPU machine: pip install --target from carried wheels, then
 # PYTHONPATH). Learned on one H200 (2026-12-21): the optimiser compiles in ~25-30 s a batch
 # size; the first object of a sweep or agreement run pays ~130-160 s (both stages, evaluation);
 # MJX with every hand-hand pair did not finish one sphere (12 grasps, quick protocol) in 250 s,

@@ -330,8 +330,8 @@ def main() -> None:
     done = frozenset()
     if a.resume and a.jsonl and os.path.exists(a.jsonl):
         with open(a.jsonl) as f:
-            rows = [json.loads(line) for line in f if line.strip()]
-        done = frozenset((r["object"], round(r["size"], 6), r["ablation"]) for r in rows)
+            earlier = [json.loads(line) for line in f if line.strip()]
+        done = frozenset((r["object"], round(r["size"], 6), r["ablation"]) for r in earlier)
     sizes = [float(s) for s in a.sizes.split(",") if s]
     names = [s for s in a.objects.split(",") if s]
     ablations = ABLATIONS if a.ablations == "all" else tuple(a.ablations.split(","))

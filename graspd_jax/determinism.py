@@ -31,6 +31,16 @@ GPU_DETERMINISTIC_FLAGS = (
 )
 
 
+def with_flags(xla_flags: str, flags: tuple[str, ...] = GPU_DETERMINISTIC_FLAGS) -> str:
+    """``xla_flags`` (an XLA_FLAGS string) without any value of our flags, then ``flags``.
+
+    >>> with_flags("--xla_dump_to=/tmp --xla_gpu_deterministic_ops=false", ())
+    '--xla_dump_to=/tmp'
+    """
+    ours = {f.split("=")[0] for f in GPU_DETERMINISTIC_FLAGS}
+    return " ".join([*(w for w in xla_flags.split() if w.split("=")[0] not in ours), *flags])
+
+
 def _backends_started() -> bool:
     from jax._src import xla_bridge
 
@@ -69,7 +79,5 @@ def deterministic_gpu() -> bool:
             "deterministic_gpu(): JAX's backends already started without "
             f"{' '.join(GPU_DETERMINISTIC_FLAGS)} in XLA_FLAGS; call it before the first "
             "computation, or set XLA_FLAGS before starting Python")
-    words = [w for w in os.environ.get("XLA_FLAGS", "").split()
-             if w.split("=")[0] not in {f.split("=")[0] for f in GPU_DETERMINISTIC_FLAGS}]
-    os.environ["XLA_FLAGS"] = " ".join([*words, *GPU_DETERMINISTIC_FLAGS])
+    os.environ["XLA_FLAGS"] = with_flags(os.environ.get("XLA_FLAGS", ""))
     return True

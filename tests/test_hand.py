@@ -435,9 +435,9 @@ def test_denser_fingertips_read_the_pad_gap_closer(hand):
         h = H.load_hand(num_points=768, seed=0, hull_tolerance=0.0, fingertip_density=density)
         q = jnp.asarray(qpos, jnp.float32)
         pts = np.asarray(jax.jit(H.surface_points)(h, q)[0], np.float64)
+        owns = [pts[np.asarray(h.point_link) == t] for t in h.fingertip_links]
         centres = []
-        for t in h.fingertip_links:
-            own = pts[np.asarray(h.point_link) == t]
+        for own in owns:
             u = rng.normal(size=(200, 3))
             centres.append(own.mean(axis=0)
                            + (radius + 0.02) * u / np.linalg.norm(u, axis=1)[:, None])
@@ -445,10 +445,8 @@ def test_denser_fingertips_read_the_pad_gap_closer(hand):
         sdf = np.asarray(jax.jit(lambda h, q, x: H.geom_sdf(h, *H.geom_poses(h, q), x))(
             h, q, jnp.asarray(np.concatenate(centres), jnp.float32)), np.float64)
         out = []
-        for i, t in enumerate(h.fingertip_links):
+        for i, (t, own, centre) in enumerate(zip(h.fingertip_links, owns, centres)):
             g = int(np.flatnonzero(np.asarray(h.geom_link) == t)[0])
-            own = pts[np.asarray(h.point_link) == t]
-            centre = centres[i]
             exact = sdf[200 * i:200 * (i + 1), g] - radius
             read = np.min(np.linalg.norm(own[None] - centre[:, None], axis=-1), axis=1) - radius
             assert np.all(read >= exact - 2e-5)  # a sample is on the pad: never closer

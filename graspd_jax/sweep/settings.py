@@ -115,6 +115,12 @@ class Settings:
         """Grasps optimised per object: grasps x candidates."""
         return self.grasps * self.candidates
 
+    @property
+    def screens(self) -> bool:
+        """The kept grasps are chosen among the candidates by their closing in MuJoCo (the
+        closing screen and its rounds)."""
+        return self.candidates > 1 and self.screen == "closing"
+
 
 
 class SettingsError(ValueError):
@@ -232,16 +238,15 @@ def check_hand(hand, config) -> str | None:
 
 def settings_dict(settings: Settings, hand) -> dict:
     """JSON-ready settings: optimiser config, evaluation config, sweep parameters."""
-    screens = settings.candidates > 1 and settings.screen == "closing"
     return {
         "optimizer": settings.config.to_dict(),
         "evaluate": settings.eval_config.as_dict(),
         "sweep": {"grasps": settings.grasps, "candidates": settings.candidates,
                   "screen": settings.screen if settings.candidates > 1 else None,
-                  "rounds": settings.rounds if screens else None,
+                  "rounds": settings.rounds if settings.screens else None,
                   # only where not the default: the fingerprint of earlier folders holds
                   **({"until_tier": settings.until_tier}
-                     if settings.until_tier != DEFAULT_UNTIL_TIER and screens else {}),
+                     if settings.until_tier != DEFAULT_UNTIL_TIER and settings.screens else {}),
                   "seed": settings.seed, "scale": settings.scale,
                   "sizes": list(settings.sizes),
                   "hand_path": str(hand.path), "hand_sha256": hand.sha256},

@@ -156,8 +156,8 @@ def round_candidates(hand, obj, entry, settings, r: int):
 
 def screens(settings: Settings) -> bool:
     """The kept grasps are chosen by their closing in MuJoCo (``graspd_jax.screen``), in the
-    evaluate stage: the optimise stage hands over every candidate."""
-    return settings.candidates > 1 and settings.screen == "closing"
+    evaluate stage: the optimise stage hands over every candidate (`Settings.screens`)."""
+    return settings.screens
 
 
 def evaluate_and_write(hand, obj, entry, grasps, opt_s, settings, out, fp, config_json,
