@@ -30,7 +30,7 @@ import numpy as np
 from mujoco import mjx
 from scipy.spatial import ConvexHull
 
-from graspd_jax import geometry, kinematics, pytree, self_collision
+from graspd_jax import geometry, kinematics, mat3, pytree, self_collision
 from graspd_jax.config import HandConfig
 
 _MODELS = Path(__file__).resolve().parent / "models"
@@ -871,7 +871,7 @@ def tip_probes(hand: Hand, xpos: jax.Array, xmat: jax.Array) -> jax.Array:
     with jax.named_scope("hand.tip_probes"):
         if not hand.probe_blocks:
             return jnp.zeros((0, 3), xpos.dtype)
-        return jnp.concatenate([hand.probe_local[a:b] @ xmat[g].T + xpos[g]
+        return jnp.concatenate([mat3.transform(hand.probe_local[a:b], xmat[g], xpos[g])
                                 for g, a, b in hand.probe_blocks])
 
 
@@ -885,7 +885,7 @@ def clearance_probes(hand: Hand, xpos: jax.Array, xmat: jax.Array
         if hand.clearance_local is None:
             raise ValueError("this Hand has no clearance probes (built by load_hand)")
         g = hand.clearance_geom
-        points = jnp.einsum("cij,cj->ci", xmat[g], hand.clearance_local) + xpos[g]
+        points = mat3.transform(hand.clearance_local, xmat[g], xpos[g])
         return points, hand.clearance_radius
 
 
@@ -922,8 +922,8 @@ def surface_points_from_poses(
     with jax.named_scope("hand.surface_points_from_poses"):
         points, normals = [], []
         for g, (a, b) in enumerate(zip(hand.geom_point_start[:-1], hand.geom_point_start[1:])):
-            points.append(hand.points_local[a:b] @ xmat[g].T + xpos[g])
-            normals.append(hand.normals_local[a:b] @ xmat[g].T)
+            points.append(mat3.transform(hand.points_local[a:b], xmat[g], xpos[g]))
+            normals.append(mat3.apply(xmat[g], hand.normals_local[a:b]))
         return jnp.concatenate(points), jnp.concatenate(normals)
 
 
@@ -952,7 +952,7 @@ def geom_sdf(hand: Hand, xpos: jax.Array, xmat: jax.Array, x: jax.Array,
     with jax.named_scope("hand.geom_sdf"):
         per_point = jax.vmap(geometry.primitive_sdf, in_axes=(None, None, 0))
         per_geom = jax.vmap(per_point, in_axes=(None, 0, 1), out_axes=1)
-        local = jnp.einsum("mgi,gij->mgj", x[:, None, :] - xpos[None], xmat)  # R^T (x - p)
+        local = mat3.apply_t(xmat, x[:, None, :] - xpos[None])  # (M, G, 3): R^T (x - p)
         m = x.shape[0]
         nearest = mesh_nearest if 0 < mesh_nearest < m else 0
         blocks, order = [], []
@@ -998,7 +998,7 @@ def mesh_nearest_misses(hand: Hand, xpos: jax.Array, xmat: jax.Array, x: jax.Arr
     idx = np.flatnonzero(hand.geom_type == geometry.MESH)
     if idx.size == 0 or not 0 < mesh_nearest < x.shape[0]:
         return jnp.zeros((), jnp.int32)
-    local = jnp.einsum("mgi,gij->mgj", x[:, None, :] - xpos[None, idx], xmat[idx])
+    local = mat3.apply_t(xmat[idx], x[:, None, :] - xpos[None, idx])
     inside = jnp.sum(local**2, axis=-1) < hand.hull_radius[hand.geom_hull[idx]] ** 2  # (M, H)
     return jnp.sum(jnp.maximum(jnp.sum(inside, axis=0) - mesh_nearest, 0))
 
