@@ -5,12 +5,16 @@
         --set '{"hand": {"object_in_hand_points": 0}}'
 
 For the stage asked (``main``: step 0, dilated and leaky; ``final``: `Config.final_stage`, the
-last step), the vmapped value-and-gradient of the total loss is compiled and timed (best of 3
-warm calls, `block_until_ready`) with every active term, then once with each term's weight
-set to 0: the difference is what that term costs inside the whole step (XLA fuses and
-schedules the terms together, so a term timed alone says less). Differences within a few ms
-of 0 are noise; a negative one means XLA scheduled the rest differently without it. Also
-printed: forward kinematics alone (value and gradient of the hand samples).
+last step), the vmapped value-and-gradient of the total loss is compiled with every active
+term, and once more with each term's weight set to 0; then all of them are timed in turns
+(`--rounds` rounds, each calling every variant once in a shuffled order, `block_until_ready`).
+A term's cost is the median over rounds of (every term - without it) inside one round: XLA
+fuses and schedules the terms together, so a term timed alone says less, and on a shared
+machine timings in separate processes, or minutes apart, differ by more than most terms cost
+(session 44: the same program 48 and 55 ms a step in two runs ten minutes apart). The
+interquartile range of those differences is printed beside it: a cost inside it is noise; a
+negative one means XLA scheduled the rest differently without the term. Also printed:
+forward kinematics alone (value and gradient of the hand samples).
 """
 
 from __future__ import annotations
@@ -22,6 +26,7 @@ import time
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from graspd_jax import assets, load_hand, load_object
 from graspd_jax import hand as hand_lib
@@ -43,13 +48,27 @@ def best_ms(fn, repeats: int = 3) -> float:
     return 1e3 * best
 
 
-def step_ms(hand, sdf, params, sched, config: Config) -> float:
-    """ms of the batch's vmapped value-and-gradient of the total loss."""
+def step_fn(hand, sdf, sched, config: Config):
+    """The batch's jitted, vmapped value-and-gradient of the total loss."""
     def total(p):
         return losses_lib.total_loss(losses_lib.grasp_terms(p, hand, sdf, sched, config), config)
 
-    f = jax.jit(jax.vmap(jax.value_and_grad(total)))
-    return best_ms(lambda: f(params))
+    return jax.jit(jax.vmap(jax.value_and_grad(total)))
+
+
+def timed_in_turns(fns: dict, params, rounds: int, seed: int = 0) -> dict[str, np.ndarray]:
+    """(rounds,) ms of each warm fn(params), name by name: every round calls each fn once, in
+    a shuffled order, so a slow spell of the machine falls on all of them alike."""
+    for f in fns.values():
+        jax.block_until_ready(f(params))
+    names, rng = list(fns), np.random.default_rng(seed)
+    out = {n: np.empty(rounds) for n in names}
+    for r in range(rounds):
+        for i in rng.permutation(len(names)):
+            t = time.perf_counter()
+            jax.block_until_ready(fns[names[i]](params))
+            out[names[i]][r] = 1e3 * (time.perf_counter() - t)
+    return out
 
 
 def main(argv=None) -> None:
@@ -58,6 +77,8 @@ def main(argv=None) -> None:
     ap.add_argument("--object", default="mug", help="bundled object name")
     ap.add_argument("--stage", choices=("main", "final"), default="main")
     ap.add_argument("--set", default="{}", metavar="JSON", help="Config overrides")
+    ap.add_argument("--rounds", type=int, default=20, help="timing rounds (each calls every "
+                    "variant once)")
     ap.add_argument("--json", default=None, help="write the figures here")
     args = ap.parse_args(argv)
 
@@ -78,17 +99,29 @@ def main(argv=None) -> None:
 
     fk = jax.jit(jax.vmap(jax.value_and_grad(
         lambda p: jnp.sum(losses_lib.hand_state(hand, p).points))))
-    out = {"fk_ms": best_ms(lambda: fk(params)),
-           "all_ms": step_ms(hand, obj.sdf, params, sched, config), "without": {}}
+    out = {"fk_ms": best_ms(lambda: fk(params)), "rounds": args.rounds, "without": {},
+           "cost_ms": {}, "cost_iqr_ms": {}}
     print(f"forward kinematics (value and gradient): {out['fk_ms']:.1f} ms", flush=True)
-    print(f"loss and gradient, every term: {out['all_ms']:.1f} ms", flush=True)
-    print(f"{'term':22s} {'without ms':>10} {'its cost ms':>11}")
+    fns = {"": step_fn(hand, obj.sdf, sched, config)}
     for t in registry.active(config, hand):
-        c = dataclasses.replace(config, weights=dataclasses.replace(config.weights,
-                                                                    **{t.name: 0.0}))
-        ms = step_ms(hand, obj.sdf, params, sched, c)
-        out["without"][t.name] = ms
-        print(f"{t.name:22s} {ms:>10.1f} {out['all_ms'] - ms:>11.1f}", flush=True)
+        fns[t.name] = step_fn(hand, obj.sdf, sched, dataclasses.replace(
+            config, weights=dataclasses.replace(config.weights, **{t.name: 0.0})))
+    t0 = time.perf_counter()
+    ms = timed_in_turns(fns, params, args.rounds)
+    print(f"{len(fns)} programs compiled and timed in {time.perf_counter() - t0:.0f} s, "
+          f"{args.rounds} rounds", flush=True)
+    out["all_ms"] = float(np.median(ms[""]))
+    print(f"loss and gradient, every term: median {out['all_ms']:.1f} ms "
+          f"(min {ms[''].min():.1f})")
+    print(f"{'term':22s} {'without ms':>10} {'its cost ms':>11} {'IQR of cost':>14}")
+    for name in list(fns)[1:]:
+        diff = ms[""] - ms[name]
+        q1, q3 = np.percentile(diff, [25, 75])
+        out["without"][name] = float(np.median(ms[name]))
+        out["cost_ms"][name] = float(np.median(diff))
+        out["cost_iqr_ms"][name] = [float(q1), float(q3)]
+        print(f"{name:22s} {out['without'][name]:>10.1f} {out['cost_ms'][name]:>11.1f} "
+              f"{q1:>6.1f} - {q3:<6.1f}", flush=True)
     if args.json:
         with open(args.json, "w") as f:
             json.dump({"device": f"{dev.platform} {dev.device_kind}", "batch": args.batch,
