@@ -11,12 +11,15 @@ and the StableHLO size (lines). Programs: ``init_state``, the main stage's ``run
 final stage's, ``_finalize``; with ``--parts`` the pieces of ``_finalize`` (loss terms, grasp
 pose, pregrasp, squeeze, score features, and each reduction of the score features with the
 grasp pose it reads: ``feature_self`` etc.) jitted alone. Nothing is cached (no persistent
-compilation cache is read).
+compilation cache is read). With ``--concurrent N`` the four programs are then lowered again
+and compiled N at a time in threads (XLA compiles without the GIL), and the wall time of
+that is printed beside the sequential sum: what compiling them ahead, together, would save.
 """
 
 from __future__ import annotations
 
 import argparse
+import concurrent.futures as cf
 import json
 import platform
 import time
@@ -44,6 +47,21 @@ def measure(name: str, lower) -> dict:
            "hlo_lines": lowered.as_text().count("\n")}
     print(f"{name:22s} lower {row['lower_s']:7.1f} s  compile {row['compile_s']:7.1f} s  "
           f"StableHLO {row['hlo_lines']:7d} lines", flush=True)
+    return row
+
+
+def concurrent_compile(programs: dict, workers: int) -> dict:
+    """Lowers every program (one after the other: tracing holds the GIL), then compiles them
+    ``workers`` at a time in threads. Returns the wall times of the two phases."""
+    t = time.perf_counter()
+    lowered = {k: f() for k, f in programs.items()}
+    t1 = time.perf_counter()
+    with cf.ThreadPoolExecutor(workers) as pool:
+        list(pool.map(lambda lo: lo.compile(), lowered.values()))
+    t2 = time.perf_counter()
+    row = {"workers": workers, "lower_s": t1 - t, "compile_wall_s": t2 - t1}
+    print(f"concurrent ({workers} threads): lower {row['lower_s']:.1f} s, compile wall "
+          f"{row['compile_wall_s']:.1f} s", flush=True)
     return row
 
 
@@ -104,6 +122,8 @@ def main():
     ap.add_argument("--length", type=int, default=2, help="steps of each run_chunk (a scan)")
     ap.add_argument("--parts", action="store_true", help="also _finalize's pieces alone")
     ap.add_argument("--only", default="", help="comma-separated program names")
+    ap.add_argument("--concurrent", type=int, default=0,
+                    help="then compile the four programs again, this many at a time in threads")
     ap.add_argument("--json", default=None)
     a = ap.parse_args()
     dev = jax.devices()[0]
@@ -136,9 +156,16 @@ def main():
     total = sum(r["lower_s"] + r["compile_s"] for r in rows
                 if r["program"] in ("init_state", "main_chunk", "final_chunk", "finalize"))
     print(f"optimize's programs together: {total:.1f} s (batch {n})", flush=True)
+    out = {"device": dev.platform, "batch": n, "rows": rows, "sequential_s": total}
+    if a.concurrent:
+        jax.clear_caches()
+        four = {"init_state": lambda: opt.init_state.lower(keys, hand, sdf, open_j,
+                                                           config=config)}
+        four.update({k: programs[k] for k in ("main_chunk", "final_chunk", "finalize")})
+        out["concurrent"] = concurrent_compile(four, a.concurrent)
     if a.json:
         with open(a.json, "w") as f:
-            json.dump({"device": dev.platform, "batch": n, "rows": rows}, f, indent=1)
+            json.dump(out, f, indent=1)
 
 
 if __name__ == "__main__":

@@ -157,6 +157,9 @@ class OptimConfig:
     beta2: float = 0.9
     eps: float = 1e-8
     max_batch: int = 0  # grasps per optimiser batch; 0 = as many as fit the device memory
+    # compile the final stage and _finalize in a background thread while the main stage
+    # compiles and runs (graspd_jax.optim.ahead); the same programs, so the same grasps
+    compile_ahead: bool = True
 
 
 @dataclass(frozen=True)

@@ -50,5 +50,8 @@ def _free_compiled_programs():
         return
     import jax
 
+    from graspd_jax.optim import ahead
+
     jax.clear_caches()
+    ahead.clear()
     gc.collect()

@@ -28,7 +28,7 @@ from graspd_jax import params as params_lib
 from graspd_jax import sdf as sdf_lib
 from graspd_jax.config import Config
 from graspd_jax.objects import GraspObject
-from graspd_jax.optim import adam, init_poses
+from graspd_jax.optim import adam, ahead, init_poses
 
 # Number of times the chunk function has been traced (tests use it to prove no retracing).
 TRACE_COUNT = 0
@@ -389,6 +389,8 @@ def optimize(
     sharding = _batch_sharding(total)
     if sharding is not None:
         params, state, valid = jax.device_put((params, state, valid), sharding)
+    if config.optim.compile_ahead:
+        compile_ahead(params, state, valid, hand, sdf, config)
     params, state, valid = run_steps(params, state, valid, hand, sdf, config, on_chunk)
     grasps = grasps_from_params(hand, obj, params, config=config, valid=valid, seed=seed)
     return keep_best(grasps, num_grasps, candidates)
@@ -414,21 +416,47 @@ def run_steps(params, state, valid, hand, sdf, config: Config, on_chunk=None):
     Returns:
       (params, state, valid) after the last step.
     """
-    o = config.optim
     final = config.final_stage()
-    done = 0
-    while done < o.steps:
-        in_main = done < config.main_steps
-        stage_end = config.main_steps if in_main else o.steps
-        length = min(o.chunk, stage_end - done)
-        params, state, valid, loss = run_chunk(
-            params, state, valid, jnp.asarray(done), hand, sdf,
-            config=config if in_main else final, length=length,
-        )
-        done += length
+    for done, length, in_main in chunks(config):
+        stage, start = (config if in_main else final), jnp.asarray(done)
+        args = (params, state, valid, start, hand, sdf)
+        exe = None if in_main else ahead.program("run_chunk", stage, (length,), *args)
+        if exe is None:
+            params, state, valid, loss = run_chunk(*args, config=stage, length=length)
+        else:
+            params, state, valid, loss = exe(*args)
         if on_chunk is not None:
-            on_chunk(done, params, np.asarray(loss))
+            on_chunk(done + length, params, np.asarray(loss))
     return params, state, valid
+
+
+def chunks(config: Config) -> list[tuple[int, int, bool]]:
+    """(first step, length, in the main stage) of every chunk `run_steps` runs: chunks of
+    `optim.chunk` steps, the main stage's and the final stage's apart."""
+    out, done = [], 0
+    while done < config.optim.steps:
+        in_main = done < config.main_steps
+        stage_end = config.main_steps if in_main else config.optim.steps
+        length = min(config.optim.chunk, stage_end - done)
+        out.append((done, length, in_main))
+        done += length
+    return out
+
+
+def compile_ahead(params, state, valid, hand, sdf, config: Config) -> None:
+    """Compiles the final stage's chunks and `_finalize` for this batch in the background
+    (`graspd_jax.optim.ahead`), once a process for each signature, so that they compile while
+    the main stage compiles and runs; `run_steps` and `grasps_from_params` then use them.
+    Same programs as `jax.jit`'s, so the same grasps."""
+    final = config.final_stage()
+    for length in sorted({n for _, n, in_main in chunks(config) if not in_main}):
+        start = jnp.asarray(config.main_steps)
+        args = (params, state, valid, start, hand, sdf)
+        ahead.submit(ahead.signature("run_chunk", final, (length,), *args),
+                     partial(run_chunk.lower, *args, config=final, length=length))
+    open_q = execution.open_joints(hand)
+    ahead.submit(ahead.signature("finalize", config, (), params, hand, sdf, open_q),
+                 partial(_finalize.lower, params, hand, sdf, open_q, config=config))
 
 
 def grasps_from_params(
@@ -443,8 +471,11 @@ def grasps_from_params(
     """Grasps (input mesh frame) of a batch of GraspParams (internal frame), with their final
     loss terms (r = 0), pregrasp and squeeze joints; e.g. for the initial poses."""
     sdf = obj.sdf
-    loss, terms, quat, q, pre_pos, pre, squeeze, feats = _finalize(
-        params, hand, sdf, execution.open_joints(hand), config=config)
+    open_q = execution.open_joints(hand)
+    exe = ahead.program("finalize", config, (), params, hand, sdf, open_q)
+    loss, terms, quat, q, pre_pos, pre, squeeze, feats = (
+        _finalize(params, hand, sdf, open_q, config=config) if exe is None
+        else exe(params, hand, sdf, open_q))
     feats = {k: np.asarray(v, np.float64) for k, v in feats.items()}
     offset = np.asarray(obj.mesh.offset, np.float64)
     n = int(np.asarray(loss).shape[0])

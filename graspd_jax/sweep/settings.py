@@ -255,12 +255,13 @@ def settings_dict(settings: Settings, hand) -> dict:
 
 def fingerprint(settings: Settings, hand) -> str:
     """Hash of the settings that determine the results (not of speed-only settings such as
-    ``optim.max_batch`` or the rollout workers, nor of the ``--size`` list: each object's size
-    is part of its own record)."""
+    ``optim.max_batch``, ``optim.compile_ahead`` or the rollout workers, nor of the ``--size``
+    list: each object's size is part of its own record)."""
     d = settings_dict(settings, hand)
     d["evaluate"] = {k: v for k, v in d["evaluate"].items()
                      if k not in _EXCLUDED_FROM_FINGERPRINT}
     d["optimizer"]["optim"].pop("max_batch", None)
+    d["optimizer"]["optim"].pop("compile_ahead", None)
     d["sweep"].pop("hand_path")
     d["sweep"].pop("sizes")
     if settings.sizes:

@@ -1,0 +1,71 @@
+"""The optimiser's later programs compiled while it runs the first.
+
+`optimize` runs four compiled programs for a batch shape: `init_state`, the main stage's
+`run_chunk`, the final stage's `run_chunk` and `_finalize`. Called through `jax.jit`, each is
+compiled when it is first reached, so a fresh process waits for the four compiles one after
+the other. `optimizer.compile_ahead` lowers the final stage's chunks and `_finalize` for the
+arrays of a batch and (:func:`submit`) compiles them in a background thread (XLA compiles
+without holding the GIL) while the calling thread compiles and runs the main stage;
+:func:`program` hands the executables to `run_steps` and `grasps_from_params`. They are the
+programs `jax.jit` would compile (the same function, arguments and compiler, so the same
+grasps), compiled once a process for each signature (the config, the static arguments, the
+arrays' tree, shapes, dtypes and shardings), through JAX's persistent compilation cache where
+it is on. On 2 CPU cores the first `optimize` of a fresh process took 112.0 s against 125.7 s
+(benchmarks/results/compile_time.md).
+
+    key = ahead.signature("finalize", config, (), params, hand, sdf, open_q)
+    ahead.submit(key, partial(_finalize.lower, params, hand, sdf, open_q, config=config))
+    ...                                        # the main stage compiles and runs meanwhile
+    exe = ahead.program("finalize", config, (), params, hand, sdf, open_q)  # or None
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import threading
+from collections.abc import Callable
+
+import jax
+import numpy as np
+
+_LOCK = threading.Lock()
+_POOL: cf.ThreadPoolExecutor | None = None
+_PROGRAMS: dict[tuple, cf.Future] = {}
+
+
+def signature(name: str, config, static: tuple, *args) -> tuple:
+    """The key of one program: its name, static config and arguments, and the tree structure,
+    shape, dtype and sharding of every array argument (hashable)."""
+    leaves, treedef = jax.tree.flatten(args)
+    shapes = tuple((np.shape(x), np.result_type(x), getattr(x, "sharding", None))
+                   for x in leaves)
+    return (name, config, static, treedef, shapes)
+
+
+def submit(key: tuple, lower: Callable[[], jax.stages.Lowered]) -> bool:
+    """Lowers and compiles ``lower()`` in the background thread unless ``key`` is already
+    there. Returns whether it was submitted."""
+    global _POOL
+    with _LOCK:
+        if key in _PROGRAMS:
+            return False
+        if _POOL is None:
+            _POOL = cf.ThreadPoolExecutor(1, thread_name_prefix="graspd-compile")
+        _PROGRAMS[key] = _POOL.submit(lambda: lower().compile())
+        return True
+
+
+def program(name: str, config, static: tuple, *args):
+    """The compiled program of that signature (waiting for its compile to finish), or None
+    where none was started. A compile that failed raises here, as `jax.jit` would."""
+    with _LOCK:
+        future = _PROGRAMS.get(signature(name, config, static, *args))
+    return None if future is None else future.result()
+
+
+def clear() -> None:
+    """Forget every program (the test suite's conftest frees compiled programs with it)."""
+    with _LOCK:
+        futures = list(_PROGRAMS.values())
+        _PROGRAMS.clear()
+    cf.wait(futures)
