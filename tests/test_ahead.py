@@ -29,6 +29,10 @@ def test_the_program_compiled_ahead_is_jits_and_found_by_its_signature_only():
     assert ahead.program("f", None, (3.0,), x, y) is None
     assert ahead.program("f", None, (2.0,), x[:6], y[:6]) is None
     assert ahead.program("f", None, (2.0,), x, y.astype(jnp.int32)) is None
+    assert ahead.program("f", None, (2.0,), x, y.astype(jnp.float16)) is None
+    # jit tells a weakly typed scalar from a strongly typed one: so does the signature
+    assert (ahead.signature("g", None, (), jnp.asarray(5))
+            != ahead.signature("g", None, (), jnp.asarray(5, jnp.int32)))
     ahead.clear()
     assert ahead.program("f", None, (2.0,), x, y) is None
 

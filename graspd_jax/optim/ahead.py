@@ -37,9 +37,14 @@ def signature(name: str, config, static: tuple, *args) -> tuple:
     """The key of one program: its name, static config and arguments, and the tree structure,
     shape, dtype and sharding of every array argument (hashable)."""
     leaves, treedef = jax.tree.flatten(args)
-    shapes = tuple((np.shape(x), np.result_type(x), getattr(x, "sharding", None))
-                   for x in leaves)
-    return (name, config, static, treedef, shapes)
+    return (name, config, static, treedef, tuple(_leaf_key(x) for x in leaves))
+
+
+def _leaf_key(x) -> tuple:
+    """(shape, dtype, weak type, sharding) of one argument, read without copying it."""
+    dtype = x.dtype if hasattr(x, "dtype") else np.result_type(type(x))
+    return (tuple(np.shape(x)), np.dtype(dtype), bool(getattr(x, "weak_type", False)),
+            getattr(x, "sharding", None))
 
 
 def submit(key: tuple, lower: Callable[[], jax.stages.Lowered]) -> bool:
