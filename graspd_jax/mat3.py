@@ -6,7 +6,10 @@ one of these runs ~4x slower than the same sum written as three broadcast multip
 (the hand geoms' frames at 512 object points, batch 32: 3.2 against 0.8 ms), and on the GPU
 XLA hands them to Triton's matrix-product fusions, one of which has no configuration in
 XLA's deterministic mode (`benchmarks/results/quality43_triton_error.log`). The functions
-here are elementwise, so XLA fuses them with what surrounds them.
+here are elementwise, so XLA fuses them with what surrounds them. The optimiser's whole loss
++ gradient is no faster for them: batch 32, bundled mug, CPU, timed in turns in one process
+(40 rounds each), min / median 59.8 / 75.0 ms with them against 57.6 / 74.3 ms without
+(session 45; `benchmarks/step_profile.py`). They stay for the GPU's deterministic mode.
 
 Every function broadcasts over leading axes like the matching `jnp.matmul`.
 """
