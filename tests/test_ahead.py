@@ -25,6 +25,9 @@ def test_the_program_compiled_ahead_is_jits_and_found_by_its_signature_only():
     exe = ahead.program("f", None, (2.0,), x, y)
     assert exe is not None
     np.testing.assert_array_equal(np.asarray(exe(x, y)), np.asarray(_f(x, y, scale=2.0)))
+    jit = partial(_f, scale=2.0)
+    np.testing.assert_array_equal(np.asarray(ahead.call("f", None, (2.0,), jit, x, y)),
+                                  np.asarray(jit(x, y)))
     # another static argument, shape or dtype is another program: none was compiled
     assert ahead.program("f", None, (3.0,), x, y) is None
     assert ahead.program("f", None, (2.0,), x[:6], y[:6]) is None

@@ -16,7 +16,8 @@ it is on. On 2 CPU cores the first `optimize` of a fresh process took 112.0 s ag
     key = ahead.signature("finalize", config, (), params, hand, sdf, open_q)
     ahead.submit(key, partial(_finalize.lower, params, hand, sdf, open_q, config=config))
     ...                                        # the main stage compiles and runs meanwhile
-    exe = ahead.program("finalize", config, (), params, hand, sdf, open_q)  # or None
+    out = ahead.call("finalize", config, (), partial(_finalize, config=config),
+                     params, hand, sdf, open_q)             # jit's call where none was started
 """
 
 from __future__ import annotations
@@ -66,6 +67,13 @@ def program(name: str, config, static: tuple, *args):
     with _LOCK:
         future = _PROGRAMS.get(signature(name, config, static, *args))
     return None if future is None else future.result()
+
+
+def call(name: str, config, static: tuple, fallback: Callable, *args):
+    """The program compiled ahead for this signature run on ``args``, else ``fallback(*args)``
+    (the jitted function with its static arguments bound)."""
+    exe = program(name, config, static, *args)
+    return fallback(*args) if exe is None else exe(*args)
 
 
 def clear() -> None:

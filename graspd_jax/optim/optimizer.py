@@ -418,13 +418,10 @@ def run_steps(params, state, valid, hand, sdf, config: Config, on_chunk=None):
     """
     final = config.final_stage()
     for done, length, in_main in chunks(config):
-        stage, start = (config if in_main else final), jnp.asarray(done)
-        args = (params, state, valid, start, hand, sdf)
-        exe = None if in_main else ahead.program("run_chunk", stage, (length,), *args)
-        if exe is None:
-            params, state, valid, loss = run_chunk(*args, config=stage, length=length)
-        else:
-            params, state, valid, loss = exe(*args)
+        stage = config if in_main else final
+        params, state, valid, loss = ahead.call(
+            "run_chunk", stage, (length,), partial(run_chunk, config=stage, length=length),
+            params, state, valid, jnp.asarray(done), hand, sdf)
         if on_chunk is not None:
             on_chunk(done + length, params, np.asarray(loss))
     return params, state, valid
@@ -448,9 +445,8 @@ def compile_ahead(params, state, valid, hand, sdf, config: Config) -> None:
     (`graspd_jax.optim.ahead`), once a process for each signature, so that they compile while
     the main stage compiles and runs; `run_steps` and `grasps_from_params` then use them.
     Same programs as `jax.jit`'s, so the same grasps."""
-    final = config.final_stage()
+    final, start = config.final_stage(), jnp.asarray(config.main_steps)
     for length in sorted({n for _, n, in_main in chunks(config) if not in_main}):
-        start = jnp.asarray(config.main_steps)
         args = (params, state, valid, start, hand, sdf)
         ahead.submit(ahead.signature("run_chunk", final, (length,), *args),
                      partial(run_chunk.lower, *args, config=final, length=length))
@@ -471,11 +467,9 @@ def grasps_from_params(
     """Grasps (input mesh frame) of a batch of GraspParams (internal frame), with their final
     loss terms (r = 0), pregrasp and squeeze joints; e.g. for the initial poses."""
     sdf = obj.sdf
-    open_q = execution.open_joints(hand)
-    exe = ahead.program("finalize", config, (), params, hand, sdf, open_q)
-    loss, terms, quat, q, pre_pos, pre, squeeze, feats = (
-        _finalize(params, hand, sdf, open_q, config=config) if exe is None
-        else exe(params, hand, sdf, open_q))
+    loss, terms, quat, q, pre_pos, pre, squeeze, feats = ahead.call(
+        "finalize", config, (), partial(_finalize, config=config),
+        params, hand, sdf, execution.open_joints(hand))
     feats = {k: np.asarray(v, np.float64) for k, v in feats.items()}
     offset = np.asarray(obj.mesh.offset, np.float64)
     n = int(np.asarray(loss).shape[0])
