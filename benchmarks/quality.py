@@ -165,7 +165,8 @@ def grasp_rows(obj_name, size, ablation, g, m) -> list[dict]:
 
 def run(names, sizes, grasps, steps, ablation, base, jsonl=None, grasps_jsonl=None,
         candidates=1, screen="closing", rounds=screening.DEFAULT_ROUNDS,
-        until_tier=screening.UNTIL_TIER, done=frozenset(), overlap=False) -> list[dict]:
+        until_tier=screening.UNTIL_TIER, done=frozenset(), overlap=False,
+        min_score=screening.MIN_SCORE) -> list[dict]:
     """Optimise, screen and evaluate every (object, size); return one row per pair.
 
     ``done``: (object, size, ablation) triples to skip (``--resume``). ``overlap``: evaluate
@@ -194,7 +195,7 @@ def run(names, sizes, grasps, steps, ablation, base, jsonl=None, grasps_jsonl=No
                     hand, obj, g, grasps, lambda r, obj=obj: gj.optimize(
                         hand, obj, key=jax.random.fold_in(jax.random.key(0), r),
                         num_grasps=grasps * candidates, config=cfg),
-                    rounds=rounds, config=ev, until_tier=until_tier)
+                    rounds=rounds, config=ev, until_tier=until_tier, min_score=min_score)
             else:
                 g = gj.optimize(hand, obj, key=0, num_grasps=grasps, config=cfg,
                                 candidates=candidates)
@@ -307,6 +308,10 @@ def main() -> None:
                     help="with --screen closing: the rounds go on until --grasps candidates "
                          "are in this tier or better (0: passing with >= 3 fingertips and no "
                          "self-penetration; 1: passing)")
+    ap.add_argument("--min-score", type=float, default=screening.MIN_SCORE,
+                    help="with --screen closing: a grasp of --until-tier counts towards "
+                         "--grasps from this score x closing factor (0: every one; the "
+                         "sweep's --min-score)")
     ap.add_argument("--objects", default="", help="comma-separated bundled object names")
     ap.add_argument("--preset", default="graspd")
     ap.add_argument("--ablations", default="none", help="comma-separated, or 'all'")
@@ -344,7 +349,8 @@ def main() -> None:
     for ab in ablations:
         print(f"--- ablation: {ab}", flush=True)
         rows = run(names, sizes, a.grasps, a.steps, ab, base, a.jsonl, a.grasps_jsonl,
-                   a.candidates, a.screen, a.rounds, a.until_tier, done, a.overlap)
+                   a.candidates, a.screen, a.rounds, a.until_tier, done, a.overlap,
+                   a.min_score)
         if not rows:
             print(f"nothing left to run for [{ab}]", flush=True)
             continue

@@ -199,6 +199,37 @@ def test_screen_rounds_go_on_until_enough_are_in_the_first_tier(monkeypatch):
     assert passing.features["screen_tier"].tolist() == [0.0, 1.0, 1.0]
 
 
+def test_screen_rounds_count_only_grasps_from_the_score_floor(monkeypatch):
+    """Every candidate is in tier 0 (drift 0.1 cm, 4 fingertips, factor ~0.99); round r's
+    scores are 0.01 but for one of 0.5 in round 2. With 3 kept, min_score 0 stops after
+    round 0; the default floor (0.05) draws until round 2 gives one over it and the rounds
+    reach the cap, and the grasp over the floor is kept first."""
+    def closing(hand, obj, grasps, config=None):
+        n = len(grasps.score)
+        return _closing(np.full(n, 0.1), np.zeros(n), np.full(n, 4))
+
+    monkeypatch.setattr(screening, "closing_of", closing)
+
+    def candidates(r):
+        g = _grasps(4, [0.5 if (r == 2 and i == 1) else 0.01 for i in range(4)])
+        return dataclasses.replace(g, wrist_pos=g.wrist_pos + 10.0 * r)
+
+    drawn = []
+
+    def more(r):
+        drawn.append(r)
+        return candidates(r)
+
+    every = screening.screen_rounds(None, None, candidates(0), 3, more, min_score=0.0)
+    assert drawn == [] and np.all(every.features["screen_tier"] == 0)
+    assert screening.MIN_SCORE == 0.05
+    floor = screening.screen_rounds(None, None, candidates(0), 3, more, rounds=4)
+    assert drawn == [1, 2, 3]
+    assert np.all(floor.features["screen_rounds"] == 4.0)
+    assert floor.wrist_pos[0, 0] == 21.0 and floor.score[0] > 0.45
+    assert np.all(floor.score[1:] < screening.MIN_SCORE)
+
+
 def test_the_sweeps_default_rounds_are_the_screens():
     from graspd_jax.sweep import settings
 

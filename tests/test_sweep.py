@@ -347,8 +347,10 @@ def test_closing_screen_keeps_the_candidate_that_closes_best(corpus, first, tmp_
     assert row["feature_closing_factor"] == pytest.approx(factor[by_closing])
     assert runs["closing"].config["sweep"]["screen"] == "closing"
     # --rounds 2: a second round of 2 candidates (other keys) only if neither is in tier 0
+    # with a screened score from the floor
     again = runs["rounds"]
-    first = int(np.sum(tier <= screening.UNTIL_TIER))
+    first = int(np.sum((tier <= screening.UNTIL_TIER)
+                       & (both["score"] * factor >= screening.MIN_SCORE)))
     assert again["feature_screen_rounds"][0] == (1.0 if first >= 1 else 2.0)
     assert again.config["sweep"]["rounds"] == 2
     if first:

@@ -152,3 +152,44 @@ def test_until_tier_from_flag_and_file_and_in_the_fingerprint_only_when_not_defa
     score = settings_from_args(parse(["--bundled", "--out", "o", "--until-tier", "1",
                                       "--screen", "score"]))
     assert "until_tier" not in settings_dict(score, hand)["sweep"]  # no rounds: no effect
+
+
+def test_min_score_from_flag_and_file_and_in_the_fingerprint_only_when_not_default(
+        tmp_path, capsys):
+    """``--min-score`` / ``[sweep] min_score`` reach the settings (the flag wins), outside
+    [0, 1] they are refused in one line; the default (the screen's MIN_SCORE) leaves the
+    settings' JSON as it was."""
+    import types
+
+    import pytest
+
+    from graspd_jax.evaluate import screening
+    from graspd_jax.sweep.cli import build_parser
+    from graspd_jax.sweep.settings import (
+        DEFAULT_MIN_SCORE,
+        SettingsError,
+        fingerprint,
+        settings_dict,
+        settings_from_args,
+    )
+
+    assert DEFAULT_MIN_SCORE == screening.MIN_SCORE
+    hand = types.SimpleNamespace(path="hand.xml", sha256="0" * 64)
+    parse = build_parser().parse_args
+    base = settings_from_args(parse(["--bundled", "--out", "o"]))
+    assert base.min_score == 0.05 and "min_score" not in settings_dict(base, hand)["sweep"]
+    zero = settings_from_args(parse(["--bundled", "--out", "o", "--min-score", "0"]))
+    assert zero.min_score == 0.0 and settings_dict(zero, hand)["sweep"]["min_score"] == 0.0
+    assert fingerprint(zero, hand) != fingerprint(base, hand)
+    cfg = tmp_path / "s.toml"
+    cfg.write_text("[sweep]\nmin_score = 0.2\n")
+    assert settings_from_args(parse(["--bundled", "--out", "o", "--config", str(cfg)])
+                              ).min_score == 0.2
+    assert settings_from_args(parse(["--bundled", "--out", "o", "--config", str(cfg),
+                                     "--min-score", "0.1"])).min_score == 0.1
+    cfg.write_text("[sweep]\nmin_score = 1.5\n")
+    with pytest.raises(SettingsError, match=r"s.toml: \[sweep\] min_score must be"):
+        settings_from_args(parse(["--bundled", "--out", "o", "--config", str(cfg)]))
+    with pytest.raises(SystemExit):
+        parse(["--bundled", "--out", "o", "--min-score", "nan"])
+    assert "expected a number in [0, 1], got 'nan'" in capsys.readouterr().err

@@ -65,6 +65,14 @@ in it or better: 0, passing with >= :data:`MIN_TIPS` fingertips and <=
 (``benchmarks/results/quality42.md``) four pairs stopped after one round with tier-1 grasps
 kept, 34 of them, 30 held (tier 0: 95.0 %), and those pairs held the table's lowest fingertip
 share (mug 16 cm, 0.78) and its one self-penetration p95 over 0.5 mm (bowl 16 cm, 0.61)."""
+MIN_SCORE = 0.05
+"""Score (the optimiser's predicted success x the closing factor) from which a grasp in tier
+``until_tier`` counts towards the ``num_grasps`` that stop :func:`screen_rounds` (the kept
+grasps are still ranked by tier, then score: a floor only draws more rounds). In session 47's
+H100 table (52 pairs, ``benchmarks/results/quality47.md``) the kept tier-0 grasps under it held
+78 of 111 (70 %), those from it 3084 of 3205 (96.2 %); the pyramid at 24 cm stopped after 3
+rounds with 33 of its 64 under it, 13 of them held (38 of 64 in all). With the floor the 8 pairs
+that kept any grasp under it held 478 of 512 against 454 (pyramid 24: 50 against 38, 7 rounds)."""
 DEFAULT_ROUNDS = 8
 """Rounds of candidates :func:`screen_rounds` draws at most (the sweep's ``--rounds``). In
 session 40's table 4 rounds left the box at 24 cm with 28 passing of 1024 candidates, about 7
@@ -173,12 +181,13 @@ def screen_rounds(hand, obj, grasps, num_grasps: int, more, *, rounds: int = DEF
                   config: EvalConfig | None = None, pass_factor: float = PASS_FACTOR,
                   min_tips: int = MIN_TIPS,
                   max_self_penetration_mm: float = MAX_SELF_PENETRATION_MM,
-                  until_tier: int = UNTIL_TIER):
+                  until_tier: int = UNTIL_TIER, min_score: float = MIN_SCORE):
     """:func:`screen` over candidates drawn in rounds, for objects where few close well.
 
     The candidates ``grasps`` are screened; while fewer than ``num_grasps`` of all screened
     so far are in tier ``until_tier`` or better (:func:`screen_tier`; 0: passing with the
-    fingertips and no self-penetration, 1: passing) and fewer than ``rounds`` rounds ran,
+    fingertips and no self-penetration, 1: passing) with a score (x closing factor) of at
+    least ``min_score``, and fewer than ``rounds`` rounds ran,
     ``more(r)`` (r = 1, 2, ...) gives the next round's candidates (e.g. the optimiser with the
     r-th key folded in), screened alike. One round where enough are: :func:`screen`.
 
@@ -189,6 +198,8 @@ def screen_rounds(hand, obj, grasps, num_grasps: int, more, *, rounds: int = DEF
       rounds: at most this many rounds (1: :func:`screen`).
       pass_factor: the closing factor a candidate passes from.
       until_tier: 0 or 1, the tier whose count stops the rounds (:data:`UNTIL_TIER`).
+      min_score: the screened score from which a grasp of that tier counts
+        (:data:`MIN_SCORE`; 0: every one).
 
     Returns:
       Grasps: the ``num_grasps`` best of every round's candidates, as :func:`screen` orders
@@ -204,7 +215,8 @@ def screen_rounds(hand, obj, grasps, num_grasps: int, more, *, rounds: int = DEF
         pool.append(dataclasses.replace(g, features={
             **g.features, "screen_round": np.full(len(g), float(r))}))
         r += 1
-        enough = sum(int(np.sum(p.features["screen_tier"] <= until_tier)) for p in pool)
+        enough = sum(int(np.sum((p.features["screen_tier"] <= until_tier)
+                                & (np.asarray(p.score, np.float64) >= min_score))) for p in pool)
         if enough >= num_grasps or r >= rounds:
             break
         grasps = more(r)

@@ -139,6 +139,16 @@ def _non_negative_int(text: str) -> int:
     return v
 
 
+def _unit_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number in [0, 1], got {text!r}") from None
+    if not 0.0 <= v <= 1.0:  # NaN fails too
+        raise argparse.ArgumentTypeError(f"expected a number in [0, 1], got {text!r}")
+    return v
+
+
 def _positive_float(text: str) -> float:
     try:
         v = float(text)
@@ -196,6 +206,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="with the closing screen: the tier the rounds count: 0 (default), "
                         "close well with >= 3 fingertips and <= 0.5 mm of self-penetration; "
                         "1, close well (fewer rounds, fewer fingertip grasps)")
+    p.add_argument("--min-score", type=_unit_float, metavar="S",
+                   help="with the closing screen: a grasp of that tier counts towards the N "
+                        "from this score x closing factor (default 0.05; 0: every one)")
     p.add_argument("--steps", type=_positive_int, metavar="S",
                    help="optimisation steps per grasp (default: the preset's, 800)")
     p.add_argument("--seed", type=int, metavar="K", help="random seed (default 0)")

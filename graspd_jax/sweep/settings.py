@@ -43,6 +43,10 @@ DEFAULT_UNTIL_TIER = 0
 """The screen's tier the rounds count (0: pass with >= 3 fingertips and <= 0.5 mm
 self-penetration; 1: pass): ``screening.UNTIL_TIER``, the same number, not imported (as
 DEFAULT_ROUNDS)."""
+DEFAULT_MIN_SCORE = 0.05
+"""The screened score (predicted success x closing factor) from which a grasp of the counted
+tier counts towards the grasps that stop the rounds: ``screening.MIN_SCORE``, the same number,
+not imported (as DEFAULT_ROUNDS)."""
 _EXCLUDED_FROM_FINGERPRINT = ("num_workers", "backend", "cache_dir", "mjx_batch",
                               "verify_fraction", "verify_seed")
 """EvalConfig fields that change how fast, not what, is computed (the MJX verification
@@ -64,6 +68,8 @@ class SweepOptions:
         (``graspd_jax.evaluate.screening.screen_rounds``).
       until_tier: the tier the rounds count (``DEFAULT_UNTIL_TIER``): 0, the first (pass,
         >= 3 fingertips, <= 0.5 mm self-penetration); 1, passing (fewer rounds).
+      min_score: a grasp of that tier counts from this screened score
+        (``DEFAULT_MIN_SCORE``; 0: every one).
     """
 
     grasps: int = DEFAULT_GRASPS
@@ -71,6 +77,7 @@ class SweepOptions:
     screen: str = DEFAULT_SCREEN
     rounds: int = DEFAULT_ROUNDS
     until_tier: int = DEFAULT_UNTIL_TIER
+    min_score: float = DEFAULT_MIN_SCORE
     seed: int = 0
     scale: float = 1.0
     hand: str | None = None
@@ -78,7 +85,7 @@ class SweepOptions:
 
 
 SWEEP_RULES = {"grasps": (1, None, True), "candidates": (1, None, True), "rounds": (1, None, True),
-               "until_tier": (0, 1, True),
+               "until_tier": (0, 1, True), "min_score": (0.0, 1.0, True),
                "scale": (0.0, None, False)}
 
 
@@ -96,6 +103,7 @@ class Settings:
       screen: how the kept grasps are chosen among candidates (`SCREENS`).
       rounds: rounds of candidates the closing screen draws at most (`SweepOptions`).
       until_tier: the screen's tier the rounds count (`SweepOptions`).
+      min_score: the screened score from which a grasp of that tier counts (`SweepOptions`).
     """
 
     config: object
@@ -109,6 +117,7 @@ class Settings:
     screen: str = "score"
     rounds: int = 1
     until_tier: int = DEFAULT_UNTIL_TIER
+    min_score: float = DEFAULT_MIN_SCORE
 
     @property
     def optimised(self) -> int:
@@ -199,7 +208,9 @@ def settings_from_args(args: argparse.Namespace) -> Settings:
                             or (DEFAULT_SCREEN if eval_config.simulate else "score")),
                     rounds=getattr(args, "rounds", None) or options.rounds,
                     until_tier=(options.until_tier if getattr(args, "until_tier", None) is None
-                                else args.until_tier))
+                                else args.until_tier),
+                    min_score=(options.min_score if getattr(args, "min_score", None) is None
+                               else args.min_score))
 
 
 def check_hand(hand, config) -> str | None:
@@ -247,6 +258,8 @@ def settings_dict(settings: Settings, hand) -> dict:
                   # only where not the default: the fingerprint of earlier folders holds
                   **({"until_tier": settings.until_tier}
                      if settings.until_tier != DEFAULT_UNTIL_TIER and settings.screens else {}),
+                  **({"min_score": settings.min_score}
+                     if settings.min_score != DEFAULT_MIN_SCORE and settings.screens else {}),
                   "seed": settings.seed, "scale": settings.scale,
                   "sizes": list(settings.sizes),
                   "hand_path": str(hand.path), "hand_sha256": hand.sha256},

@@ -183,7 +183,7 @@ def evaluate_and_write(hand, obj, entry, grasps, opt_s, settings, out, fp, confi
             hand, obj, grasps, settings.grasps,
             lambda r: round_candidates(hand, obj, entry, settings, r),
             rounds=settings.rounds, config=settings.eval_config,
-            until_tier=settings.until_tier)
+            until_tier=settings.until_tier, min_score=settings.min_score)
     t_eval = time.perf_counter()
     metrics = evaluate(hand, obj if truth is None else truth, grasps,
                        config=settings.eval_config)
