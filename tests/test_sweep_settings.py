@@ -128,9 +128,15 @@ def test_clear_cache_flag_empties_the_cache(tmp_path, monkeypatch, capsys):
     assert (tmp_path / "keep.txt").read_text() == "mine"
 
 
-def test_until_tier_from_flag_and_file_and_in_the_fingerprint_only_when_not_default(tmp_path):
-    """``--until-tier`` / ``[sweep] until_tier`` reach the settings (the flag wins); the
-    default leaves the settings' JSON, and so earlier folders' fingerprints, as they were."""
+@pytest.mark.parametrize("field,flag,default,other,in_file,flag_back", [
+    ("until_tier", "--until-tier", 0, 1, "1", "0"),
+    ("min_score", "--min-score", 0.05, 0.0, "0.2", "0.1"),
+])
+def test_round_rule_from_flag_and_file_and_in_the_fingerprint_only_when_not_default(
+        tmp_path, field, flag, default, other, in_file, flag_back):
+    """``--until-tier`` / ``[sweep] until_tier`` and ``--min-score`` / ``[sweep] min_score``
+    reach the settings (the flag wins); the default leaves the settings' JSON, and so earlier
+    folders' fingerprints, as they were; without the closing screen they leave it too."""
     import types
 
     from graspd_jax.sweep.cli import build_parser
@@ -139,54 +145,31 @@ def test_until_tier_from_flag_and_file_and_in_the_fingerprint_only_when_not_defa
     hand = types.SimpleNamespace(path="hand.xml", sha256="0" * 64)
     parse = build_parser().parse_args
     base = settings_from_args(parse(["--bundled", "--out", "o"]))
-    assert base.until_tier == 0 and "until_tier" not in settings_dict(base, hand)["sweep"]
-    one = settings_from_args(parse(["--bundled", "--out", "o", "--until-tier", "1"]))
-    assert one.until_tier == 1 and settings_dict(one, hand)["sweep"]["until_tier"] == 1
+    assert getattr(base, field) == default and field not in settings_dict(base, hand)["sweep"]
+    one = settings_from_args(parse(["--bundled", "--out", "o", flag, str(other)]))
+    assert getattr(one, field) == other and settings_dict(one, hand)["sweep"][field] == other
     assert fingerprint(one, hand) != fingerprint(base, hand)
     cfg = tmp_path / "s.toml"
-    cfg.write_text("[sweep]\nuntil_tier = 1\n")
-    assert settings_from_args(parse(["--bundled", "--out", "o", "--config", str(cfg)])
-                              ).until_tier == 1
-    assert settings_from_args(parse(["--bundled", "--out", "o", "--config", str(cfg),
-                                     "--until-tier", "0"])).until_tier == 0
-    score = settings_from_args(parse(["--bundled", "--out", "o", "--until-tier", "1",
+    cfg.write_text(f"[sweep]\n{field} = {in_file}\n")
+    assert getattr(settings_from_args(parse(["--bundled", "--out", "o", "--config", str(cfg)])),
+                   field) == type(default)(in_file)
+    assert getattr(settings_from_args(parse(["--bundled", "--out", "o", "--config", str(cfg),
+                                             flag, flag_back])), field) == type(default)(flag_back)
+    score = settings_from_args(parse(["--bundled", "--out", "o", flag, str(other),
                                       "--screen", "score"]))
-    assert "until_tier" not in settings_dict(score, hand)["sweep"]  # no rounds: no effect
+    assert field not in settings_dict(score, hand)["sweep"]  # no rounds: no effect
 
 
-def test_min_score_from_flag_and_file_and_in_the_fingerprint_only_when_not_default(
-        tmp_path, capsys):
-    """``--min-score`` / ``[sweep] min_score`` reach the settings (the flag wins), outside
-    [0, 1] they are refused in one line; the default (the screen's MIN_SCORE) leaves the
-    settings' JSON as it was."""
-    import types
-
-    import pytest
-
+def test_min_score_is_the_screens_and_outside_0_1_is_refused(tmp_path, capsys):
+    """The sweep's default floor is ``screening.MIN_SCORE``; 1.5 in the file or NaN on the
+    command line is refused in one line."""
     from graspd_jax.evaluate import screening
     from graspd_jax.sweep.cli import build_parser
-    from graspd_jax.sweep.settings import (
-        DEFAULT_MIN_SCORE,
-        SettingsError,
-        fingerprint,
-        settings_dict,
-        settings_from_args,
-    )
+    from graspd_jax.sweep.settings import DEFAULT_MIN_SCORE, SettingsError, settings_from_args
 
-    assert DEFAULT_MIN_SCORE == screening.MIN_SCORE
-    hand = types.SimpleNamespace(path="hand.xml", sha256="0" * 64)
+    assert DEFAULT_MIN_SCORE == screening.MIN_SCORE == 0.05
     parse = build_parser().parse_args
-    base = settings_from_args(parse(["--bundled", "--out", "o"]))
-    assert base.min_score == 0.05 and "min_score" not in settings_dict(base, hand)["sweep"]
-    zero = settings_from_args(parse(["--bundled", "--out", "o", "--min-score", "0"]))
-    assert zero.min_score == 0.0 and settings_dict(zero, hand)["sweep"]["min_score"] == 0.0
-    assert fingerprint(zero, hand) != fingerprint(base, hand)
     cfg = tmp_path / "s.toml"
-    cfg.write_text("[sweep]\nmin_score = 0.2\n")
-    assert settings_from_args(parse(["--bundled", "--out", "o", "--config", str(cfg)])
-                              ).min_score == 0.2
-    assert settings_from_args(parse(["--bundled", "--out", "o", "--config", str(cfg),
-                                     "--min-score", "0.1"])).min_score == 0.1
     cfg.write_text("[sweep]\nmin_score = 1.5\n")
     with pytest.raises(SettingsError, match=r"s.toml: \[sweep\] min_score must be"):
         settings_from_args(parse(["--bundled", "--out", "o", "--config", str(cfg)]))
