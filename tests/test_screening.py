@@ -124,6 +124,25 @@ def test_screen_keeps_passing_grasps_with_three_tips_and_no_self_penetration_fir
     assert loose.wrist_pos[:, 0].tolist() == passing + [5]
 
 
+def test_a_grasp_deeper_than_the_limit_in_the_object_does_not_pass(monkeypatch):
+    """Four grasps that close well with 4 fingertips; the optimiser's max_penetration_mm
+    feature 0.0, 2.2, 1.0, NaN: the 2.2 mm and the NaN one fall to tier 2 (not passing),
+    behind the others whatever their scores; without the feature the depth is not read."""
+    r = _closing([0.1] * 4, [1.0] * 4, [4] * 4)
+    monkeypatch.setattr(screening, "closing_of", lambda hand, obj, grasps, config=None: r)
+    g = _grasps(4, [0.5, 0.99, 0.4, 0.98])
+    g = dataclasses.replace(g, features={"max_penetration_mm": np.array([0.0, 2.2, 1.0, np.nan])})
+    assert screening.MAX_PENETRATION_MM == 1.0
+    best = screening.screen(None, None, g, 4)
+    assert best.wrist_pos[:, 0].tolist() == [0, 2, 1, 3]
+    np.testing.assert_array_equal(best.features["screen_tier"], [0, 0, 2, 2])
+    f = screening.closing_factor(r)
+    np.testing.assert_array_equal(screening.screen_tier(f, r.fingertips_in_contact,
+                                                        r.self_penetration_mm), [0, 0, 0, 0])
+    blind = screening.screen(None, None, dataclasses.replace(g, features={}), 4)
+    assert blind.wrist_pos[:, 0].tolist() == [1, 3, 0, 2]
+
+
 def test_screen_rounds_draws_more_candidates_until_enough_close_well(monkeypatch):
     """Round r's candidates are 4 grasps of which one closes well (drift 0.1 cm against 3 cm):
     3 kept need rounds 0, 1 and 2; the 3 kept are those, best first, each marked with its

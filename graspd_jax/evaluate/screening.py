@@ -58,6 +58,13 @@ a passing grasp is kept in the first tier (:func:`screen`): issue 8's target (<=
 session 40's table 6 of the 52 (object, size) pairs had a p95 over it (bowl and plate at 12-20
 cm, worst 0.60 mm), grasps the optimiser's model reads at 0.0-0.49 mm
 (``benchmarks/results/self40.md``)."""
+MAX_PENETRATION_MM = 1.0
+"""Depth in the object at the grasp (mm; the optimiser's ``max_penetration_mm`` feature, the
+deepest hand sample in the surface it optimised against) beyond which a candidate counts as
+not passing, whatever its closing (:func:`screen_tier`): issue 8's target (p95 <= 1 mm). In
+session 47's 52-pair H100 table no kept grasp of the Grasp'D preset was over it; the liu2020
+preset kept one of 2.23 mm on the pyramid at 20 cm, in tier 1 for want of enough in tier 0
+(``benchmarks/results/quality47_liu2020_screened.md``)."""
 UNTIL_TIER = 0
 """The tier (:func:`screen_tier`) :func:`screen_rounds` draws rounds until ``num_grasps`` are
 in it or better: 0, passing with >= :data:`MIN_TIPS` fingertips and <=
@@ -109,9 +116,10 @@ def screen(hand, obj, grasps, num_grasps: int, *, config: EvalConfig | None = No
            pass_factor: float = PASS_FACTOR, min_tips: int = MIN_TIPS,
            max_self_penetration_mm: float = MAX_SELF_PENETRATION_MM):
     """The ``num_grasps`` best of ``grasps`` by their closing: first those that pass (closing
-    factor >= ``pass_factor``) with >= ``min_tips`` fingertips after the squeeze and <=
-    ``max_self_penetration_mm`` hand–hand penetration at the grasp, then the other passing
-    grasps, then the rest; each tier by score x factor, best first.
+    factor >= ``pass_factor``, at most :data:`MAX_PENETRATION_MM` deep in the object by the
+    ``max_penetration_mm`` feature where the grasps have it) with >= ``min_tips`` fingertips
+    after the squeeze and <= ``max_self_penetration_mm`` hand–hand penetration at the grasp,
+    then the other passing grasps, then the rest; each tier by score x factor, best first.
 
     Args:
       hand, obj: as for :func:`graspd_jax.evaluate.evaluate`.
@@ -136,24 +144,32 @@ def screen(hand, obj, grasps, num_grasps: int, *, config: EvalConfig | None = No
     tips = np.asarray(r.fingertips_in_contact, np.float64)
     self_mm = np.asarray(r.self_penetration_mm, np.float64)
     features = dict(grasps.features or {})
+    depth = features.get("max_penetration_mm")
     features.update(closing_drift_cm=np.asarray(r.drift_cm, np.float64),
                     closing_rotation_deg=np.asarray(r.rotation_deg, np.float64),
                     closing_fingertips=tips, closing_self_penetration_mm=self_mm,
                     closing_factor=factor,
                     screen_tier=screen_tier(factor, tips, self_mm, pass_factor=pass_factor,
                                             min_tips=min_tips,
-                                            max_self_penetration_mm=max_self_penetration_mm))
+                                            max_self_penetration_mm=max_self_penetration_mm,
+                                            penetration_mm=depth))
     return _best(dataclasses.replace(grasps, score=score, features=features), num_grasps)
 
 
 def screen_tier(factor, tips, self_penetration_mm, *, pass_factor: float = PASS_FACTOR,
                 min_tips: int = MIN_TIPS,
-                max_self_penetration_mm: float = MAX_SELF_PENETRATION_MM) -> np.ndarray:
-    """(n,) float: 0 for a grasp that passes (``factor`` >= ``pass_factor``) with >=
-    ``min_tips`` fingertips and <= ``max_self_penetration_mm`` hand–hand penetration (NaN
-    counts as infinite), 1 for another passing grasp, 2 for the rest."""
+                max_self_penetration_mm: float = MAX_SELF_PENETRATION_MM,
+                penetration_mm=None,
+                max_penetration_mm: float = MAX_PENETRATION_MM) -> np.ndarray:
+    """(n,) float: 0 for a grasp that passes (``factor`` >= ``pass_factor`` and, where
+    ``penetration_mm`` (n,) is given, at most ``max_penetration_mm`` deep in the object) with
+    >= ``min_tips`` fingertips and <= ``max_self_penetration_mm`` hand–hand penetration (NaN
+    depths count as infinite), 1 for another passing grasp, 2 for the rest."""
     factor = np.asarray(factor, np.float64)
     passed = factor >= pass_factor
+    if penetration_mm is not None:
+        depth = np.asarray(penetration_mm, np.float64)
+        passed = passed & (np.where(np.isnan(depth), np.inf, depth) <= max_penetration_mm)
     self_mm = np.asarray(self_penetration_mm, np.float64)
     self_mm = np.where(np.isnan(self_mm), np.inf, self_mm)
     first = (passed & (np.asarray(tips, np.float64) >= min_tips)
