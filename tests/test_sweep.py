@@ -334,7 +334,8 @@ def test_closing_screen_keeps_the_candidate_that_closes_best(corpus, first, tmp_
     closed = screening.closing_of(hand, obj, grasps, EvalConfig())
     factor = screening.closing_factor(closed)
     tier = screening.screen_tier(factor, closed.fingertips_in_contact,
-                                 closed.self_penetration_mm)
+                                 closed.self_penetration_mm,
+                                 penetration_mm=both["feature_max_penetration_mm"])
     by_closing = int(np.lexsort((-(both["score"] * factor), tier))[0])
     np.testing.assert_array_equal(runs["closing"]["joints"][0], both["joints"][by_closing])
     assert runs["closing"]["score"][0] == pytest.approx(
