@@ -165,15 +165,15 @@ def screen_tier(factor, tips, self_penetration_mm, *, pass_factor: float = PASS_
     ``penetration_mm`` (n,) is given, at most ``max_penetration_mm`` deep in the object) with
     >= ``min_tips`` fingertips and <= ``max_self_penetration_mm`` hand–hand penetration (NaN
     depths count as infinite), 1 for another passing grasp, 2 for the rest."""
-    factor = np.asarray(factor, np.float64)
-    passed = factor >= pass_factor
+    def within(depth_mm, limit_mm):  # NaN: not within any limit
+        depth_mm = np.asarray(depth_mm, np.float64)
+        return np.where(np.isnan(depth_mm), np.inf, depth_mm) <= limit_mm
+
+    passed = np.asarray(factor, np.float64) >= pass_factor
     if penetration_mm is not None:
-        depth = np.asarray(penetration_mm, np.float64)
-        passed = passed & (np.where(np.isnan(depth), np.inf, depth) <= max_penetration_mm)
-    self_mm = np.asarray(self_penetration_mm, np.float64)
-    self_mm = np.where(np.isnan(self_mm), np.inf, self_mm)
+        passed = passed & within(penetration_mm, max_penetration_mm)
     first = (passed & (np.asarray(tips, np.float64) >= min_tips)
-             & (self_mm <= max_self_penetration_mm))
+             & within(self_penetration_mm, max_self_penetration_mm))
     return np.where(first, 0.0, np.where(passed, 1.0, 2.0))
 
 

@@ -42,6 +42,7 @@ from graspd_jax.sweep.pipeline import (
 from graspd_jax.sweep.settings import (
     DEFAULT_CANDIDATES,
     DEFAULT_GRASPS,
+    DEFAULT_MIN_SCORE,
     DEFAULT_ROUNDS,
     RESULT_PACKAGES,
     SCREENS,
@@ -208,7 +209,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "1, close well (fewer rounds, fewer fingertip grasps)")
     p.add_argument("--min-score", type=_unit_float, metavar="S",
                    help="with the closing screen: a grasp of that tier counts towards the N "
-                        "from this score x closing factor (default 0.05; 0: every one)")
+                        f"from this score x closing factor (default {DEFAULT_MIN_SCORE}; 0: "
+                        "every one)")
     p.add_argument("--steps", type=_positive_int, metavar="S",
                    help="optimisation steps per grasp (default: the preset's, 800)")
     p.add_argument("--seed", type=int, metavar="K", help="random seed (default 0)")
