@@ -58,9 +58,14 @@ for step in ${@:-agree pipeline}; do
       # QOBJ: a subset of the objects (default all); each call returns the whole table so far.
       # QARGS: more quality.py flags, e.g. --no-deterministic (XLA's defaults: ~7x faster
       # optimiser on an H200, not reproducible; quality43.md).
+      # QSEED: a quality_gpu.jsonl of an earlier call (carried in the tree), copied into an
+      # empty $RES so that --resume goes on from it on a fresh machine too. QGRASPS, QSTEPS:
+      # grasps a pair and steps (default 64 and 800).
       mkdir -p "$RES"
+      [ -s "$RES/quality_gpu.jsonl" ] || [ -z "${QSEED:-}" ] || cp "$QSEED" "$RES/quality_gpu.jsonl"
       timeout "${T_QUAL:-560}" python3 benchmarks/quality.py --objects "${QOBJ:-}" \
-        --sizes "${SIZES:-0.12,0.16,0.2,0.24}" --grasps 64 --candidates 4 --steps 800 \
+        --sizes "${SIZES:-0.12,0.16,0.2,0.24}" --grasps "${QGRASPS:-64}" --candidates 4 \
+        --steps "${QSTEPS:-800}" \
         --jsonl "$RES/quality_gpu.jsonl" --grasps-jsonl "$RES/quality_gpu_grasps.jsonl" \
         --resume --overlap ${QARGS:-} 2>&1 | tee -a "$RES/quality_gpu.log" \
         | log "quality_${TAG:-a}.log"

@@ -232,7 +232,8 @@ def _evaluate_pair(hand, obj, g, ev, name, size, ablation, times, rows, jsonl, g
     succ = np.asarray(m.sim_success, bool)
     # best first: the screen's order (its tiers, then score), else by score
     order = (screening.ranking(g.score, g.features["closing_factor"],
-                               g.features["screen_tier"])
+                               g.features["screen_tier"],
+                               screening.features_over_limits(g.features))
              if "screen_tier" in g.features
              else np.argsort(-np.asarray(g.score), kind="stable"))
     tips = _get(m, "fingertips_in_contact", n)

@@ -31,10 +31,14 @@ def kept(screened, n: int, tiers: bool) -> np.ndarray:
     """Indices of the n kept of screened candidates, best first: the screen's order, with
     its tiers or with passing alone (no fingertip or self-penetration tier)."""
     f = screened.features
-    tier = f["screen_tier"] if tiers else screening.screen_tier(
-        f["closing_factor"], f["closing_fingertips"], f["closing_self_penetration_mm"],
-        min_tips=0, max_self_penetration_mm=np.inf)
-    return screening.ranking(screened.score, f["closing_factor"], tier)[:n]
+    if tiers:
+        tier, over = f["screen_tier"], screening.features_over_limits(f)
+    else:
+        tier, over = screening.screen_tier(
+            f["closing_factor"], f["closing_fingertips"], f["closing_self_penetration_mm"],
+            min_tips=0, max_self_penetration_mm=np.inf,
+            penetration_mm=f.get("max_penetration_mm")), None
+    return screening.ranking(screened.score, f["closing_factor"], tier, over)[:n]
 
 
 def row(m, idx) -> dict:

@@ -104,8 +104,9 @@ def test_screen_keeps_passing_grasps_with_three_tips_and_no_self_penetration_fir
         monkeypatch):
     """Of five passing grasps, those with >= MIN_TIPS fingertips and <= MAX_SELF_PENETRATION_MM
     (tier 0) come before the other passing ones (tier 1: 2 tips; 0.8 mm; a non-finite depth),
-    whatever their scores, and those before a grasp that does not pass (tier 2); each tier by
-    score x factor. The tiers are saved; with min_tips 0 and no depth limit, passing alone."""
+    whatever their scores, and those before a grasp that does not pass (tier 2); in tier 1 the
+    one within the hand–hand depth limit (2 tips) before those over it; then score x factor.
+    The tiers are saved; with min_tips 0 and no depth limit, passing alone."""
     r = _closing([0.1, 0.1, 0.1, 0.1, 0.1, 4.0], [1.0] * 6, [2, 3, 4, 5, 3, 1],
                  self_mm=[0.0, 0.8, 0.5, 0.1, np.nan, 0.0])
     f = screening.closing_factor(r)
@@ -113,15 +114,36 @@ def test_screen_keeps_passing_grasps_with_three_tips_and_no_self_penetration_fir
     monkeypatch.setattr(screening, "closing_of", lambda hand, obj, grasps, config=None: r)
     g = _grasps(6, [0.9, 0.95, 0.1, 0.2, 0.99, 1.0])
     best = screening.screen(None, None, g, 6)
-    assert best.wrist_pos[:, 0].tolist() == [3, 2, 4, 1, 0, 5]
+    assert best.wrist_pos[:, 0].tolist() == [3, 2, 0, 4, 1, 5]
     np.testing.assert_array_equal(best.features["screen_tier"], [0, 0, 1, 1, 1, 2])
     np.testing.assert_array_equal(best.features["closing_self_penetration_mm"],
-                                  np.asarray(r.self_penetration_mm)[[3, 2, 4, 1, 0, 5]])
+                                  np.asarray(r.self_penetration_mm)[[3, 2, 0, 4, 1, 5]])
     tiers = screening.screen_tier(f, r.fingertips_in_contact, r.self_penetration_mm)
     np.testing.assert_array_equal(tiers, [1, 1, 0, 0, 1, 2])
     loose = screening.screen(None, None, g, 6, min_tips=0, max_self_penetration_mm=np.inf)
     passing = [int(i) for i in np.argsort(-(g.score * f)[:5], kind="stable")]
     assert loose.wrist_pos[:, 0].tolist() == passing + [5]
+
+
+def test_ranking_puts_grasps_over_a_depth_limit_last_in_their_tier():
+    """over_limits: hand–hand depth over MAX_SELF_PENETRATION_MM or object depth over
+    MAX_PENETRATION_MM (NaN: over); ranking orders by tier, then within the limits first, then
+    score; features_over_limits reads them from the features (None without the hand–hand
+    depth)."""
+    self_mm = np.array([0.6, 0.0, 0.0, np.nan, 0.2])
+    depth = np.array([0.0, 1.5, 0.0, 0.0, 1.0])
+    over = screening.over_limits(self_mm, depth)
+    np.testing.assert_array_equal(over, [True, True, False, True, False])
+    np.testing.assert_array_equal(screening.over_limits(self_mm), [True, False, False, True,
+                                                                   False])
+    score = np.array([0.9, 0.8, 0.1, 0.7, 0.2])
+    tier = np.array([1.0, 2.0, 1.0, 1.0, 2.0])
+    factor = np.ones(5)
+    assert screening.ranking(score, factor, tier).tolist() == [0, 3, 2, 1, 4]
+    assert screening.ranking(score, factor, tier, over).tolist() == [2, 0, 3, 4, 1]
+    saved = {"closing_self_penetration_mm": self_mm, "max_penetration_mm": depth}
+    np.testing.assert_array_equal(screening.features_over_limits(saved), over)
+    assert screening.features_over_limits({"closing_factor": factor}) is None
 
 
 def test_a_grasp_deeper_than_the_limit_in_the_object_does_not_pass(monkeypatch):

@@ -11,7 +11,8 @@ six) and multiplies the score by :func:`closing_factor`. The grasps kept are, in
 each best first by that product: those that pass (factor >= :data:`PASS_FACTOR`) with at least
 :data:`MIN_TIPS` fingertips on the object after the squeeze and at most
 :data:`MAX_SELF_PENETRATION_MM` of hand–hand penetration at the grasp (both read in MuJoCo C by
-the same closing); then the other passing grasps; then the rest.
+the same closing); then the other passing grasps; then the rest. Within a tier the grasps
+within issue 8's depth targets (:func:`over_limits`) come before those over them.
 
     grasps = gj.optimize(hand, obj, key=0, num_grasps=32, config=config)   # candidates
     best = gj.screen(hand, obj, grasps, 8)                                 # the 8 kept
@@ -153,7 +154,14 @@ def screen(hand, obj, grasps, num_grasps: int, *, config: EvalConfig | None = No
                                             min_tips=min_tips,
                                             max_self_penetration_mm=max_self_penetration_mm,
                                             penetration_mm=depth))
-    return _best(dataclasses.replace(grasps, score=score, features=features), num_grasps)
+    return _best(dataclasses.replace(grasps, score=score, features=features), num_grasps,
+                 max_self_penetration_mm)
+
+
+def _within(depth_mm, limit_mm: float) -> np.ndarray:
+    """(n,) bool: ``depth_mm`` at most ``limit_mm`` (NaN: not within any limit)."""
+    depth_mm = np.asarray(depth_mm, np.float64)
+    return np.where(np.isnan(depth_mm), np.inf, depth_mm) <= limit_mm
 
 
 def screen_tier(factor, tips, self_penetration_mm, *, pass_factor: float = PASS_FACTOR,
@@ -165,31 +173,55 @@ def screen_tier(factor, tips, self_penetration_mm, *, pass_factor: float = PASS_
     ``penetration_mm`` (n,) is given, at most ``max_penetration_mm`` deep in the object) with
     >= ``min_tips`` fingertips and <= ``max_self_penetration_mm`` hand–hand penetration (NaN
     depths count as infinite), 1 for another passing grasp, 2 for the rest."""
-    def within(depth_mm, limit_mm):  # NaN: not within any limit
-        depth_mm = np.asarray(depth_mm, np.float64)
-        return np.where(np.isnan(depth_mm), np.inf, depth_mm) <= limit_mm
-
     passed = np.asarray(factor, np.float64) >= pass_factor
     if penetration_mm is not None:
-        passed = passed & within(penetration_mm, max_penetration_mm)
+        passed = passed & _within(penetration_mm, max_penetration_mm)
     first = (passed & (np.asarray(tips, np.float64) >= min_tips)
-             & within(self_penetration_mm, max_self_penetration_mm))
+             & _within(self_penetration_mm, max_self_penetration_mm))
     return np.where(first, 0.0, np.where(passed, 1.0, 2.0))
 
 
-def ranking(score, factor, tier) -> np.ndarray:
-    """(n,) indices of screened grasps, best first: by ``tier`` (:func:`screen_tier`), each
-    tier by ``score`` (score x closing factor) descending, then (grasps scored 0 elsewhere,
-    e.g. loaded) by the closing ``factor``, then in order. The order :func:`screen` keeps."""
+def over_limits(self_penetration_mm, penetration_mm=None, *,
+                max_self_penetration_mm: float = MAX_SELF_PENETRATION_MM,
+                max_penetration_mm: float = MAX_PENETRATION_MM) -> np.ndarray:
+    """(n,) bool: grasps deeper than a depth target, hand–hand (``self_penetration_mm``, the
+    closing's) or, where ``penetration_mm`` is given, in the object (NaN: deeper). No tier-0
+    grasp is; a tier-1 grasp can be over the hand–hand limit (it passes but is not in the first
+    tier), a tier-2 grasp over either."""
+    out = ~_within(self_penetration_mm, max_self_penetration_mm)
+    if penetration_mm is not None:
+        out = out | ~_within(penetration_mm, max_penetration_mm)
+    return out
+
+
+def ranking(score, factor, tier, over=None) -> np.ndarray:
+    """(n,) indices of screened grasps, best first: by ``tier`` (:func:`screen_tier`), within
+    a tier those not ``over`` (n,) bool (:func:`over_limits`; issue 8's depth targets are hard,
+    the fingertip count is a share) before those over, then by ``score`` (score x closing
+    factor) descending, then (grasps scored 0 elsewhere, e.g. loaded) by the closing
+    ``factor``, then in order. The order :func:`screen` keeps."""
     factor = np.asarray(factor, np.float64)
+    over = np.zeros(len(factor)) if over is None else np.asarray(over, np.float64)
     return np.lexsort((np.arange(len(factor)), -factor, -np.asarray(score, np.float64),
-                       np.asarray(tier, np.float64)))
+                       over, np.asarray(tier, np.float64)))
 
 
-def _best(screened, num_grasps: int):
+def features_over_limits(features, **limits) -> np.ndarray | None:
+    """:func:`over_limits` of screened grasps' ``features`` (a mapping of name to (n,)), None
+    where the closing's hand–hand depth is not among them (grasps screened before it was
+    saved)."""
+    self_mm = features.get("closing_self_penetration_mm")
+    if self_mm is None:
+        return None
+    return over_limits(self_mm, features.get("max_penetration_mm"), **limits)
+
+
+def _best(screened, num_grasps: int,
+          max_self_penetration_mm: float = MAX_SELF_PENETRATION_MM):
     """The ``num_grasps`` best of screened grasps (:func:`ranking`)."""
     f = screened.features
-    order = ranking(screened.score, f["closing_factor"], f["screen_tier"])
+    over = features_over_limits(f, max_self_penetration_mm=max_self_penetration_mm)
+    order = ranking(screened.score, f["closing_factor"], f["screen_tier"], over)
     return screened.take(order[: int(num_grasps)])
 
 
@@ -236,6 +268,6 @@ def screen_rounds(hand, obj, grasps, num_grasps: int, more, *, rounds: int = DEF
         if enough >= num_grasps or r >= rounds:
             break
         grasps = more(r)
-    kept = _best(Grasps.concat(pool), num_grasps)
+    kept = _best(Grasps.concat(pool), num_grasps, max_self_penetration_mm)
     return dataclasses.replace(kept, features={
         **kept.features, "screen_rounds": np.full(len(kept), float(r))})
