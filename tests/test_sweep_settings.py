@@ -160,6 +160,25 @@ def test_round_rule_from_flag_and_file_and_in_the_fingerprint_only_when_not_defa
     assert field not in settings_dict(score, hand)["sweep"]  # no rounds: no effect
 
 
+def test_the_screens_rules_are_in_the_fingerprint_with_the_closing_screen_only(monkeypatch):
+    """Another ``screening.RULES_VERSION`` gives another fingerprint to a closing-screen sweep
+    (its kept grasps can differ), the same to a ``--screen score`` one."""
+    import types
+
+    from graspd_jax.evaluate import screening
+    from graspd_jax.sweep.cli import build_parser
+    from graspd_jax.sweep.settings import fingerprint, settings_from_args
+
+    hand = types.SimpleNamespace(path="hand.xml", sha256="0" * 64)
+    parse = build_parser().parse_args
+    closing = settings_from_args(parse(["--bundled", "--out", "o", "--screen", "closing"]))
+    score = settings_from_args(parse(["--bundled", "--out", "o", "--screen", "score"]))
+    before = fingerprint(closing, hand), fingerprint(score, hand)
+    monkeypatch.setattr(screening, "RULES_VERSION", screening.RULES_VERSION + 1)
+    assert fingerprint(closing, hand) != before[0]
+    assert fingerprint(score, hand) == before[1]
+
+
 def test_min_score_is_the_screens_and_outside_0_1_is_refused(tmp_path, capsys):
     """The sweep's default floor is ``screening.MIN_SCORE``; 1.5 in the file or NaN on the
     command line is refused in one line."""

@@ -81,6 +81,13 @@ H100 table (52 pairs, ``benchmarks/results/quality47.md``) the kept tier-0 grasp
 78 of 111 (70 %), those from it 3084 of 3205 (96.2 %); the pyramid at 24 cm stopped after 3
 rounds with 33 of its 64 under it, 13 of them held (38 of 64 in all). With the floor the 8 pairs
 that kept any grasp under it held 478 of 512 against 454 (pyramid 24: 50 against 38, 7 rounds)."""
+RULES_VERSION = 4
+"""The closing screen's rules, numbered: bumped whenever what it keeps from the same candidates
+changes, so that a sweep folder screened under other rules is not resumed as if it were the
+same (the sweep's fingerprint holds it when the closing screen runs). 1: tiers by passing,
+fingertips and hand–hand depth (session 41); 2: the score floor :data:`MIN_SCORE` (session 47);
+3: the object depth limit :data:`MAX_PENETRATION_MM` (session 47); 4: within a tier, grasps
+within the depth targets first (:func:`over_limits`, session 48)."""
 DEFAULT_ROUNDS = 8
 """Rounds of candidates :func:`screen_rounds` draws at most (the sweep's ``--rounds``). In
 session 40's table 4 rounds left the box at 24 cm with 28 passing of 1024 candidates, about 7

@@ -269,7 +269,9 @@ def settings_dict(settings: Settings, hand) -> dict:
 def fingerprint(settings: Settings, hand) -> str:
     """Hash of the settings that determine the results (not of speed-only settings such as
     ``optim.max_batch``, ``optim.compile_ahead`` or the rollout workers, nor of the ``--size``
-    list: each object's size is part of its own record)."""
+    list: each object's size is part of its own record). With the closing screen, its rules'
+    number too (``graspd_jax.evaluate.screening.RULES_VERSION``: a folder screened under other
+    rules is not resumed)."""
     d = settings_dict(settings, hand)
     d["evaluate"] = {k: v for k, v in d["evaluate"].items()
                      if k not in _EXCLUDED_FROM_FINGERPRINT}
@@ -280,6 +282,10 @@ def fingerprint(settings: Settings, hand) -> str:
     if settings.sizes:
         d["sweep"].pop("scale")
     d["schema_version"] = results_lib.SCHEMA_VERSION
+    if settings.screens:
+        from graspd_jax.evaluate import screening
+
+        d["screen_rules"] = screening.RULES_VERSION
     text = json.dumps(results_lib.json_safe(d), sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
