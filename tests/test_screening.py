@@ -104,8 +104,8 @@ def test_screen_keeps_passing_grasps_with_three_tips_and_no_self_penetration_fir
         monkeypatch):
     """Of five passing grasps, those with >= MIN_TIPS fingertips and <= MAX_SELF_PENETRATION_MM
     (tier 0) come before the other passing ones (tier 1: 2 tips; 0.8 mm; a non-finite depth),
-    whatever their scores, and those before a grasp that does not pass (tier 2); in tier 1 the
-    one within the hand–hand depth limit (2 tips) before those over it; then score x factor.
+    whatever their scores, and those before a grasp that does not pass (tier 2); the two over
+    the hand–hand depth limit (0.8 mm, non-finite) after all of those; then score x factor.
     The tiers are saved; with min_tips 0 and no depth limit, passing alone."""
     r = _closing([0.1, 0.1, 0.1, 0.1, 0.1, 4.0], [1.0] * 6, [2, 3, 4, 5, 3, 1],
                  self_mm=[0.0, 0.8, 0.5, 0.1, np.nan, 0.0])
@@ -114,10 +114,10 @@ def test_screen_keeps_passing_grasps_with_three_tips_and_no_self_penetration_fir
     monkeypatch.setattr(screening, "closing_of", lambda hand, obj, grasps, config=None: r)
     g = _grasps(6, [0.9, 0.95, 0.1, 0.2, 0.99, 1.0])
     best = screening.screen(None, None, g, 6)
-    assert best.wrist_pos[:, 0].tolist() == [3, 2, 0, 4, 1, 5]
-    np.testing.assert_array_equal(best.features["screen_tier"], [0, 0, 1, 1, 1, 2])
+    assert best.wrist_pos[:, 0].tolist() == [3, 2, 0, 5, 4, 1]
+    np.testing.assert_array_equal(best.features["screen_tier"], [0, 0, 1, 2, 1, 1])
     np.testing.assert_array_equal(best.features["closing_self_penetration_mm"],
-                                  np.asarray(r.self_penetration_mm)[[3, 2, 0, 4, 1, 5]])
+                                  np.asarray(r.self_penetration_mm)[[3, 2, 0, 5, 4, 1]])
     tiers = screening.screen_tier(f, r.fingertips_in_contact, r.self_penetration_mm)
     np.testing.assert_array_equal(tiers, [1, 1, 0, 0, 1, 2])
     loose = screening.screen(None, None, g, 6, min_tips=0, max_self_penetration_mm=np.inf)
@@ -125,10 +125,10 @@ def test_screen_keeps_passing_grasps_with_three_tips_and_no_self_penetration_fir
     assert loose.wrist_pos[:, 0].tolist() == passing + [5]
 
 
-def test_ranking_puts_grasps_over_a_depth_limit_last_in_their_tier():
+def test_ranking_puts_grasps_over_a_depth_limit_last():
     """over_limits: hand–hand depth over MAX_SELF_PENETRATION_MM or object depth over
-    MAX_PENETRATION_MM (NaN: over); ranking orders by tier, then within the limits first, then
-    score; features_over_limits reads them from the features (None without the hand–hand
+    MAX_PENETRATION_MM (NaN: over); ranking puts those within the limits first, then orders by
+    tier, then score; features_over_limits reads them from the features (None without the hand–hand
     depth)."""
     self_mm = np.array([0.6, 0.0, 0.0, np.nan, 0.2])
     depth = np.array([0.0, 1.5, 0.0, 0.0, 1.0])
@@ -140,7 +140,7 @@ def test_ranking_puts_grasps_over_a_depth_limit_last_in_their_tier():
     tier = np.array([1.0, 2.0, 1.0, 1.0, 2.0])
     factor = np.ones(5)
     assert screening.ranking(score, factor, tier).tolist() == [0, 3, 2, 1, 4]
-    assert screening.ranking(score, factor, tier, over).tolist() == [2, 0, 3, 4, 1]
+    assert screening.ranking(score, factor, tier, over).tolist() == [2, 4, 0, 3, 1]
     saved = {"closing_self_penetration_mm": self_mm, "max_penetration_mm": depth}
     np.testing.assert_array_equal(screening.features_over_limits(saved), over)
     assert screening.features_over_limits({"closing_factor": factor}) is None
@@ -238,6 +238,37 @@ def test_screen_rounds_go_on_until_enough_are_in_the_first_tier(monkeypatch):
     passing = screening.screen_rounds(None, None, candidates(0), 3, more, until_tier=1)
     assert drawn == []
     assert passing.features["screen_tier"].tolist() == [0.0, 1.0, 1.0]
+
+
+def test_screen_rounds_do_not_count_grasps_over_the_hand_hand_limit(monkeypatch):
+    """Every candidate passes with 4 fingertips; three of each round's four are 0.8 mm into
+    the hand (tier 1, over the limit). With until_tier=1 and 3 kept, those do not count: the
+    rounds go on until three within the limit are drawn (rounds 0-2), and those are kept
+    first."""
+    def closing(hand, obj, grasps, config=None):
+        n = len(grasps.score)
+        fine = grasps.wrist_pos[:, 1] == 1.0
+        return _closing(np.full(n, 0.1), np.zeros(n), np.full(n, 4),
+                        self_mm=np.where(fine, 0.0, 0.8))
+
+    monkeypatch.setattr(screening, "closing_of", closing)
+
+    def candidates(r):
+        g = _grasps(4, [0.9, 0.8, 0.7, 0.1])
+        return dataclasses.replace(g, wrist_pos=np.stack(
+            [np.full(4, 10.0 * r) + np.arange(4), (np.arange(4) == 3) * 1.0, np.zeros(4)],
+            axis=1))
+
+    drawn = []
+
+    def more(r):
+        drawn.append(r)
+        return candidates(r)
+
+    best = screening.screen_rounds(None, None, candidates(0), 3, more, until_tier=1)
+    assert drawn == [1, 2]
+    assert sorted(best.wrist_pos[:, 0].tolist()) == [3.0, 13.0, 23.0]
+    assert np.all(best.features["closing_self_penetration_mm"] == 0.0)
 
 
 def test_screen_rounds_count_only_grasps_from_the_score_floor(monkeypatch):

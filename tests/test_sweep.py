@@ -338,7 +338,7 @@ def test_closing_screen_keeps_the_candidate_that_closes_best(corpus, first, tmp_
                                  penetration_mm=both["feature_max_penetration_mm"])
     over = ((closed.self_penetration_mm > screening.MAX_SELF_PENETRATION_MM)
             | (both["feature_max_penetration_mm"] > screening.MAX_PENETRATION_MM))
-    by_closing = int(np.lexsort((-(both["score"] * factor), over, tier))[0])
+    by_closing = int(np.lexsort((-(both["score"] * factor), tier, over))[0])
     np.testing.assert_array_equal(runs["closing"]["joints"][0], both["joints"][by_closing])
     assert runs["closing"]["score"][0] == pytest.approx(
         both["score"][by_closing] * factor[by_closing], rel=1e-9)
@@ -789,9 +789,9 @@ def test_three_processes_share_one_folder_one_killed(corpus, tmp_path):
 
 
 def test_top_k_of_screened_grasps_follow_the_screens_tiers():
-    """The summary's top-k rank screened grasps as the screen kept them (tier, then within
-    the depth limits when the hand–hand depth is saved, then score), unscreened ones by the
-    score alone."""
+    """The summary's top-k rank screened grasps as the screen kept them (within the depth
+    limits first when the hand–hand depth is saved, then tier, then score), unscreened ones by
+    the score alone."""
     import importlib
 
     finalize = importlib.import_module("graspd_jax.sweep.finalize")
@@ -805,6 +805,6 @@ def test_top_k_of_screened_grasps_follow_the_screens_tiers():
                 feature_closing_self_penetration_mm=np.array([0.8, 0.0, 0.1, 0.0, 0.2]))
     assert np.argsort(finalize._rank_key(r), kind="stable").tolist() == [2, 1, 0, 4, 3]
     r.feature_names += ("closing_self_penetration_mm",)  # grasp 0 over the 0.5 mm limit
-    assert np.argsort(finalize._rank_key(r), kind="stable").tolist() == [2, 1, 4, 0, 3]
+    assert np.argsort(finalize._rank_key(r), kind="stable").tolist() == [2, 1, 4, 3, 0]
     r.feature_names = ()
     np.testing.assert_array_equal(finalize._rank_key(r), -r["score"])

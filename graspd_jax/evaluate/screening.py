@@ -11,8 +11,9 @@ six) and multiplies the score by :func:`closing_factor`. The grasps kept are, in
 each best first by that product: those that pass (factor >= :data:`PASS_FACTOR`) with at least
 :data:`MIN_TIPS` fingertips on the object after the squeeze and at most
 :data:`MAX_SELF_PENETRATION_MM` of hand–hand penetration at the grasp (both read in MuJoCo C by
-the same closing); then the other passing grasps; then the rest. Within a tier the grasps
-within issue 8's depth targets (:func:`over_limits`) come before those over them.
+the same closing); then the other passing grasps; then the rest. A grasp over one of issue
+8's depth targets (:func:`over_limits`: hand–hand or in the object) comes after all of those,
+whatever its tier: it is kept only where fewer than n are within both.
 
     grasps = gj.optimize(hand, obj, key=0, num_grasps=32, config=config)   # candidates
     best = gj.screen(hand, obj, grasps, 8)                                 # the 8 kept
@@ -81,13 +82,15 @@ H100 table (52 pairs, ``benchmarks/results/quality47.md``) the kept tier-0 grasp
 78 of 111 (70 %), those from it 3084 of 3205 (96.2 %); the pyramid at 24 cm stopped after 3
 rounds with 33 of its 64 under it, 13 of them held (38 of 64 in all). With the floor the 8 pairs
 that kept any grasp under it held 478 of 512 against 454 (pyramid 24: 50 against 38, 7 rounds)."""
-RULES_VERSION = 4
+RULES_VERSION = 5
 """The closing screen's rules, numbered: bumped whenever what it keeps from the same candidates
 changes, so that a sweep folder screened under other rules is not resumed as if it were the
 same (the sweep's fingerprint holds it when the closing screen runs). 1: tiers by passing,
 fingertips and hand–hand depth (session 41); 2: the score floor :data:`MIN_SCORE` (session 47);
 3: the object depth limit :data:`MAX_PENETRATION_MM` (session 47); 4: within a tier, grasps
-within the depth targets first (:func:`over_limits`, session 48)."""
+within the depth targets first (:func:`over_limits`, session 48); 5: grasps within them before
+any over them, whatever the tiers (session 48: the liu2020 preset's pyramid at 20 cm kept a
+passing grasp 0.78 mm into itself before grasps that do not pass)."""
 DEFAULT_ROUNDS = 8
 """Rounds of candidates :func:`screen_rounds` draws at most (the sweep's ``--rounds``). In
 session 40's table 4 rounds left the box at 24 cm with 28 passing of 1024 candidates, about 7
@@ -202,15 +205,16 @@ def over_limits(self_penetration_mm, penetration_mm=None, *,
 
 
 def ranking(score, factor, tier, over=None) -> np.ndarray:
-    """(n,) indices of screened grasps, best first: by ``tier`` (:func:`screen_tier`), within
-    a tier those not ``over`` (n,) bool (:func:`over_limits`; issue 8's depth targets are hard,
-    the fingertip count is a share) before those over, then by ``score`` (score x closing
-    factor) descending, then (grasps scored 0 elsewhere, e.g. loaded) by the closing
-    ``factor``, then in order. The order :func:`screen` keeps."""
+    """(n,) indices of screened grasps, best first: those not ``over`` (n,) bool
+    (:func:`over_limits`: issue 8's depth targets are limits, no real hand and object take
+    such a pose)
+    before those over, whatever their tiers; then by ``tier`` (:func:`screen_tier`), then by
+    ``score`` (score x closing factor) descending, then (grasps scored 0 elsewhere, e.g.
+    loaded) by the closing ``factor``, then in order. The order :func:`screen` keeps."""
     factor = np.asarray(factor, np.float64)
     over = np.zeros(len(factor)) if over is None else np.asarray(over, np.float64)
     return np.lexsort((np.arange(len(factor)), -factor, -np.asarray(score, np.float64),
-                       over, np.asarray(tier, np.float64)))
+                       np.asarray(tier, np.float64), over))
 
 
 def features_over_limits(features, **limits) -> np.ndarray | None:
@@ -242,7 +246,8 @@ def screen_rounds(hand, obj, grasps, num_grasps: int, more, *, rounds: int = DEF
     The candidates ``grasps`` are screened; while fewer than ``num_grasps`` of all screened
     so far are in tier ``until_tier`` or better (:func:`screen_tier`; 0: passing with the
     fingertips and no self-penetration, 1: passing) with a score (x closing factor) of at
-    least ``min_score``, and fewer than ``rounds`` rounds ran,
+    least ``min_score`` and within the depth targets (:func:`over_limits`: only a tier-1 grasp
+    can be over), and fewer than ``rounds`` rounds ran,
     ``more(r)`` (r = 1, 2, ...) gives the next round's candidates (e.g. the optimiser with the
     r-th key folded in), screened alike. One round where enough are: :func:`screen`.
 
@@ -271,7 +276,11 @@ def screen_rounds(hand, obj, grasps, num_grasps: int, more, *, rounds: int = DEF
             **g.features, "screen_round": np.full(len(g), float(r))}))
         r += 1
         enough = sum(int(np.sum((p.features["screen_tier"] <= until_tier)
-                                & (np.asarray(p.score, np.float64) >= min_score))) for p in pool)
+                                & (np.asarray(p.score, np.float64) >= min_score)
+                                & ~features_over_limits(
+                                    p.features,
+                                    max_self_penetration_mm=max_self_penetration_mm)))
+                     for p in pool)
         if enough >= num_grasps or r >= rounds:
             break
         grasps = more(r)
