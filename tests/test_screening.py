@@ -206,14 +206,19 @@ def test_screen_rounds_draws_more_candidates_until_enough_close_well(monkeypatch
     np.testing.assert_array_equal(enough.wrist_pos, one.wrist_pos)
 
 
-def test_screen_rounds_go_on_until_enough_are_in_the_first_tier(monkeypatch):
+@pytest.mark.parametrize("others", ["two_tips", "into_the_hand"])
+def test_screen_rounds_go_on_until_enough_are_in_the_first_tier(monkeypatch, others):
     """Every candidate closes well (drift 0.1 cm); round r's wrist_pos[:, 1] == 1 ones keep 4
-    fingertips on the object, the others 2 (tier 1). With 3 kept and one 4-tip candidate a
-    round, the default rounds run until 3 are in tier 0 (rounds 0-2) and keep those; with
-    until_tier=1 round 0's 4 passing candidates are enough."""
+    fingertips on the object, the others are in tier 1: 2 fingertips, or 4 but 0.8 mm into
+    the hand (over the hand–hand limit). With 3 kept and one first-tier candidate a round, the
+    default rounds run until 3 are in tier 0 (rounds 0-2) and keep those; with until_tier=1
+    round 0's 4 passing candidates are enough, unless 3 of them are over the limit: those do
+    not count, and the rounds go on as for tier 0."""
     def closing(hand, obj, grasps, config=None):
         good = grasps.wrist_pos[:, 1] == 1.0
-        return _closing(np.full(len(good), 0.1), np.zeros(len(good)), np.where(good, 4, 2))
+        deep = others == "into_the_hand"
+        return _closing(np.full(len(good), 0.1), np.zeros(len(good)),
+                        np.where(good | deep, 4, 2), self_mm=np.where(good | (not deep), 0.0, 0.8))
 
     monkeypatch.setattr(screening, "closing_of", closing)
 
@@ -236,39 +241,12 @@ def test_screen_rounds_go_on_until_enough_are_in_the_first_tier(monkeypatch):
     assert sorted(best.wrist_pos[:, 0].tolist()) == [3.0, 13.0, 23.0]
     drawn.clear()
     passing = screening.screen_rounds(None, None, candidates(0), 3, more, until_tier=1)
-    assert drawn == []
-    assert passing.features["screen_tier"].tolist() == [0.0, 1.0, 1.0]
-
-
-def test_screen_rounds_do_not_count_grasps_over_the_hand_hand_limit(monkeypatch):
-    """Every candidate passes with 4 fingertips; three of each round's four are 0.8 mm into
-    the hand (tier 1, over the limit). With until_tier=1 and 3 kept, those do not count: the
-    rounds go on until three within the limit are drawn (rounds 0-2), and those are kept
-    first."""
-    def closing(hand, obj, grasps, config=None):
-        n = len(grasps.score)
-        fine = grasps.wrist_pos[:, 1] == 1.0
-        return _closing(np.full(n, 0.1), np.zeros(n), np.full(n, 4),
-                        self_mm=np.where(fine, 0.0, 0.8))
-
-    monkeypatch.setattr(screening, "closing_of", closing)
-
-    def candidates(r):
-        g = _grasps(4, [0.9, 0.8, 0.7, 0.1])
-        return dataclasses.replace(g, wrist_pos=np.stack(
-            [np.full(4, 10.0 * r) + np.arange(4), (np.arange(4) == 3) * 1.0, np.zeros(4)],
-            axis=1))
-
-    drawn = []
-
-    def more(r):
-        drawn.append(r)
-        return candidates(r)
-
-    best = screening.screen_rounds(None, None, candidates(0), 3, more, until_tier=1)
-    assert drawn == [1, 2]
-    assert sorted(best.wrist_pos[:, 0].tolist()) == [3.0, 13.0, 23.0]
-    assert np.all(best.features["closing_self_penetration_mm"] == 0.0)
+    if others == "two_tips":
+        assert drawn == []
+        assert passing.features["screen_tier"].tolist() == [0.0, 1.0, 1.0]
+    else:
+        assert drawn == [1, 2]
+        assert sorted(passing.wrist_pos[:, 0].tolist()) == [3.0, 13.0, 23.0]
 
 
 def test_screen_rounds_count_only_grasps_from_the_score_floor(monkeypatch):
