@@ -20,6 +20,9 @@ $(STAMP): pyproject.toml $(LOCK)
 	$(PY) -m pip install -q --no-deps --no-build-isolation -e .
 	touch $(STAMP)
 
+# `make run` resumes the objects already done with the same settings and package versions and
+# redoes the others (--overwrite: after a pull that changed the settings' fingerprint, e.g.
+# the screen's rules, instead of stopping on the old folder).
 # `make run` keeps its compiled steps in this checkout (JAX's persistent compilation cache: the
 # same executables, so the same results); a second run skips the ~3 min of compilation on
 # 2 cores. TF_CPP_MIN_LOG_LEVEL=3 drops XLA:CPU's spurious "machine type" error lines on every
@@ -28,7 +31,7 @@ JAX_CACHE ?= .cache/jax
 
 run: $(STAMP)
 	JAX_COMPILATION_CACHE_DIR=$(JAX_CACHE) TF_CPP_MIN_LOG_LEVEL=3 \
-	  $(PY) -m graspd_jax.sweep --bundled --out results/bundled --grasps 8 --steps 600
+	  $(PY) -m graspd_jax.sweep --bundled --out results/bundled --grasps 8 --steps 600 --overwrite
 
 test: $(STAMP) lint
 	$(PY) -m pytest -q -n 2 --dist loadfile --durations=25
