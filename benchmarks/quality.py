@@ -230,11 +230,8 @@ def _evaluate_pair(hand, obj, g, ev, name, size, ablation, times, rows, jsonl, g
     t3 = time.perf_counter()
     n = len(g)
     succ = np.asarray(m.sim_success, bool)
-    # best first: the screen's order (its tiers, then score), else by score
-    order = (screening.ranking(g.score, g.features["closing_factor"],
-                               g.features["screen_tier"],
-                               screening.features_over_limits(g.features))
-             if "screen_tier" in g.features
+    # best first: the screen's order (depth targets, tiers, then score), else by score
+    order = (screening.screened_order(g.score, g.features) if "screen_tier" in g.features
              else np.argsort(-np.asarray(g.score), kind="stable"))
     tips = _get(m, "fingertips_in_contact", n)
     disp = np.minimum(np.asarray(m.sim_displacement_cm_max, np.float64), SD_CAP_CM)

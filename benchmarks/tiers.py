@@ -32,13 +32,11 @@ def kept(screened, n: int, tiers: bool) -> np.ndarray:
     its tiers or with passing alone (no fingertip or self-penetration tier)."""
     f = screened.features
     if tiers:
-        tier, over = f["screen_tier"], screening.features_over_limits(f)
-    else:
-        tier, over = screening.screen_tier(
-            f["closing_factor"], f["closing_fingertips"], f["closing_self_penetration_mm"],
-            min_tips=0, max_self_penetration_mm=np.inf,
-            penetration_mm=f.get("max_penetration_mm")), None
-    return screening.ranking(screened.score, f["closing_factor"], tier, over)[:n]
+        return screening.screened_order(screened.score, f)[:n]
+    tier = screening.screen_tier(
+        f["closing_factor"], f["closing_fingertips"], f["closing_self_penetration_mm"],
+        min_tips=0, max_self_penetration_mm=np.inf, penetration_mm=f.get("max_penetration_mm"))
+    return screening.ranking(screened.score, f["closing_factor"], tier)[:n]
 
 
 def row(m, idx) -> dict:

@@ -207,10 +207,10 @@ def over_limits(self_penetration_mm, penetration_mm=None, *,
 def ranking(score, factor, tier, over=None) -> np.ndarray:
     """(n,) indices of screened grasps, best first: those not ``over`` (n,) bool
     (:func:`over_limits`: issue 8's depth targets are limits, no real hand and object take
-    such a pose)
-    before those over, whatever their tiers; then by ``tier`` (:func:`screen_tier`), then by
-    ``score`` (score x closing factor) descending, then (grasps scored 0 elsewhere, e.g.
-    loaded) by the closing ``factor``, then in order. The order :func:`screen` keeps."""
+    such a pose) before those over, whatever their tiers; then by ``tier``
+    (:func:`screen_tier`), then by ``score`` (score x closing factor) descending, then
+    (grasps scored 0 elsewhere, e.g. loaded) by the closing ``factor``, then in order. The
+    order :func:`screen` keeps (:func:`screened_order` reads it from saved features)."""
     factor = np.asarray(factor, np.float64)
     over = np.zeros(len(factor)) if over is None else np.asarray(over, np.float64)
     return np.lexsort((np.arange(len(factor)), -factor, -np.asarray(score, np.float64),
@@ -227,12 +227,19 @@ def features_over_limits(features, **limits) -> np.ndarray | None:
     return over_limits(self_mm, features.get("max_penetration_mm"), **limits)
 
 
+def screened_order(score, features, **limits) -> np.ndarray:
+    """:func:`ranking` of screened grasps from their ``score`` (n,) and ``features`` (a
+    mapping with ``closing_factor``, ``screen_tier`` and, where saved, the depths
+    :func:`features_over_limits` reads; ``limits`` as for :func:`over_limits`)."""
+    return ranking(score, features["closing_factor"], features["screen_tier"],
+                   features_over_limits(features, **limits))
+
+
 def _best(screened, num_grasps: int,
           max_self_penetration_mm: float = MAX_SELF_PENETRATION_MM):
-    """The ``num_grasps`` best of screened grasps (:func:`ranking`)."""
-    f = screened.features
-    over = features_over_limits(f, max_self_penetration_mm=max_self_penetration_mm)
-    order = ranking(screened.score, f["closing_factor"], f["screen_tier"], over)
+    """The ``num_grasps`` best of screened grasps (:func:`screened_order`)."""
+    order = screened_order(screened.score, screened.features,
+                           max_self_penetration_mm=max_self_penetration_mm)
     return screened.take(order[: int(num_grasps)])
 
 

@@ -114,9 +114,8 @@ def _rank_key(r) -> np.ndarray:
         return -np.asarray(r["score"], np.float64)
     from graspd_jax.evaluate import screening
 
-    features = {name: r[f"feature_{name}"] for name in r.feature_names}
-    order = screening.ranking(r["score"], features["closing_factor"], features["screen_tier"],
-                              screening.features_over_limits(features))
+    order = screening.screened_order(
+        r["score"], {name: r[f"feature_{name}"] for name in r.feature_names})
     rank = np.empty(len(order))
     rank[order] = np.arange(len(order))
     return rank
