@@ -2,7 +2,7 @@
 # One GPU lease's figures for issue 10, most needed first, each step time-boxed so that a
 # 10-minute call returns what finished (every script writes its file as it goes).
 #   OUT=out bash benchmarks/gpu_round.sh [agree|pipeline|profile|throughput ...]
-# (default: agree pipeline; also quality, repeat, detcost: see their comments). mujoco,
+# (default: agree pipeline; also quality, ablation, repeat, detcost: see their comments). mujoco,
 # mujoco-mjx, trimesh, clarabel, coacd, libigl, websockets must be importable (on a bare GPU machine: pip install --target from carried wheels, then
 # PYTHONPATH). Learned on one H200 (2026-12-21): the optimiser compiles in ~25-30 s a batch
 # size; the first object of a sweep or agreement run pays ~130-160 s (both stages, evaluation);
@@ -71,6 +71,24 @@ for step in ${@:-agree pipeline}; do
         | log "quality_${TAG:-a}.log"
       cp "$RES/quality_gpu.jsonl" "$RES/quality_gpu.log" "$OUT/"
       gzip -c "$RES/quality_gpu_grasps.jsonl" > "$OUT/quality_gpu_grasps.jsonl.gz" ;;
+    ablation)  # issue 8's ablations: each change switched off alone, one process each (each
+      # compiles its own steps), on QOBJ x SIZES (default all 13 at 24 cm) x QGRASPS (32).
+      # Rows gather in $RES/ablation_gpu.jsonl (--resume goes on where the last call stopped;
+      # ASEED seeds it on a fresh machine); the call stops starting ablations at T_ABL s.
+      mkdir -p "$RES"
+      [ -s "$RES/ablation_gpu.jsonl" ] || [ -z "${ASEED:-}" ] || cp "$ASEED" "$RES/ablation_gpu.jsonl"
+      end=$(( $(date +%s) + ${T_ABL:-540} ))
+      for ab in ${ABL:-none score_screen mirror_squeeze no_final mesh_sdf no_pregrasp no_fingertips}; do
+        left=$(( end - $(date +%s) )); [ "$left" -gt 30 ] || break
+        timeout "$left" python3 benchmarks/quality.py --objects "${QOBJ:-}" \
+          --sizes "${SIZES:-0.24}" --grasps "${QGRASPS:-32}" --candidates 4 \
+          --steps "${QSTEPS:-800}" --ablations "$ab" \
+          --jsonl "$RES/ablation_gpu.jsonl" --grasps-jsonl "$RES/ablation_gpu_grasps.jsonl" \
+          --resume --overlap ${QARGS:-} 2>&1 | tee -a "$RES/ablation_gpu.log" \
+          | log "ablation_${TAG:-a}_$ab.log"
+      done
+      cp "$RES/ablation_gpu.jsonl" "$RES/ablation_gpu.log" "$OUT/"
+      gzip -c "$RES/ablation_gpu_grasps.jsonl" > "$OUT/ablation_gpu_grasps.jsonl.gz" ;;
     detcost)  # the deterministic flags' cost, flag by flag (each variant its own process)
       timeout "${T_DET:-400}" python3 benchmarks/determinism_cost.py --batch 256 --steps 400 \
         --timeout 95 --json "$OUT/determinism_cost.json" 2>&1 | log determinism_cost.log ;;
