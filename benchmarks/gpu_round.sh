@@ -30,6 +30,21 @@ RES=${RES:-/tmp/gpu_round_res}
 export JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-/tmp/jax_cache}
 OBJ=${OBJ:-sphere,box,cylinder,capsule,cone,pyramid,wedge,torus,banana,bottle,plate,bowl,mug}
 log() { grep -v "Failed to import" | tee "$OUT/$1"; }
+# quality.py's rows kept in $RES across the calls of one warm machine, for the quality and
+# ablation steps: seed_rows NAME SEED copies a carried rows file into an empty $RES (a fresh
+# machine); quality_resumed NAME LOG SECONDS ARGS... runs quality.py --resume --overlap into
+# $RES/NAME.jsonl, NAME_grasps.jsonl and NAME.log; return_rows NAME copies them to $OUT.
+seed_rows() { mkdir -p "$RES"; [ -s "$RES/$1.jsonl" ] || [ -z "$2" ] || cp "$2" "$RES/$1.jsonl"; }
+quality_resumed() {
+  local name=$1 logname=$2 secs=$3; shift 3
+  timeout "$secs" python3 benchmarks/quality.py --candidates 4 "$@" \
+    --jsonl "$RES/$name.jsonl" --grasps-jsonl "$RES/${name}_grasps.jsonl" \
+    --resume --overlap ${QARGS:-} 2>&1 | tee -a "$RES/$name.log" | log "$logname"
+}
+return_rows() {
+  cp "$RES/$1.jsonl" "$RES/$1.log" "$OUT/"
+  gzip -c "$RES/$1_grasps.jsonl" > "$OUT/$1_grasps.jsonl.gz"
+}
 python3 -c "import jax, mujoco; print('jax', jax.__version__, 'mujoco', mujoco.__version__, jax.devices())" | log env.txt
 for step in ${@:-agree pipeline}; do
   case $step in
@@ -61,34 +76,23 @@ for step in ${@:-agree pipeline}; do
       # QSEED: a quality_gpu.jsonl of an earlier call (carried in the tree), copied into an
       # empty $RES so that --resume goes on from it on a fresh machine too. QGRASPS, QSTEPS:
       # grasps a pair and steps (default 64 and 800).
-      mkdir -p "$RES"
-      [ -s "$RES/quality_gpu.jsonl" ] || [ -z "${QSEED:-}" ] || cp "$QSEED" "$RES/quality_gpu.jsonl"
-      timeout "${T_QUAL:-560}" python3 benchmarks/quality.py --objects "${QOBJ:-}" \
-        --sizes "${SIZES:-0.12,0.16,0.2,0.24}" --grasps "${QGRASPS:-64}" --candidates 4 \
-        --steps "${QSTEPS:-800}" \
-        --jsonl "$RES/quality_gpu.jsonl" --grasps-jsonl "$RES/quality_gpu_grasps.jsonl" \
-        --resume --overlap ${QARGS:-} 2>&1 | tee -a "$RES/quality_gpu.log" \
-        | log "quality_${TAG:-a}.log"
-      cp "$RES/quality_gpu.jsonl" "$RES/quality_gpu.log" "$OUT/"
-      gzip -c "$RES/quality_gpu_grasps.jsonl" > "$OUT/quality_gpu_grasps.jsonl.gz" ;;
+      seed_rows quality_gpu "${QSEED:-}"
+      quality_resumed quality_gpu "quality_${TAG:-a}.log" "${T_QUAL:-560}" --objects "${QOBJ:-}" \
+        --sizes "${SIZES:-0.12,0.16,0.2,0.24}" --grasps "${QGRASPS:-64}" --steps "${QSTEPS:-800}"
+      return_rows quality_gpu ;;
     ablation)  # issue 8's ablations: each change switched off alone, one process each (each
       # compiles its own steps), on QOBJ x SIZES (default all 13 at 24 cm) x QGRASPS (32).
       # Rows gather in $RES/ablation_gpu.jsonl (--resume goes on where the last call stopped;
       # ASEED seeds it on a fresh machine); the call stops starting ablations at T_ABL s.
-      mkdir -p "$RES"
-      [ -s "$RES/ablation_gpu.jsonl" ] || [ -z "${ASEED:-}" ] || cp "$ASEED" "$RES/ablation_gpu.jsonl"
+      seed_rows ablation_gpu "${ASEED:-}"
       end=$(( $(date +%s) + ${T_ABL:-540} ))
       for ab in ${ABL:-none score_screen mirror_squeeze no_final mesh_sdf no_pregrasp no_fingertips}; do
         left=$(( end - $(date +%s) )); [ "$left" -gt 30 ] || break
-        timeout "$left" python3 benchmarks/quality.py --objects "${QOBJ:-}" \
-          --sizes "${SIZES:-0.24}" --grasps "${QGRASPS:-32}" --candidates 4 \
-          --steps "${QSTEPS:-800}" --ablations "$ab" \
-          --jsonl "$RES/ablation_gpu.jsonl" --grasps-jsonl "$RES/ablation_gpu_grasps.jsonl" \
-          --resume --overlap ${QARGS:-} 2>&1 | tee -a "$RES/ablation_gpu.log" \
-          | log "ablation_${TAG:-a}_$ab.log"
+        quality_resumed ablation_gpu "ablation_${TAG:-a}_$ab.log" "$left" --objects "${QOBJ:-}" \
+          --sizes "${SIZES:-0.24}" --grasps "${QGRASPS:-32}" --steps "${QSTEPS:-800}" \
+          --ablations "$ab"
       done
-      cp "$RES/ablation_gpu.jsonl" "$RES/ablation_gpu.log" "$OUT/"
-      gzip -c "$RES/ablation_gpu_grasps.jsonl" > "$OUT/ablation_gpu_grasps.jsonl.gz" ;;
+      return_rows ablation_gpu ;;
     detcost)  # the deterministic flags' cost, flag by flag (each variant its own process)
       timeout "${T_DET:-400}" python3 benchmarks/determinism_cost.py --batch 256 --steps 400 \
         --timeout 95 --json "$OUT/determinism_cost.json" 2>&1 | log determinism_cost.log ;;
