@@ -63,10 +63,16 @@ for step in ${@:-agree pipeline}; do
     profile)
       timeout "${T_PROF:-300}" python3 benchmarks/step_profile.py --batch 4096 \
         --json "$OUT/step_profile.json" 2>&1 | log step_profile.log ;;
-    throughput)
-      timeout "${T_THR:-200}" python3 benchmarks/throughput.py --batches 1024 4096 8192 \
-        --steps 400 --chunk 20 --quality-n 0 --json "$OUT/throughput.json" 2>&1 \
-        | log throughput.log ;;
+    throughput)  # THR_CE: collision_every settings K or K_F (main stage K, final stage F,
+      # default 1), one process each (default "1"); THR_BATCHES; THR_ARGS: more
+      # throughput.py flags (e.g. --final-stage)
+      for ce in ${THR_CE:-1}; do
+        k=${ce%%_*}; f=${ce#*_}; [ "$f" != "$ce" ] || f=1
+        timeout "${T_THR:-200}" python3 benchmarks/throughput.py \
+          --batches ${THR_BATCHES:-1024 4096 8192} --steps 400 --chunk 20 --quality-n 0 \
+          --set "{\"optim\": {\"collision_every\": $k}, \"final\": {\"collision_every\": $f}}" \
+          ${THR_ARGS:-} --json "$OUT/throughput_ce$ce.json" 2>&1 | log "throughput_ce$ce.log"
+      done ;;
     quality)  # issue 8's table: the bundled objects x SIZES x 64 grasps, 4 candidates, 800 steps.
       # Rows and grasps gather in $RES, kept across calls on a warm machine: --resume goes on
       # where the last call stopped; --overlap evaluates a pair while the next is optimised.

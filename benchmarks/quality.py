@@ -43,6 +43,10 @@ Ablations (`--ablations`): each switches one change off alone —
                  (weights.object_edges = 0)
   score_screen   with --candidates K: the best kept by the predicted-success score alone
                  (--screen score) instead of score x closing factor
+  collision_every_K, collision_every_K_F  not ablations: the speed settings
+                 optim.collision_every = K, final.collision_every = F (default 1): the
+                 main / final stage refreshes the costliest collision terms' gradient every
+                 K / F steps and holds it in between
 
 Run a long list of ablations one per process (`for ab in ...; do python quality.py
 --ablations $ab --jsonl ...; done`): every ablation compiles its own steps, and on the 2-core
@@ -74,7 +78,8 @@ ABLATIONS = ("none", "no_final", "no_pregrasp", "no_path_probes", "open_pose_pre
              "mirror_squeeze",
              "no_press", "no_fingertips", "mesh_sdf", "self_points", "no_sphere_penetration",
              "legacy_eval", "enclosure", "no_opposition", "no_antipodal",
-             "unlimited_task_forces", "score_screen", "no_object_edges", "edges_final_only")
+             "unlimited_task_forces", "score_screen", "no_object_edges", "edges_final_only",
+             "collision_every_2", "collision_every_4", "collision_every_4_4")
 SD_CAP_CM = 5.0
 
 
@@ -118,6 +123,12 @@ def ablation_settings(name: str, base: Config) -> tuple[Config, EvalConfig, dict
         cfg = base.replace(weights={"object_edges": 0.0})
     elif name == "score_screen":  # run() keeps candidates by the score alone
         cfg = base
+    elif name.startswith("collision_every_"):  # collision_every_K or collision_every_K_F
+        every = name.removeprefix("collision_every_").split("_")
+        if not all(e.isdigit() for e in every) or len(every) > 2:
+            raise SystemExit(f"bad ablation {name!r}: collision_every_K or collision_every_K_F")
+        cfg = base.replace(optim={"collision_every": int(every[0])},
+                           final={"collision_every": int(every[-1]) if len(every) == 2 else 1})
     elif name == "legacy_eval":
         cfg = base
         ev = EvalConfig.legacy()

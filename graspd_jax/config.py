@@ -160,6 +160,10 @@ class OptimConfig:
     # compile the final stage and _finalize in a background thread while the main stage
     # compiles and runs (graspd_jax.optim.ahead); the same programs, so the same grasps
     compile_ahead: bool = True
+    # the main stage computes the costliest collision terms (optimizer.HELD_TERMS) every this
+    # many steps and holds their gradient in between (1: every step; the final stage's is
+    # `final.collision_every`)
+    collision_every: int = 1
 
 
 @dataclass(frozen=True)
@@ -188,6 +192,8 @@ class FinalConfig:
       clearance: target gap of the contact samples, m (the squeeze closes it).
       keep_band: samples with signed distance below this are contact samples, m.
       surface: weight of the `surface` term [mm^2].
+      collision_every: the stage's `optim.collision_every` (the costliest collision terms'
+        gradient refreshed every this many steps, held in between; 1: every step).
     """
 
     fraction: float = 0.25
@@ -200,6 +206,7 @@ class FinalConfig:
     clearance: float = 0.0015
     keep_band: float = 0.003
     surface: float = 0.3
+    collision_every: int = 1
 
 
 @dataclass(frozen=True)
@@ -434,7 +441,9 @@ class Config:
             self.contact, dilation_start=0.0, leak_start=0.0, leak_end=0.0,
             clearance=f.clearance, keep_band=f.keep_band)
         hand = dataclasses.replace(self.hand, self_collision_stride=1)
-        return dataclasses.replace(self, weights=weights, contact=contact, hand=hand)
+        optim = dataclasses.replace(self.optim, collision_every=f.collision_every)
+        return dataclasses.replace(self, weights=weights, contact=contact, hand=hand,
+                                   optim=optim)
 
     @property
     def main_steps(self) -> int:
@@ -555,7 +564,7 @@ RULES: dict[str, dict[str, Rule]] = {
     "optim": {"steps": _AT_LEAST_1, "chunk": _AT_LEAST_1, "lr_translation": _POS,
               "lr_rotation": _POS, "lr_joints": _POS, "lr_forces": _POS,
               "lr_final_frac": _FRACTION, "beta1": _BETA, "beta2": _BETA, "eps": _POS,
-              "max_batch": _NONNEG},
+              "max_batch": _NONNEG, "collision_every": _AT_LEAST_1},
     "object": {"resolution": (RESOLUTION_RANGE[0], RESOLUTION_RANGE[1], True),
                "num_surface": _AT_LEAST_1},
     "hand": {"num_points": _AT_LEAST_1, "self_collision_stride": _AT_LEAST_1,
@@ -565,6 +574,7 @@ RULES: dict[str, dict[str, Rule]] = {
     "contact": {"stiffness": _POS, "friction": _NONNEG, "dilation_start": _NONNEG,
                 "dilation_end_frac": _FRACTION, "leak_start": _FRACTION, "leak_end": _FRACTION,
                 "object_mass": _POS, "gravity": _NONNEG, "task_torque": _NONNEG},
+    "final": {"collision_every": _AT_LEAST_1},
     "weights": {},  # every weight >= 0 (below)
     "liu": {"alpha": _POS, "beta": _POS, "mu": _NONNEG, "metric_m": _POS,
             "num_directions": _AT_LEAST_1, "torque_scale": _POS, "length_unit": _POS},

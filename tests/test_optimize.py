@@ -145,3 +145,39 @@ def test_nan_guard_freezes_one_grasp_only(hand, objects):
     assert np.isnan(np.asarray(p_bad.wrist_pos[1])).all()
     np.testing.assert_array_equal(p_bad.wrist_pos[others], p_ok.wrist_pos[others])
     np.testing.assert_array_equal(p_bad.joint_logits[others], p_ok.joint_logits[others])
+
+
+def test_held_collision_gradient_is_the_full_one_when_refreshed_and_held_between(hand, objects):
+    """`optim.collision_every` k > 1: a refreshing step is the every-term step (the split loss
+    sums to the same loss and gradient); a step that does not refresh reads the held loss and
+    gradient instead of computing the collision terms (held zeros: the loss lacks exactly
+    their part); the final stage refreshes every step."""
+    obj = objects["sphere"]
+    k4 = CONFIG.replace(optim={"collision_every": 4})
+    assert k4.final_stage().optim.collision_every == 1
+    assert opt.split_weights(CONFIG) is None and opt.split_weights(k4) is not None
+    keys = jax.random.split(jax.random.key(5), 1)
+    params, state = opt.init_state(keys, hand, obj.sdf,
+                                   jnp.asarray(hand_lib.default_open_joints(hand)), config=k4)
+    one = jax.tree.map(lambda x: x[0], (params, state))
+    # the wrist inside the sphere: object surface samples inside the palm (object_in_hand > 0)
+    p0 = type(one[0])(**{**vars(one[0]), "wrist_pos": jnp.zeros(3, jnp.float32)})
+    s0, t, ok = one[1], jnp.asarray(3), jnp.asarray(True)
+
+    def run(config, held, refresh):
+        return jax.jit(lambda p, s, h, r: opt.step(p, s, ok, t, hand, obj.sdf, config, h, r))(
+            p0, s0, held, refresh)
+
+    full = run(CONFIG, None, True)
+    fresh = run(k4, opt.held_init(p0), True)
+    assert fresh[4].loss > 1.0  # the collision terms act at this pose
+    np.testing.assert_allclose(fresh[3], full[3], rtol=1e-5)
+    for a, b in zip(jax.tree.leaves(fresh[0]), jax.tree.leaves(full[0])):
+        np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-6)
+    same = run(k4, fresh[4], False)  # held from this very pose: the same step
+    for a, b in zip(jax.tree.leaves(same[:4]), jax.tree.leaves(fresh[:4])):
+        np.testing.assert_array_equal(a, b)
+    zero = run(k4, opt.held_init(p0), False)  # nothing held: the collision terms are absent
+    np.testing.assert_allclose(zero[3], full[3] - fresh[4].loss, rtol=1e-5)
+    moved = jax.tree.leaves(jax.tree.map(lambda a, b: jnp.max(jnp.abs(a - b)), zero[0], full[0]))
+    assert max(float(m) for m in moved) > 1e-4

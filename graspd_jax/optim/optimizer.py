@@ -16,6 +16,7 @@ import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import partial
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -144,6 +145,45 @@ def _finite(tree) -> jax.Array:
     return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in leaves]))
 
 
+HELD_TERMS = ("self_collision", "object_in_hand", "object_edges")
+"""The collision terms whose gradient the main stage may refresh only every
+`optim.collision_every` steps (the step's costliest: `benchmarks/results/step_cost43_cpu.md`)."""
+
+
+class Held(NamedTuple):
+    """The `HELD_TERMS`' weighted loss () and gradient (a GraspParams) of ONE grasp at their
+    last refresh."""
+
+    loss: jax.Array
+    grads: params_lib.GraspParams
+
+
+def split_weights(config: Config) -> tuple[Config, Config] | None:
+    """(config without the `HELD_TERMS`, config with only them) when the stage refreshes their
+    gradient every k > 1 steps and one of them is on; else None (every term every step)."""
+    w = config.weights
+    if config.optim.collision_every <= 1 or not any(getattr(w, n) for n in HELD_TERMS):
+        return None
+    names = [f.name for f in dataclasses.fields(w)]
+    rest = dataclasses.replace(w, **{n: 0.0 for n in HELD_TERMS})
+    only = dataclasses.replace(w, **{n: 0.0 for n in names if n not in HELD_TERMS})
+    return (dataclasses.replace(config, weights=rest),
+            dataclasses.replace(config, weights=only))
+
+
+def held_init(params: params_lib.GraspParams) -> Held:
+    """A `Held` of zeros (replaced at a chunk's first step, which always refreshes)."""
+    return Held(jnp.zeros((), params.wrist_pos.dtype), jax.tree.map(jnp.zeros_like, params))
+
+
+def _value_and_grad(params, hand, obj, sched, config: Config):
+    def loss_fn(p):
+        terms = losses_lib.grasp_terms(p, hand, obj, sched, config)
+        return losses_lib.total_loss(terms, config)
+
+    return jax.value_and_grad(loss_fn)(params)
+
+
 def step(
     params: params_lib.GraspParams,
     state: adam.AdamState,
@@ -152,19 +192,31 @@ def step(
     hand: hand_lib.Hand,
     obj: sdf_lib.ObjectSDF,
     config: Config,
+    held: Held | None = None,
+    refresh: jax.Array | bool = True,
 ):
     """One Adam step of ONE grasp (frozen when `valid` is False or this step is non-finite).
 
+    With `optim.collision_every` k > 1 (`split_weights`), the `HELD_TERMS` are computed only
+    when `refresh` is True (a `lax.cond`, so the other steps skip their cost) and their last
+    loss and gradient, `held`, are used in between; every other term is computed every step.
+
     Returns:
-      (params, state, valid, loss ()).
+      (params, state, valid, loss (), held) (held None when nothing is held).
     """
     sched = losses_lib.schedule(t, config)
-
-    def loss_fn(p):
-        terms = losses_lib.grasp_terms(p, hand, obj, sched, config)
-        return losses_lib.total_loss(terms, config)
-
-    loss, grads = jax.value_and_grad(loss_fn)(params)
+    split = split_weights(config)
+    if split is None:
+        loss, grads = _value_and_grad(params, hand, obj, sched, config)
+    else:
+        rest, only = split
+        held = held if held is not None else held_init(params)
+        loss, grads = _value_and_grad(params, hand, obj, sched, rest)
+        held = Held(*jax.lax.cond(
+            refresh, lambda: _value_and_grad(params, hand, obj, sched, only),
+            lambda: (held.loss, held.grads)))
+        loss = loss + held.loss
+        grads = jax.tree.map(jnp.add, grads, held.grads)
     ok = valid & jnp.isfinite(loss) & _finite(grads)
     o = config.optim
     frac = jnp.clip(t / max(o.steps - 1, 1), 0.0, 1.0)
@@ -174,7 +226,7 @@ def step(
     updates, new_state = adam.update(grads, state, lr=lrs, b1=o.beta1, b2=o.beta2, eps=o.eps)
     new_params = adam.apply_updates(params, updates)
     keep = lambda new, old: jax.tree.map(lambda a, b: jnp.where(ok, a, b), new, old)  # noqa: E731
-    return keep(new_params, params), keep(new_state, state), ok, loss
+    return keep(new_params, params), keep(new_state, state), ok, loss, held
 
 
 @partial(jax.jit, static_argnames=("config", "length"))
@@ -194,13 +246,17 @@ def run_chunk(params, state, valid, start, hand, obj, *, config: Config, length:
     global TRACE_COUNT
     TRACE_COUNT += 1
 
+    every = max(config.optim.collision_every, 1)
+
     def one(p, s, v):
         def body(carry, i):
-            p, s, v = carry
-            p, s, v, loss = step(p, s, v, start + i, hand, obj, config)
-            return (p, s, v), loss
+            p, s, v, held = carry
+            p, s, v, loss, held = step(p, s, v, start + i, hand, obj, config, held,
+                                       refresh=i % every == 0)
+            return (p, s, v, held), loss
 
-        (p, s, v), losses = jax.lax.scan(body, (p, s, v), jnp.arange(length))
+        held = held_init(p) if split_weights(config) is not None else None
+        (p, s, v, _), losses = jax.lax.scan(body, (p, s, v, held), jnp.arange(length))
         return p, s, v, losses[-1]
 
     return jax.vmap(one)(params, state, valid)
