@@ -33,6 +33,7 @@ def _terms(hand, obj, params, config):
     return f(params)
 
 
+@pytest.mark.slow  # ~100 s on 2 cores: run with -m slow
 def test_liu_preset_improves_q1(setup):
     hand, obj = setup
     key = jax.random.key(0)

@@ -592,6 +592,7 @@ def _fast_object(corpus):
     return hand, obj, config
 
 
+@pytest.mark.slow  # ~90 s on 2 cores (a program per batch size): run with -m slow
 def test_batches_give_the_same_grasps(first, corpus):
     """A forced batch size, and a memory budget for one grasp, give the one-batch grasps."""
     from graspd_jax import batching

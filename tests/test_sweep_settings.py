@@ -195,3 +195,31 @@ def test_min_score_is_the_screens_and_outside_0_1_is_refused(tmp_path, capsys):
     with pytest.raises(SystemExit):
         parse(["--bundled", "--out", "o", "--min-score", "nan"])
     assert "expected a number in [0, 1], got 'nan'" in capsys.readouterr().err
+
+
+def test_collision_every_flag_sets_both_stages_and_the_fingerprint_only_when_not_1(monkeypatch):
+    """``--collision-every K`` reaches `optim.collision_every` and `final.collision_every` (so
+    the final stage's Config); at its default 1 the fingerprint is the one the settings had
+    before the field existed (their JSON without it), another K gives another one."""
+    import types
+
+    from graspd_jax.sweep import settings as settings_lib
+    from graspd_jax.sweep.cli import build_parser
+
+    hand = types.SimpleNamespace(path="hand.xml", sha256="0" * 64)
+    parse = build_parser().parse_args
+    base = settings_lib.settings_from_args(parse(["--bundled", "--out", "o"]))
+    four = settings_lib.settings_from_args(parse(["--bundled", "--out", "o",
+                                                  "--collision-every", "4"]))
+    one = settings_lib.settings_from_args(parse(["--bundled", "--out", "o",
+                                                 "--collision-every", "1"]))
+    assert base.config.optim.collision_every == 1 and base.config.final.collision_every == 1
+    assert four.config.optim.collision_every == 4
+    assert four.config.final_stage().optim.collision_every == 4
+    now = settings_lib.fingerprint(base, hand)
+    assert settings_lib.fingerprint(one, hand) == now != settings_lib.fingerprint(four, hand)
+    old = settings_lib.settings_dict(base, hand)
+    for section in ("optim", "final"):
+        del old["optimizer"][section]["collision_every"]
+    monkeypatch.setattr(settings_lib, "settings_dict", lambda s, h: old)
+    assert settings_lib.fingerprint(base, hand) == now

@@ -146,8 +146,9 @@ def _finite(tree) -> jax.Array:
 
 
 HELD_TERMS = ("self_collision", "object_in_hand", "object_edges")
-"""The collision terms whose gradient the main stage may refresh only every
-`optim.collision_every` steps (the step's costliest: `benchmarks/results/step_cost43_cpu.md`)."""
+"""The collision terms a stage may compute only every `optim.collision_every` steps (the
+final stage: `final.collision_every`), holding their loss and gradient in between: the step's
+costliest (`benchmarks/results/step_cost43_cpu.md`; `benchmarks/results/collision_every.md`)."""
 
 
 class Held(NamedTuple):
@@ -239,6 +240,9 @@ def run_chunk(params, state, valid, start, hand, obj, *, config: Config, length:
       start: () int, the index of the first step (schedules and learning-rate decay).
       hand, obj: the hand and the object's SDF.
       config: the stage's Config (static). length: steps to run (static).
+
+    With `optim.collision_every` k > 1 the `HELD_TERMS` are computed at steps 0, k, 2k, ...
+    of the chunk (so every chunk starts fresh) and held in between (`step`).
 
     Returns:
       (params, state, valid, loss (n,) at the last step).

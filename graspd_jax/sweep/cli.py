@@ -213,6 +213,11 @@ def build_parser() -> argparse.ArgumentParser:
                         "every one)")
     p.add_argument("--steps", type=_positive_int, metavar="S",
                    help="optimisation steps per grasp (default: the preset's, 800)")
+    p.add_argument("--collision-every", type=_positive_int, metavar="K",
+                   help="compute the costliest collision terms (self-collision, object in "
+                        "hand, object edges) every K steps in both stages and hold their "
+                        "gradient in between (default 1: every step; 4: a 2.6x faster step "
+                        "at large batches, benchmarks/results/collision_every.md)")
     p.add_argument("--seed", type=int, metavar="K", help="random seed (default 0)")
     p.add_argument("--deterministic", action=argparse.BooleanOptionalAction, default=True,
                    help="on a GPU, XLA flags that make a seed give the same grasps in every "

@@ -176,15 +176,17 @@ def settings_from_args(args: argparse.Namespace) -> Settings:
             raise ValueError(f"[sweep] size must be positive diagonals, got {list(options.size)}")
     except (TypeError, ValueError) as e:
         raise SettingsError(f"{where}{e}") from None
-    optim, obj = {}, {}
+    optim, obj, final = {}, {}, {}
     if args.steps is not None:
         optim["steps"] = args.steps
+    if getattr(args, "collision_every", None) is not None:
+        optim["collision_every"] = final["collision_every"] = args.collision_every
     if args.max_batch is not None:
         optim["max_batch"] = args.max_batch
     if args.resolution is not None:
         obj["resolution"] = args.resolution
     try:
-        config = config.replace(optim=optim, object=obj).validate()
+        config = config.replace(optim=optim, object=obj, final=final).validate()
     except ValueError as e:
         raise SettingsError(f"command line: {e}") from None
     if args.no_simulate:
@@ -277,6 +279,9 @@ def fingerprint(settings: Settings, hand) -> str:
                      if k not in _EXCLUDED_FROM_FINGERPRINT}
     d["optimizer"]["optim"].pop("max_batch", None)
     d["optimizer"]["optim"].pop("compile_ahead", None)
+    for section in ("optim", "final"):  # at its default 1 the fingerprint of earlier folders
+        if d["optimizer"][section].get("collision_every") == 1:  # (before the field) holds
+            d["optimizer"][section].pop("collision_every")
     d["sweep"].pop("hand_path")
     d["sweep"].pop("sizes")
     if settings.sizes:
