@@ -250,7 +250,7 @@ def run_chunk(params, state, valid, start, hand, obj, *, config: Config, length:
     global TRACE_COUNT
     TRACE_COUNT += 1
 
-    every = max(config.optim.collision_every, 1)
+    every = config.optim.collision_every  # >= 1 (Config.validate)
 
     def one(p, s, v):
         def body(carry, i):
