@@ -56,9 +56,10 @@ for step in ${@:-agree pipeline}; do
         --grasps-file "${GRASPS_FILE:-$OUT/grasps.npz}" \
         --out "$OUT/agreement${GRASP_OFFSET:+_from$GRASP_OFFSET}.json") 2>&1 \
         | log "agreement${GRASP_OFFSET:+_from$GRASP_OFFSET}.log" ;;
-    pipeline)
+    pipeline)  # PIPE_ARGS: more pipeline.py flags (e.g. --collision-every 4 --no-deterministic)
       timeout "${T_PIPE:-300}" python3 benchmarks/pipeline.py --objects 13 --grasps 64 \
-        --candidates 1 --steps 400 --mjx "${MJX:-0}" --json "$OUT/pipeline.json" 2>&1 \
+        --candidates 1 --steps 400 --mjx "${MJX:-0}" ${PIPE_ARGS:-} \
+        --json "$OUT/pipeline.json" 2>&1 \
         | log pipeline.log ;;
     profile)
       timeout "${T_PROF:-300}" python3 benchmarks/step_profile.py --batch 4096 \

@@ -3,6 +3,8 @@
     python benchmarks/pipeline.py                          # small CPU settings, bundled objects
     python benchmarks/pipeline.py --objects 13 --grasps 8 --candidates 4 --steps 300 \\
         --mjx 2 --json benchmarks/results/pipeline_cpu.json
+    python benchmarks/pipeline.py --objects 13 --grasps 64 --candidates 1 --steps 400 \\
+        --collision-every 4 --no-deterministic          # a GPU, XLA's default (fast) flags
 
 What it prints, on the bundled objects (the first ``--objects`` by name):
 
@@ -43,7 +45,7 @@ from pathlib import Path
 
 import numpy as np
 
-from graspd_jax import assets, batching, results, sweep
+from graspd_jax import assets, batching, determinism, results, sweep
 from graspd_jax.config import Config
 from graspd_jax.evaluate import EvalConfig, evaluate
 from graspd_jax.hand import hand_kwargs, load_hand
@@ -102,6 +104,8 @@ def bench_sweep(paths, out: Path, args, sequential: bool) -> dict:
     argv = [*map(str, paths), "--out", str(out), "--grasps", str(args.grasps),
             "--candidates", str(args.candidates), "--steps", str(args.steps), "--no-report"]
     argv += ["--sequential"] if sequential else []
+    argv += ["--collision-every", str(args.collision_every)]
+    argv += [] if args.deterministic else ["--no-deterministic"]
     if args.prefetch is not None and not sequential:
         argv += ["--prefetch", str(args.prefetch)]
     stdout = io.StringIO()
@@ -137,15 +141,24 @@ def main(argv=None) -> int:
     p.add_argument("--prefetch", type=int, default=None, help="the sweep's --prefetch")
     p.add_argument("--sequential-too", action="store_true",
                    help="also run the sweep with --sequential (no overlap) for comparison")
+    p.add_argument("--collision-every", type=int, default=1, metavar="K",
+                   help="the sweep's --collision-every (optim and final collision_every)")
+    p.add_argument("--deterministic", action=argparse.BooleanOptionalAction, default=True,
+                   help="the sweep's --deterministic: on a GPU, XLA's deterministic flags, set "
+                        "here before JAX starts (the sweep in this process needs them from the "
+                        "first computation on); --no-deterministic: XLA's defaults")
     p.add_argument("--json", metavar="FILE", help="write the figures here")
     args = p.parse_args(argv)
+    if args.deterministic:  # before the first computation (XLA reads its flags once)
+        determinism.deterministic_gpu()
 
     import jax
 
     load0 = os.getloadavg()
     t_all = time.perf_counter()
     paths = sorted(assets.bundled_paths(), key=lambda q: q.stem)[: args.objects]
-    config = Config().replace(optim={"steps": args.steps})
+    every = {"collision_every": args.collision_every}
+    config = Config().replace(optim={"steps": args.steps, **every}, final=every)
     hand = load_hand(**hand_kwargs(config.hand))
     obj = load_object(paths[0], 1.0, resolution=config.object.resolution,
                       num_surface=config.object.num_surface)
