@@ -46,7 +46,8 @@ Ablations (`--ablations`): each switches one change off alone —
   collision_every_K, collision_every_K_F  not ablations: the speed settings
                  optim.collision_every = K, final.collision_every = F (default 1): the
                  main / final stage refreshes the costliest collision terms' gradient every
-                 K / F steps and holds it in between
+                 K / F steps and holds it in between; a suffix _self holds the
+                 self-collision alone (optim.held_terms), e.g. collision_every_4_4_self
 
 Run a long list of ablations one per process (`for ab in ...; do python quality.py
 --ablations $ab --jsonl ...; done`): every ablation compiles its own steps, and on the 2-core
@@ -123,11 +124,12 @@ def ablation_settings(name: str, base: Config) -> tuple[Config, EvalConfig, dict
         cfg = base.replace(weights={"object_edges": 0.0})
     elif name == "score_screen":  # run() keeps candidates by the score alone
         cfg = base
-    elif name.startswith("collision_every_"):  # collision_every_K or collision_every_K_F
-        every = name.removeprefix("collision_every_").split("_")
+    elif name.startswith("collision_every_"):  # collision_every_K[_F][_self]
+        every = name.removeprefix("collision_every_").removesuffix("_self").split("_")
         if not all(e.isdigit() for e in every) or len(every) > 2:
-            raise SystemExit(f"bad ablation {name!r}: collision_every_K or collision_every_K_F")
-        cfg = base.replace(optim={"collision_every": int(every[0])},
+            raise SystemExit(f"bad ablation {name!r}: collision_every_K[_F][_self]")
+        held = ({"held_terms": ["self_collision"]} if name.endswith("_self") else {})
+        cfg = base.replace(optim={"collision_every": int(every[0]), **held},
                            final={"collision_every": int(every[-1]) if len(every) == 2 else 1})
     elif name == "legacy_eval":
         cfg = base

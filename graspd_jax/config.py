@@ -164,6 +164,12 @@ class OptimConfig:
     # many steps and holds their gradient in between (1: every step; the final stage's is
     # `final.collision_every`)
     collision_every: int = 1
+    # which of those terms are held (both stages): the object-hand ones (object_in_hand,
+    # object_edges) act at the contacts, and held there for k steps they keep pushing a link
+    # off after it left the object: at k = 4 the raw grasps touched with fewer links (sphere,
+    # box, cylinder: links >= 3 on 66 / 50 / 84 % of 32 against 100 / 94 / 100 % every step);
+    # self_collision alone held kept them (100 / 88 / 100 %). collision_every.md
+    held_terms: tuple[str, ...] = ("self_collision", "object_in_hand", "object_edges")
 
 
 @dataclass(frozen=True)
@@ -506,6 +512,10 @@ class Config:
             section = getattr(self, f.name)
             if is_dataclass(section):
                 check_dataclass(section, f.name, RULES.get(f.name, {}), CHOICES.get(f.name))
+        bad = [t for t in self.optim.held_terms if t not in HELD_CHOICES]
+        if bad:
+            raise ValueError(f"[optim] held_terms must be names among {list(HELD_CHOICES)}, "
+                             f"got {bad[0]!r}")
         return self
 
 
@@ -584,6 +594,8 @@ RULES: dict[str, dict[str, Rule]] = {
 }
 """Per section, per field: the accepted range (fields not named: any finite value of their
 type; loss weights: >= 0)."""
+HELD_CHOICES = ("self_collision", "object_in_hand", "object_edges")
+"""The terms `optim.held_terms` may name (`graspd_jax.optim.optimizer.split_weights`)."""
 CHOICES: dict[str, dict[str, tuple[str, ...]]] = {
     "hand": {"self_collision_model": ("spheres", "points")},
     "execution": {"squeeze_mode": ("planned", "mirror"),

@@ -181,3 +181,24 @@ def test_held_collision_gradient_is_the_full_one_when_refreshed_and_held_between
     np.testing.assert_allclose(zero[3], full[3] - fresh[4].loss, rtol=1e-5)
     moved = jax.tree.leaves(jax.tree.map(lambda a, b: jnp.max(jnp.abs(a - b)), zero[0], full[0]))
     assert max(float(m) for m in moved) > 1e-4
+
+
+def test_held_terms_pick_which_collision_terms_are_held():
+    """`optim.held_terms` names the collision terms held between refreshes (both stages);
+    the others are computed every step; none named: nothing is split; an unknown name is a
+    one-line error."""
+    k4 = CONFIG.replace(optim={"collision_every": 4, "held_terms": ["self_collision"]})
+    rest, only = opt.split_weights(k4)
+    w = CONFIG.weights
+    assert only.weights.self_collision == w.self_collision > 0
+    assert only.weights.object_in_hand == only.weights.object_edges == only.weights.task == 0
+    assert rest.weights.self_collision == 0
+    assert (rest.weights.object_in_hand, rest.weights.object_edges) == (w.object_in_hand,
+                                                                         w.object_edges)
+    assert k4.final_stage().optim.held_terms == ("self_collision",)
+    every = opt.split_weights(CONFIG.replace(optim={"collision_every": 4}))[1].weights
+    assert every.object_in_hand == w.object_in_hand and every.object_edges == w.object_edges
+    assert opt.split_weights(CONFIG.replace(optim={"collision_every": 4,
+                                                   "held_terms": []})) is None
+    with pytest.raises(ValueError, match=r"\[optim\] held_terms .* got 'task'"):
+        CONFIG.replace(optim={"held_terms": ["task"]}).validate()

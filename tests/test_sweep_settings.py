@@ -7,6 +7,7 @@ stderr containing the expected text, no results folder made and no optimisation 
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import io
 from pathlib import Path
 
@@ -221,5 +222,18 @@ def test_collision_every_flag_sets_both_stages_and_the_fingerprint_only_when_not
     old = settings_lib.settings_dict(base, hand)
     for section in ("optim", "final"):
         del old["optimizer"][section]["collision_every"]
+    # optim.held_terms: all three (the only choice before the field) keep the fingerprint;
+    # another choice changes it where something is held (K > 1), not at K = 1
+    def held(s, terms):
+        return dataclasses.replace(s, config=s.config.replace(optim={"held_terms": terms}))
+
+    self_only = ["self_collision"]
+    four_fp = settings_lib.fingerprint(four, hand)
+    assert settings_lib.fingerprint(held(four, self_only), hand) != four_fp
+    assert settings_lib.fingerprint(held(one, self_only), hand) == now
+    four_old = settings_lib.settings_dict(four, hand)
+    del four_old["optimizer"]["optim"]["held_terms"]
     monkeypatch.setattr(settings_lib, "settings_dict", lambda s, h: old)
     assert settings_lib.fingerprint(base, hand) == now
+    monkeypatch.setattr(settings_lib, "settings_dict", lambda s, h: four_old)
+    assert settings_lib.fingerprint(four, hand) == four_fp

@@ -27,7 +27,7 @@ from graspd_jax import hand as hand_lib
 from graspd_jax import losses as losses_lib
 from graspd_jax import params as params_lib
 from graspd_jax import sdf as sdf_lib
-from graspd_jax.config import Config
+from graspd_jax.config import HELD_CHOICES, Config
 from graspd_jax.objects import GraspObject
 from graspd_jax.optim import adam, ahead, init_poses
 
@@ -145,10 +145,11 @@ def _finite(tree) -> jax.Array:
     return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in leaves]))
 
 
-HELD_TERMS = ("self_collision", "object_in_hand", "object_edges")
+HELD_TERMS = HELD_CHOICES
 """The collision terms a stage may compute only every `optim.collision_every` steps (the
 final stage: `final.collision_every`), holding their loss and gradient in between: the step's
-costliest (`benchmarks/results/step_cost43_cpu.md`; `benchmarks/results/collision_every.md`)."""
+costliest (`benchmarks/results/step_cost43_cpu.md`; `benchmarks/results/collision_every.md`).
+`optim.held_terms` picks which of them are held."""
 
 
 class Held(NamedTuple):
@@ -160,14 +161,15 @@ class Held(NamedTuple):
 
 
 def split_weights(config: Config) -> tuple[Config, Config] | None:
-    """(config without the `HELD_TERMS`, config with only them) when the stage refreshes their
-    gradient every k > 1 steps and one of them is on; else None (every term every step)."""
-    w = config.weights
-    if config.optim.collision_every <= 1 or not any(getattr(w, n) for n in HELD_TERMS):
+    """(config without the held terms, config with only them) when the stage refreshes their
+    gradient every k > 1 steps and one of them is on; else None (every term every step). The
+    held terms: `optim.held_terms` (a subset of `HELD_TERMS`)."""
+    w, held = config.weights, tuple(config.optim.held_terms)
+    if config.optim.collision_every <= 1 or not any(getattr(w, n) for n in held):
         return None
     names = [f.name for f in dataclasses.fields(w)]
-    rest = dataclasses.replace(w, **{n: 0.0 for n in HELD_TERMS})
-    only = dataclasses.replace(w, **{n: 0.0 for n in names if n not in HELD_TERMS})
+    rest = dataclasses.replace(w, **{n: 0.0 for n in held})
+    only = dataclasses.replace(w, **{n: 0.0 for n in names if n not in held})
     return (dataclasses.replace(config, weights=rest),
             dataclasses.replace(config, weights=only))
 

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from graspd_jax import results as results_lib
+from graspd_jax.config import HELD_CHOICES
 
 DEFAULT_GRASPS = 32
 DEFAULT_CANDIDATES = 4
@@ -279,6 +280,11 @@ def fingerprint(settings: Settings, hand) -> str:
                      if k not in _EXCLUDED_FROM_FINGERPRINT}
     d["optimizer"]["optim"].pop("max_batch", None)
     d["optimizer"]["optim"].pop("compile_ahead", None)
+    optim = d["optimizer"]["optim"]  # held_terms: all three (the only choice before the
+    # field) or nothing held at all: the fingerprint of earlier folders holds
+    if (tuple(optim.get("held_terms", ())) == HELD_CHOICES
+            or all(d["optimizer"][s].get("collision_every") == 1 for s in ("optim", "final"))):
+        optim.pop("held_terms", None)
     for section in ("optim", "final"):  # at its default 1 the fingerprint of earlier folders
         if d["optimizer"][section].get("collision_every") == 1:  # (before the field) holds
             d["optimizer"][section].pop("collision_every")
