@@ -1,14 +1,16 @@
 """How many links the raw optimised grasps touch the object with, per `collision_every` setting.
 
-    python benchmarks/held_contacts.py 1 4_4 4_1 4_4_self        # K[_F][_self] settings
+    python benchmarks/held_contacts.py 1 4_4 4_1 4_4_self 4_4_self_sel   # K[_F][_self][_sel]
 
 The settings of ``tests/test_optimize.py`` (256 hand samples, SDF 32^3, 300 steps = 225 main +
 75 final, sphere r 3.5 cm, box 5 x 6 x 8 cm, cylinder r 3 cm x 10 cm), 32 grasps each, no
 screen: for each grasp the links with a hand sample within 3 mm of the final stage's
 clearance, and the deepest sample inside the object. ``K_F``: ``optim.collision_every = K``,
 ``final.collision_every = F`` (F = K when left out); ``_self``: ``optim.held_terms`` the
-self-collision alone. Prints, per setting and object, the share of grasps touching with >= 3
-links, the mean links, the penetration p95 / max (mm) and the median final loss.
+self-collision alone; ``_sel``: ``select_every`` K and F (the object samples ranked every K
+steps, tested exactly every step). Prints, per setting and object, the share of grasps
+touching with >= 3 links, the mean links, the penetration p95 / max (mm) and the median
+final loss.
 """
 
 from __future__ import annotations
@@ -35,12 +37,16 @@ MESHES = {"sphere": lambda: trimesh.creation.icosphere(subdivisions=3, radius=0.
 
 
 def setting(name: str) -> Config:
-    """The Config of a ``K[_F][_self]`` name."""
+    """The Config of a ``K[_F][_self][_sel]`` name."""
+    select = name.endswith("_sel")
+    name = name.removesuffix("_sel")
     held = name.endswith("_self")
     k = name.removesuffix("_self").split("_")
-    every = {"collision_every": int(k[0])}
-    return BASE.replace(optim={**every, **({"held_terms": ["self_collision"]} if held else {})},
-                        final={"collision_every": int(k[-1])})
+    main, final = int(k[0]), int(k[-1])
+    optim = {"collision_every": main, **({"held_terms": ["self_collision"]} if held else {})}
+    return BASE.replace(optim={**optim, **({"select_every": main} if select else {})},
+                        final={"collision_every": final, **({"select_every": final}
+                                                            if select else {})})
 
 
 def contact_stats(hand, obj, grasps, config: Config):

@@ -170,6 +170,12 @@ class OptimConfig:
     # box, cylinder: links >= 3 on 66 / 50 / 84 % of 32 against 100 / 94 / 100 % every step);
     # self_collision alone held kept them (100 / 88 / 100 %). collision_every.md
     held_terms: tuple[str, ...] = ("self_collision", "object_in_hand", "object_edges")
+    # object_in_hand / object_edges rank their object samples (which are deepest in the hand,
+    # without gradient) only every this many steps and test the chosen ones exactly every
+    # step, with a fresh gradient (1: ranked every step; the final stage's is
+    # `final.select_every`). With held_terms = ["self_collision"]: the speed of holding them
+    # without the contacts it costs (collision_every.md)
+    select_every: int = 1
 
 
 @dataclass(frozen=True)
@@ -200,6 +206,7 @@ class FinalConfig:
       surface: weight of the `surface` term [mm^2].
       collision_every: the stage's `optim.collision_every` (the costliest collision terms'
         gradient refreshed every this many steps, held in between; 1: every step).
+      select_every: the stage's `optim.select_every`.
     """
 
     fraction: float = 0.25
@@ -213,6 +220,7 @@ class FinalConfig:
     keep_band: float = 0.003
     surface: float = 0.3
     collision_every: int = 1
+    select_every: int = 1
 
 
 @dataclass(frozen=True)
@@ -447,7 +455,8 @@ class Config:
             self.contact, dilation_start=0.0, leak_start=0.0, leak_end=0.0,
             clearance=f.clearance, keep_band=f.keep_band)
         hand = dataclasses.replace(self.hand, self_collision_stride=1)
-        optim = dataclasses.replace(self.optim, collision_every=f.collision_every)
+        optim = dataclasses.replace(self.optim, collision_every=f.collision_every,
+                                    select_every=f.select_every)
         return dataclasses.replace(self, weights=weights, contact=contact, hand=hand,
                                    optim=optim)
 
@@ -574,7 +583,8 @@ RULES: dict[str, dict[str, Rule]] = {
     "optim": {"steps": _AT_LEAST_1, "chunk": _AT_LEAST_1, "lr_translation": _POS,
               "lr_rotation": _POS, "lr_joints": _POS, "lr_forces": _POS,
               "lr_final_frac": _FRACTION, "beta1": _BETA, "beta2": _BETA, "eps": _POS,
-              "max_batch": _NONNEG, "collision_every": _AT_LEAST_1},
+              "max_batch": _NONNEG, "collision_every": _AT_LEAST_1,
+              "select_every": _AT_LEAST_1},
     "object": {"resolution": (RESOLUTION_RANGE[0], RESOLUTION_RANGE[1], True),
                "num_surface": _AT_LEAST_1},
     "hand": {"num_points": _AT_LEAST_1, "self_collision_stride": _AT_LEAST_1,
@@ -584,7 +594,7 @@ RULES: dict[str, dict[str, Rule]] = {
     "contact": {"stiffness": _POS, "friction": _NONNEG, "dilation_start": _NONNEG,
                 "dilation_end_frac": _FRACTION, "leak_start": _FRACTION, "leak_end": _FRACTION,
                 "object_mass": _POS, "gravity": _NONNEG, "task_torque": _NONNEG},
-    "final": {"collision_every": _AT_LEAST_1},
+    "final": {"collision_every": _AT_LEAST_1, "select_every": _AT_LEAST_1},
     "weights": {},  # every weight >= 0 (below)
     "liu": {"alpha": _POS, "beta": _POS, "mu": _NONNEG, "metric_m": _POS,
             "num_directions": _AT_LEAST_1, "torque_scale": _POS, "length_unit": _POS},

@@ -1042,9 +1042,21 @@ def deepest_sdf(hand: Hand, xpos: jax.Array, xmat: jax.Array, x: jax.Array,
     if not 0 < k < x.shape[0]:
         return hand_sdf(hand, xpos, xmat, x)
     with jax.named_scope("hand.deepest_sdf"):
-        rank = jax.lax.stop_gradient(hand_sdf(hand, xpos, xmat, x, mesh_nearest=k))
-        _, deep = jax.lax.top_k(-rank, k)
+        deep = deepest_indices(hand, xpos, xmat, x, k)
         return hand_sdf(hand, xpos, xmat, x[deep], mesh_nearest=max(k // 4, 1))
+
+
+def deepest_indices(hand: Hand, xpos: jax.Array, xmat: jax.Array, x: jax.Array,
+                    k: int) -> jax.Array:
+    """(k,) int32 indices of the k query points deepest in the hand: `deepest_sdf`'s ranking
+    pass (no gradient; each mesh geom tested against its k nearest points), 0 < k < M.
+
+    Args:
+      hand: the hand. xpos: (G, 3) geom positions. xmat: (G, 3, 3) geom orientations.
+      x: (M, 3) world query points. k: how many.
+    """
+    rank = jax.lax.stop_gradient(hand_sdf(hand, xpos, xmat, x, mesh_nearest=k))
+    return jax.lax.top_k(-rank, k)[1]
 
 
 def link_sdf(hand: Hand, xpos: jax.Array, xmat: jax.Array, x: jax.Array) -> jax.Array:

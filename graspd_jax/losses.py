@@ -83,12 +83,15 @@ def grasp_terms(
     obj: sdf_lib.ObjectSDF,
     sched: Schedule,
     config: Config,
+    selection: dict[str, jax.Array] | None = None,
 ) -> dict[str, jax.Array]:
     """Every registered loss term (`objectives.registry`) with a non-zero weight in
-    `config.weights` (and available for the hand), each a () scalar, in registration order."""
+    `config.weights` (and available for the hand), each a () scalar, in registration order.
+    `selection`: the object samples `object_in_hand` / `object_edges` test exactly, by term
+    name ((k,) indices, `selected_samples`); without it they rank their own."""
     active = registry.active(config, hand)
     ctx = registry.Context(params, hand, obj, sched, config, hand_state(hand, params),
-                           uses_contacts=any(t.contacts for t in active))
+                           uses_contacts=any(t.contacts for t in active), selection=selection)
     terms: dict[str, jax.Array] = {}
     for t in active:
         with jax.named_scope(t.name):
@@ -99,3 +102,20 @@ def grasp_terms(
 def total_loss(terms: dict[str, jax.Array], config: Config) -> jax.Array:
     """() weighted sum of `terms` with the weights of `config.weights`."""
     return sum(getattr(config.weights, k) * v for k, v in terms.items())
+
+
+SELECTED_TERMS = ("object_in_hand", "object_edges")
+"""The terms whose object samples `optim.select_every` ranks only every k steps."""
+
+
+def selected_samples(params: params_lib.GraspParams, hand: hand_lib.Hand,
+                     obj: sdf_lib.ObjectSDF, config: Config) -> dict[str, jax.Array]:
+    """The object samples of each `SELECTED_TERMS` term on (weight > 0) that it would test
+    exactly at this pose: the `config.hand.object_in_hand_points` deepest in the hand
+    (`hand.deepest_indices`), by term name; a term that tests every sample is left out."""
+    k = config.hand.object_in_hand_points
+    hs = hand_state(hand, params)
+    points = {"object_in_hand": obj.surface, "object_edges": obj.edges}
+    return {name: hand_lib.deepest_indices(hand, hs.geom_pos, hs.geom_mat, points[name], k)
+            for name in SELECTED_TERMS
+            if getattr(config.weights, name) and 0 < k < points[name].shape[0]}

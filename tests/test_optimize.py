@@ -202,3 +202,44 @@ def test_held_terms_pick_which_collision_terms_are_held():
                                                    "held_terms": []})) is None
     with pytest.raises(ValueError, match=r"\[optim\] held_terms .* got 'task'"):
         CONFIG.replace(optim={"held_terms": ["task"]}).validate()
+
+
+def test_selected_samples_held_between_rankings_are_tested_exactly(hand, objects):
+    """`optim.select_every` k > 1: a step that ranks is the every-step one; a step that
+    keeps the samples ranked at this very pose is the same step bit for bit; with samples
+    that lie outside the hand kept instead, object_in_hand reads exactly 0 (its part of the
+    loss is gone: the kept samples are tested afresh, not their old value)."""
+    obj = objects["sphere"]
+    sel4 = CONFIG.replace(optim={"select_every": 4}, final={"select_every": 2})
+    assert sel4.final_stage().optim.select_every == 2
+    keys = jax.random.split(jax.random.key(5), 1)
+    params, state = opt.init_state(keys, hand, obj.sdf,
+                                   jnp.asarray(hand_lib.default_open_joints(hand)), config=sel4)
+    one = jax.tree.map(lambda x: x[0], (params, state))
+    p0 = type(one[0])(**{**vars(one[0]), "wrist_pos": jnp.zeros(3, jnp.float32)})
+    s0, t, ok = one[1], jnp.asarray(3), jnp.asarray(True)
+
+    def run(config, selection, select):
+        return jax.jit(lambda p, s, c, r: opt.step(p, s, ok, t, hand, obj.sdf, config,
+                                                   None, True, c, r))(p0, s0, selection, select)
+
+    full = run(CONFIG, None, True)
+    fresh = run(sel4, opt.selection_init(p0, hand, obj.sdf, sel4), True)
+    assert set(fresh[5]) >= {"object_in_hand"}
+    np.testing.assert_allclose(fresh[3], full[3], rtol=1e-5)
+    for a, b in zip(jax.tree.leaves(fresh[0]), jax.tree.leaves(full[0])):
+        np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-6)
+    same = run(sel4, fresh[5], False)
+    for a, b in zip(jax.tree.leaves(same[:4] + same[5:]), jax.tree.leaves(fresh[:4] + fresh[5:])):
+        np.testing.assert_array_equal(a, b)
+    # the k samples farthest from the hand instead: outside it, so the term reads 0
+    hs = losses_lib.hand_state(hand, p0)
+    k = CONFIG.hand.object_in_hand_points
+    far = jnp.argsort(-hand_lib.hand_sdf(hand, hs.geom_pos, hs.geom_mat, obj.sdf.surface))[:k]
+    stale = {**fresh[5], "object_in_hand": far.astype(fresh[5]["object_in_hand"].dtype)}
+    sched = losses_lib.schedule(t, CONFIG)
+    terms = losses_lib.grasp_terms(p0, hand, obj.sdf, sched, CONFIG)
+    assert float(terms["object_in_hand"]) > 1.0
+    moved = run(sel4, stale, False)
+    np.testing.assert_allclose(
+        moved[3], full[3] - CONFIG.weights.object_in_hand * terms["object_in_hand"], rtol=1e-4)

@@ -231,8 +231,14 @@ def test_collision_every_flag_sets_both_stages_and_the_fingerprint_only_when_not
     four_fp = settings_lib.fingerprint(four, hand)
     assert settings_lib.fingerprint(held(four, self_only), hand) != four_fp
     assert settings_lib.fingerprint(held(one, self_only), hand) == now
+    # optim / final select_every: left out at 1 (the only setting before the fields)
+    sel = dataclasses.replace(four, config=four.config.replace(optim={"select_every": 4}))
+    assert settings_lib.fingerprint(sel, hand) != four_fp
     four_old = settings_lib.settings_dict(four, hand)
     del four_old["optimizer"]["optim"]["held_terms"]
+    for section in ("optim", "final"):
+        del four_old["optimizer"][section]["select_every"]
+        del old["optimizer"][section]["select_every"]
     monkeypatch.setattr(settings_lib, "settings_dict", lambda s, h: old)
     assert settings_lib.fingerprint(base, hand) == now
     monkeypatch.setattr(settings_lib, "settings_dict", lambda s, h: four_old)

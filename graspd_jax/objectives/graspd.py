@@ -144,25 +144,31 @@ def surface(ctx: Context) -> jax.Array:
     return jnp.sum(jnp.where(near, ((d - c.clearance) / _MM) ** 2, 0.0))
 
 
-def points_in_hand(ctx: Context, points: jax.Array) -> jax.Array:
+def points_in_hand(ctx: Context, points: jax.Array, name: str) -> jax.Array:
     """Object points (M, 3) inside the hand's geoms, mm^2: the
-    `config.hand.object_in_hand_points` deepest (`hand.deepest_sdf`)."""
-    d = hand_lib.deepest_sdf(ctx.hand, ctx.hs.geom_pos, ctx.hs.geom_mat, points,
-                             ctx.config.hand.object_in_hand_points)
+    `config.hand.object_in_hand_points` deepest (`hand.deepest_sdf`), or, where the term
+    `name` has a selection (`ctx.selection`, ranked at an earlier step), those samples."""
+    k = ctx.config.hand.object_in_hand_points
+    hs = ctx.hs
+    if name in ctx.selection:
+        d = hand_lib.hand_sdf(ctx.hand, hs.geom_pos, hs.geom_mat, points[ctx.selection[name]],
+                              mesh_nearest=max(k // 4, 1))
+    else:
+        d = hand_lib.deepest_sdf(ctx.hand, hs.geom_pos, hs.geom_mat, points, k)
     return jnp.sum(jnp.maximum(0.0, -d / _MM) ** 2)
 
 
 @registry.term("object_in_hand", METHOD)
 def object_in_hand(ctx: Context) -> jax.Array:
     """Object surface samples inside the hand's geoms, mm^2 (`points_in_hand`)."""
-    return points_in_hand(ctx, ctx.obj.surface)
+    return points_in_hand(ctx, ctx.obj.surface, "object_in_hand")
 
 
 @registry.term("object_edges", METHOD)
 def object_edges(ctx: Context) -> jax.Array:
     """The object's sharp-edge and corner samples inside the hand's geoms, mm^2
     (`points_in_hand`)."""
-    return points_in_hand(ctx, ctx.obj.edges)
+    return points_in_hand(ctx, ctx.obj.edges, "object_edges")
 
 
 @registry.term("self_collision", METHOD)

@@ -75,14 +75,17 @@ class Context:
       sched: the step's Schedule (dilation r, leak alpha). config: the run's Config.
       hs: the grasp's HandState (FK in the object frame).
       uses_contacts: whether a term with non-zero weight reads the contacts.
+      selection: term name -> (k,) int indices of the object samples the term tests exactly,
+        chosen at an earlier step (`optim.select_every`); a term not in it ranks its own.
     """
 
     def __init__(self, params, hand, obj: sdf_lib.ObjectSDF, sched, config, hs,
-                 uses_contacts: bool):
+                 uses_contacts: bool, selection: dict[str, Any] | None = None):
         self.params, self.hand, self.obj, self.sched, self.config = (
             params, hand, obj, sched, config)
         self.hs = hs
         self.uses_contacts = uses_contacts
+        self.selection = selection or {}
         self._memo: dict[str, Any] = {}
 
     def memo(self, key: str, fn: Callable[[], Any]) -> Any:

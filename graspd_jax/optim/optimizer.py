@@ -179,12 +179,21 @@ def held_init(params: params_lib.GraspParams) -> Held:
     return Held(jnp.zeros((), params.wrist_pos.dtype), jax.tree.map(jnp.zeros_like, params))
 
 
-def _value_and_grad(params, hand, obj, sched, config: Config):
+def _value_and_grad(params, hand, obj, sched, config: Config, selection=None):
     def loss_fn(p):
-        terms = losses_lib.grasp_terms(p, hand, obj, sched, config)
+        terms = losses_lib.grasp_terms(p, hand, obj, sched, config, selection)
         return losses_lib.total_loss(terms, config)
 
     return jax.value_and_grad(loss_fn)(params)
+
+
+def selection_init(params, hand, obj, config: Config) -> dict[str, jax.Array] | None:
+    """Zeros shaped like `losses.selected_samples` (replaced at a chunk's first step, which
+    always selects), or None when the stage ranks every step (`optim.select_every` 1)."""
+    if config.optim.select_every <= 1:
+        return None
+    shapes = jax.eval_shape(lambda p: losses_lib.selected_samples(p, hand, obj, config), params)
+    return jax.tree.map(lambda x: jnp.zeros(x.shape, x.dtype), shapes) or None
 
 
 def step(
@@ -197,26 +206,39 @@ def step(
     config: Config,
     held: Held | None = None,
     refresh: jax.Array | bool = True,
+    selection: dict[str, jax.Array] | None = None,
+    select: jax.Array | bool = True,
 ):
     """One Adam step of ONE grasp (frozen when `valid` is False or this step is non-finite).
 
-    With `optim.collision_every` k > 1 (`split_weights`), the `HELD_TERMS` are computed only
-    when `refresh` is True (a `lax.cond`, so the other steps skip their cost) and their last
-    loss and gradient, `held`, are used in between; every other term is computed every step.
+    With `optim.collision_every` k > 1 (`split_weights`), the held terms
+    (`optim.held_terms`) are computed only when `refresh` is True (a `lax.cond`, so the other
+    steps skip their cost) and their last loss and gradient, `held`, are used in between;
+    every other term is computed every step. With `optim.select_every` k > 1, object_in_hand
+    and object_edges rank their samples only when `select` is True and test `selection`, the
+    samples chosen then, exactly at every step (`losses.selected_samples`).
 
     Returns:
-      (params, state, valid, loss (), held) (held None when nothing is held).
+      (params, state, valid, loss (), held, selection) (held None when nothing is held,
+      selection None when the stage ranks every step).
     """
     sched = losses_lib.schedule(t, config)
     split = split_weights(config)
+    if config.optim.select_every > 1:
+        def fresh():
+            return losses_lib.selected_samples(params, hand, obj, config)
+
+        selection = (fresh() if selection is None
+                     else jax.lax.cond(select, fresh, lambda: selection))
+    sel = selection or None
     if split is None:
-        loss, grads = _value_and_grad(params, hand, obj, sched, config)
+        loss, grads = _value_and_grad(params, hand, obj, sched, config, sel)
     else:
         rest, only = split
         held = held if held is not None else held_init(params)
-        loss, grads = _value_and_grad(params, hand, obj, sched, rest)
+        loss, grads = _value_and_grad(params, hand, obj, sched, rest, sel)
         held = Held(*jax.lax.cond(
-            refresh, lambda: _value_and_grad(params, hand, obj, sched, only),
+            refresh, lambda: _value_and_grad(params, hand, obj, sched, only, sel),
             lambda: (held.loss, held.grads)))
         loss = loss + held.loss
         grads = jax.tree.map(jnp.add, grads, held.grads)
@@ -229,7 +251,7 @@ def step(
     updates, new_state = adam.update(grads, state, lr=lrs, b1=o.beta1, b2=o.beta2, eps=o.eps)
     new_params = adam.apply_updates(params, updates)
     keep = lambda new, old: jax.tree.map(lambda a, b: jnp.where(ok, a, b), new, old)  # noqa: E731
-    return keep(new_params, params), keep(new_state, state), ok, loss, held
+    return keep(new_params, params), keep(new_state, state), ok, loss, held, selection
 
 
 @partial(jax.jit, static_argnames=("config", "length"))
@@ -243,8 +265,9 @@ def run_chunk(params, state, valid, start, hand, obj, *, config: Config, length:
       hand, obj: the hand and the object's SDF.
       config: the stage's Config (static). length: steps to run (static).
 
-    With `optim.collision_every` k > 1 the `HELD_TERMS` are computed at steps 0, k, 2k, ...
-    of the chunk (so every chunk starts fresh) and held in between (`step`).
+    With `optim.collision_every` k > 1 the held terms are computed at steps 0, k, 2k, ...
+    of the chunk (so every chunk starts fresh) and held in between (`step`); likewise the
+    object samples' ranking with `optim.select_every`.
 
     Returns:
       (params, state, valid, loss (n,) at the last step).
@@ -253,16 +276,19 @@ def run_chunk(params, state, valid, start, hand, obj, *, config: Config, length:
     TRACE_COUNT += 1
 
     every = config.optim.collision_every  # >= 1 (Config.validate)
+    select_every = config.optim.select_every
 
     def one(p, s, v):
         def body(carry, i):
-            p, s, v, held = carry
-            p, s, v, loss, held = step(p, s, v, start + i, hand, obj, config, held,
-                                       refresh=i % every == 0)
-            return (p, s, v, held), loss
+            p, s, v, held, sel = carry
+            p, s, v, loss, held, sel = step(p, s, v, start + i, hand, obj, config, held,
+                                            refresh=i % every == 0, selection=sel,
+                                            select=i % select_every == 0)
+            return (p, s, v, held, sel), loss
 
         held = held_init(p) if split_weights(config) is not None else None
-        (p, s, v, _), losses = jax.lax.scan(body, (p, s, v, held), jnp.arange(length))
+        sel = selection_init(p, hand, obj, config)
+        (p, s, v, _, _), losses = jax.lax.scan(body, (p, s, v, held, sel), jnp.arange(length))
         return p, s, v, losses[-1]
 
     return jax.vmap(one)(params, state, valid)

@@ -286,8 +286,9 @@ def fingerprint(settings: Settings, hand) -> str:
             or all(d["optimizer"][s].get("collision_every") == 1 for s in ("optim", "final"))):
         optim.pop("held_terms", None)
     for section in ("optim", "final"):  # at its default 1 the fingerprint of earlier folders
-        if d["optimizer"][section].get("collision_every") == 1:  # (before the field) holds
-            d["optimizer"][section].pop("collision_every")
+        for field in ("collision_every", "select_every"):  # (before the field) holds
+            if d["optimizer"][section].get(field) == 1:
+                d["optimizer"][section].pop(field)
     d["sweep"].pop("hand_path")
     d["sweep"].pop("sizes")
     if settings.sizes:
