@@ -147,6 +147,16 @@ def test_nan_guard_freezes_one_grasp_only(hand, objects):
     np.testing.assert_array_equal(p_bad.joint_logits[others], p_ok.joint_logits[others])
 
 
+def _wrist_inside(hand, obj, config):
+    """(params, Adam state) of one grasp with the wrist at the object's centre: object surface
+    samples inside the palm (object_in_hand > 0)."""
+    keys = jax.random.split(jax.random.key(5), 1)
+    params, state = opt.init_state(keys, hand, obj.sdf,
+                                   jnp.asarray(hand_lib.default_open_joints(hand)), config=config)
+    one = jax.tree.map(lambda x: x[0], (params, state))
+    return type(one[0])(**{**vars(one[0]), "wrist_pos": jnp.zeros(3, jnp.float32)}), one[1]
+
+
 def test_held_collision_gradient_is_the_full_one_when_refreshed_and_held_between(hand, objects):
     """`optim.collision_every` k > 1: a refreshing step is the every-term step (the split loss
     sums to the same loss and gradient); a step that does not refresh reads the held loss and
@@ -156,13 +166,8 @@ def test_held_collision_gradient_is_the_full_one_when_refreshed_and_held_between
     k4 = CONFIG.replace(optim={"collision_every": 4})
     assert k4.final_stage().optim.collision_every == 1
     assert opt.split_weights(CONFIG) is None and opt.split_weights(k4) is not None
-    keys = jax.random.split(jax.random.key(5), 1)
-    params, state = opt.init_state(keys, hand, obj.sdf,
-                                   jnp.asarray(hand_lib.default_open_joints(hand)), config=k4)
-    one = jax.tree.map(lambda x: x[0], (params, state))
-    # the wrist inside the sphere: object surface samples inside the palm (object_in_hand > 0)
-    p0 = type(one[0])(**{**vars(one[0]), "wrist_pos": jnp.zeros(3, jnp.float32)})
-    s0, t, ok = one[1], jnp.asarray(3), jnp.asarray(True)
+    p0, s0 = _wrist_inside(hand, obj, k4)
+    t, ok = jnp.asarray(3), jnp.asarray(True)
 
     def run(config, held, refresh):
         return jax.jit(lambda p, s, h, r: opt.step(p, s, ok, t, hand, obj.sdf, config, h, r))(
@@ -212,12 +217,8 @@ def test_selected_samples_held_between_rankings_are_tested_exactly(hand, objects
     obj = objects["sphere"]
     sel4 = CONFIG.replace(optim={"select_every": 4}, final={"select_every": 2})
     assert sel4.final_stage().optim.select_every == 2
-    keys = jax.random.split(jax.random.key(5), 1)
-    params, state = opt.init_state(keys, hand, obj.sdf,
-                                   jnp.asarray(hand_lib.default_open_joints(hand)), config=sel4)
-    one = jax.tree.map(lambda x: x[0], (params, state))
-    p0 = type(one[0])(**{**vars(one[0]), "wrist_pos": jnp.zeros(3, jnp.float32)})
-    s0, t, ok = one[1], jnp.asarray(3), jnp.asarray(True)
+    p0, s0 = _wrist_inside(hand, obj, sel4)
+    t, ok = jnp.asarray(3), jnp.asarray(True)
 
     def run(config, selection, select):
         return jax.jit(lambda p, s, c, r: opt.step(p, s, ok, t, hand, obj.sdf, config,

@@ -231,6 +231,14 @@ def test_collision_every_flag_sets_both_stages_and_the_fingerprint_only_when_not
     four_fp = settings_lib.fingerprint(four, hand)
     assert settings_lib.fingerprint(held(four, self_only), hand) != four_fp
     assert settings_lib.fingerprint(held(one, self_only), hand) == now
+    flags = settings_lib.settings_from_args(parse(["--bundled", "--out", "o",
+                                                   "--collision-every", "4", "--select-every",
+                                                   "4", "--held-terms", "self_collision"]))
+    assert flags.config.optim.held_terms == ("self_collision",)
+    assert flags.config.final_stage().optim.select_every == flags.config.optim.select_every == 4
+    with pytest.raises(settings_lib.SettingsError, match="command line: .*held_terms.*'task'"):
+        settings_lib.settings_from_args(parse(["--bundled", "--out", "o", "--held-terms",
+                                               "self_collision,task"]))
     # optim / final select_every: left out at 1 (the only setting before the fields)
     sel = dataclasses.replace(four, config=four.config.replace(optim={"select_every": 4}))
     assert settings_lib.fingerprint(sel, hand) != four_fp

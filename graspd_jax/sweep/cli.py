@@ -218,6 +218,15 @@ def build_parser() -> argparse.ArgumentParser:
                         "hand, object edges) every K steps in both stages and hold their "
                         "gradient in between (default 1: every step; 4: a 2.6x faster step "
                         "at large batches, benchmarks/results/collision_every.md)")
+    p.add_argument("--held-terms", metavar="NAMES",
+                   help="with --collision-every K > 1: which of self_collision, object_in_hand, "
+                        "object_edges are held, comma-separated (default all three; "
+                        "self_collision alone keeps the raw grasps' contacts)")
+    p.add_argument("--select-every", type=_positive_int, metavar="K",
+                   help="object_in_hand and object_edges rank their object samples every K "
+                        "steps in both stages and test the chosen ones exactly every step "
+                        "(default 1; with --held-terms self_collision and --collision-every 4: "
+                        "~2x the CPU step at the contacts of every step)")
     p.add_argument("--seed", type=int, metavar="K", help="random seed (default 0)")
     p.add_argument("--deterministic", action=argparse.BooleanOptionalAction, default=True,
                    help="on a GPU, XLA flags that make a seed give the same grasps in every "

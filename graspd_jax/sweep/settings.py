@@ -182,6 +182,10 @@ def settings_from_args(args: argparse.Namespace) -> Settings:
         optim["steps"] = args.steps
     if getattr(args, "collision_every", None) is not None:
         optim["collision_every"] = final["collision_every"] = args.collision_every
+    if getattr(args, "select_every", None) is not None:
+        optim["select_every"] = final["select_every"] = args.select_every
+    if getattr(args, "held_terms", None) is not None:
+        optim["held_terms"] = [t.strip() for t in args.held_terms.split(",") if t.strip()]
     if args.max_batch is not None:
         optim["max_batch"] = args.max_batch
     if args.resolution is not None:
