@@ -31,7 +31,8 @@ JAX_CACHE ?= .cache/jax
 
 run: $(STAMP)
 	JAX_COMPILATION_CACHE_DIR=$(JAX_CACHE) TF_CPP_MIN_LOG_LEVEL=3 \
-	  $(PY) -m graspd_jax.sweep --bundled --out results/bundled --grasps 8 --steps 600 --collision-every 4 --overwrite
+	  $(PY) -m graspd_jax.sweep --bundled --out results/bundled --grasps 8 --steps 600 --collision-every 4 \
+	    --held-terms self_collision --select-every 4 --overwrite
 
 test: $(STAMP) lint
 	$(PY) -m pytest -q -n 2 --dist loadfile --durations=25
