@@ -124,12 +124,14 @@ def main():
     ap.add_argument("--only", default="", help="comma-separated program names")
     ap.add_argument("--concurrent", type=int, default=0,
                     help="then compile the four programs again, this many at a time in threads")
+    ap.add_argument("--set", default="{}", metavar="JSON",
+                    help='Config overrides, e.g. \'{"optim": {"collision_every": 4}}\'')
     ap.add_argument("--json", default=None)
     a = ap.parse_args()
     dev = jax.devices()[0]
     print(f"device: {dev.platform} {getattr(dev, 'device_kind', '')}; jax {jax.__version__}; "
           f"{platform.node()}", flush=True)
-    config = Config()
+    config = Config().replace(**json.loads(a.set))
     hand = gj.load_hand()
     path = next(p for p in assets.bundled_paths() if p.stem == a.object)
     sdf = gj.load_object(path).sdf

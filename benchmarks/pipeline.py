@@ -105,6 +105,9 @@ def bench_sweep(paths, out: Path, args, sequential: bool) -> dict:
             "--candidates", str(args.candidates), "--steps", str(args.steps), "--no-report"]
     argv += ["--sequential"] if sequential else []
     argv += ["--collision-every", str(args.collision_every)]
+    argv += ["--held-terms", args.held_terms] if args.held_terms else []
+    argv += ["--select-every", str(args.select_every)]
+    argv += ["--size", args.size] if args.size else []
     argv += [] if args.deterministic else ["--no-deterministic"]
     if args.prefetch is not None and not sequential:
         argv += ["--prefetch", str(args.prefetch)]
@@ -143,6 +146,13 @@ def main(argv=None) -> int:
                    help="also run the sweep with --sequential (no overlap) for comparison")
     p.add_argument("--collision-every", type=int, default=1, metavar="K",
                    help="the sweep's --collision-every (optim and final collision_every)")
+    p.add_argument("--held-terms", default="", metavar="NAMES",
+                   help="the sweep's --held-terms (default: the sweep's, all three)")
+    p.add_argument("--select-every", type=int, default=1, metavar="K",
+                   help="the sweep's --select-every (optim and final select_every)")
+    p.add_argument("--size", default="", metavar="D1,D2,...",
+                   help="the sweep's --size: every object once per size (e.g. 0.12,0.2: "
+                        "26 (object, size) pairs of the 13 bundled objects)")
     p.add_argument("--deterministic", action=argparse.BooleanOptionalAction, default=True,
                    help="the sweep's --deterministic: on a GPU, XLA's deterministic flags, set "
                         "here before JAX starts (the sweep in this process needs them from the "
@@ -157,8 +167,9 @@ def main(argv=None) -> int:
     load0 = os.getloadavg()
     t_all = time.perf_counter()
     paths = sorted(assets.bundled_paths(), key=lambda q: q.stem)[: args.objects]
-    every = {"collision_every": args.collision_every}
-    config = Config().replace(optim={"steps": args.steps, **every}, final=every)
+    every = {"collision_every": args.collision_every, "select_every": args.select_every}
+    held = ({"held_terms": tuple(args.held_terms.split(","))} if args.held_terms else {})
+    config = Config().replace(optim={"steps": args.steps, **every, **held}, final=every)
     hand = load_hand(**hand_kwargs(config.hand))
     obj = load_object(paths[0], 1.0, resolution=config.object.resolution,
                       num_surface=config.object.num_surface)

@@ -3,6 +3,8 @@ links and little penetration; no retracing for a second object; the NaN guard is
 grasp; same seed -> same grasps. One compilation serves the whole module (same config, same
 SDF shapes)."""
 
+from functools import partial
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -125,6 +127,33 @@ def test_same_seed_same_grasps(hand, objects, runs):
     np.testing.assert_array_equal(again.joints, grasps["box"].joints)
     other = optimize(hand, objects["box"], key=8, num_grasps=N, config=CONFIG)
     assert np.abs(other.wrist_pos - grasps["box"].wrist_pos).max() > 1e-3
+
+
+def test_a_stored_step_program_gives_jits_steps_bit_for_bit(hand, objects, tmp_path,
+                                                             monkeypatch):
+    """`graspd_jax.optim.stored`: the main stage's chunk read back from the program store
+    (as a later process reads it) steps exactly as `jax.jit`'s."""
+    from graspd_jax.optim import ahead, stored
+
+    sdf = objects["box"].sdf
+    keys = jax.random.split(jax.random.key(3), N)
+    open_j = jnp.asarray(hand_lib.default_open_joints(hand))
+    params, state = opt.init_state(keys, hand, sdf, open_j, config=CONFIG)
+    args = (params, state, jnp.ones((N,), bool), jnp.asarray(0), hand, sdf)
+    length = CONFIG.optim.chunk
+    want = opt.run_chunk(*args, config=CONFIG, length=length)
+    monkeypatch.setenv(stored.ENV_VAR, str(tmp_path))
+    ahead.clear()
+    try:
+        jit = partial(opt.run_chunk, config=CONFIG, length=length)
+        ahead.call("run_chunk", CONFIG, (length,), jit, *args)  # traced, exported, stored
+        assert len(list(tmp_path.glob(f"run_chunk-*{stored.SUFFIX}"))) == 1
+        ahead.clear()
+        exe = stored.load_or_export(tmp_path, "run_chunk", CONFIG, (length,), None, args)
+        got = exe(*args)  # read back: fn None, so it could not have been traced again
+    finally:
+        ahead.clear()
+    jax.tree.map(np.testing.assert_array_equal, got, want)
 
 
 def test_nan_guard_freezes_one_grasp_only(hand, objects):

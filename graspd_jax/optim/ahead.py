@@ -11,7 +11,9 @@ programs `jax.jit` would compile (the same function, arguments and compiler, so 
 grasps), compiled once a process for each signature (the config, the static arguments, the
 arrays' tree, shapes, dtypes and shardings), through JAX's persistent compilation cache where
 it is on. On 2 CPU cores the first `optimize` of a fresh process took 112.0 s against 125.7 s
-(benchmarks/results/compile_time.md).
+(benchmarks/results/compile_time.md). Where the program store is on (`graspd_jax.optim.stored`:
+with JAX's persistent compilation cache, or ``GRASPD_JAX_PROGRAMS``), `call` and `submit` read
+the traced program from it instead of tracing the Python again (or trace and store it).
 
     key = ahead.signature("finalize", config, (), params, hand, sdf, open_q)
     ahead.submit(key, partial(_finalize.lower, params, hand, sdf, open_q, config=config))
@@ -28,6 +30,8 @@ from collections.abc import Callable
 
 import jax
 import numpy as np
+
+from graspd_jax.optim import stored
 
 _LOCK = threading.Lock()
 _POOL: cf.ThreadPoolExecutor | None = None
@@ -48,16 +52,29 @@ def _leaf_key(x) -> tuple:
             getattr(x, "sharding", None))
 
 
-def submit(key: tuple, lower: Callable[[], jax.stages.Lowered]) -> bool:
+def submit(key: tuple, lower: Callable[[], jax.stages.Lowered],
+           fn: Callable | None = None, args: tuple = ()) -> bool:
     """Lowers and compiles ``lower()`` in the background thread unless ``key`` is already
-    there. Returns whether it was submitted."""
+    there. Returns whether it was submitted. With ``fn`` (the jitted function with its
+    static arguments bound) and ``args``, where the program store is on
+    (`graspd_jax.optim.stored`), the program is instead read from the store (or traced and
+    stored) and then compiled, in that thread."""
     global _POOL
+    folder = stored.store_dir() if fn is not None else None
+    if folder is not None:
+        name, config, static = key[:3]
+
+        def task():
+            exe = stored.load_or_export(folder, name, config, static, fn, args)
+            return lower().compile() if exe is None else exe
+    else:
+        task = lambda: lower().compile()  # noqa: E731
     with _LOCK:
         if key in _PROGRAMS:
             return False
         if _POOL is None:
             _POOL = cf.ThreadPoolExecutor(1, thread_name_prefix="graspd-compile")
-        _PROGRAMS[key] = _POOL.submit(lambda: lower().compile())
+        _PROGRAMS[key] = _POOL.submit(task)
         return True
 
 
@@ -70,10 +87,29 @@ def program(name: str, config, static: tuple, *args):
 
 
 def call(name: str, config, static: tuple, fallback: Callable, *args):
-    """The program compiled ahead for this signature run on ``args``, else ``fallback(*args)``
-    (the jitted function with its static arguments bound)."""
+    """The program compiled ahead for this signature run on ``args``; where none was, the
+    stored one (read, or traced and stored, then compiled here) when the program store is
+    on, else ``fallback(*args)`` (the jitted function with its static arguments bound)."""
     exe = program(name, config, static, *args)
-    return fallback(*args) if exe is None else exe(*args)
+    if exe is None:
+        folder = stored.store_dir()
+        if folder is None:
+            return fallback(*args)
+        key = signature(name, config, static, *args)
+        future: cf.Future = cf.Future()
+        with _LOCK:
+            future = _PROGRAMS.setdefault(key, future)
+            mine = not future.done() and not future.running()
+            if mine:
+                future.set_running_or_notify_cancel()
+        if mine:
+            try:
+                future.set_result(stored.load_or_export(folder, name, config, static,
+                                                        fallback, args) or fallback)
+            except BaseException as e:
+                future.set_exception(e)
+        exe = future.result()
+    return exe(*args)
 
 
 def clear() -> None:

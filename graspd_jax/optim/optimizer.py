@@ -256,7 +256,7 @@ def step(
 
 @partial(jax.jit, static_argnames=("config", "length"))
 def run_chunk(params, state, valid, start, hand, obj, *, config: Config, length: int):
-    """`length` steps of a batch of n grasps (compiled: vmap over grasps of a scan over steps).
+    """`length` steps of a batch of n grasps (compiled: a scan over steps of the vmapped step).
 
     Args:
       params: GraspParams with a leading (n,) axis. state: their AdamState (`init_state`).
@@ -278,20 +278,26 @@ def run_chunk(params, state, valid, start, hand, obj, *, config: Config, length:
     every = config.optim.collision_every  # >= 1 (Config.validate)
     select_every = config.optim.select_every
 
-    def one(p, s, v):
-        def body(carry, i):
-            p, s, v, held, sel = carry
-            p, s, v, loss, held, sel = step(p, s, v, start + i, hand, obj, config, held,
-                                            refresh=i % every == 0, selection=sel,
-                                            select=i % select_every == 0)
-            return (p, s, v, held, sel), loss
+    def one_step(p, s, v, held, sel, i):
+        return step(p, s, v, start + i, hand, obj, config, held, refresh=i % every == 0,
+                    selection=sel, select=i % select_every == 0)
 
-        held = held_init(p) if split_weights(config) is not None else None
-        sel = selection_init(p, hand, obj, config)
-        (p, s, v, _, _), losses = jax.lax.scan(body, (p, s, v, held, sel), jnp.arange(length))
-        return p, s, v, losses[-1]
+    # A scan over steps of the batched step (not a vmap of a per-grasp scan): the step is
+    # traced and batched in one pass, where vmap's rule for a scan batches its body again
+    # until the carry's batching settles (twice the tracing of a fresh process).
+    batched = jax.vmap(one_step, in_axes=(0, 0, 0, 0, 0, None))
 
-    return jax.vmap(one)(params, state, valid)
+    def body(carry, i):
+        p, s, v, held, sel = carry
+        p, s, v, loss, held, sel = batched(p, s, v, held, sel, i)
+        return (p, s, v, held, sel), loss
+
+    held = jax.vmap(held_init)(params) if split_weights(config) is not None else None
+    sel = (jax.vmap(lambda p: selection_init(p, hand, obj, config))(params)
+           if config.optim.select_every > 1 else None)
+    (params, state, valid, _, _), losses = jax.lax.scan(
+        body, (params, state, valid, held, sel), jnp.arange(length))
+    return params, state, valid, losses[-1]
 
 
 @partial(jax.jit, static_argnames=("config",))
@@ -537,10 +543,13 @@ def compile_ahead(params, state, valid, hand, sdf, config: Config) -> None:
     for length in sorted({n for _, n, in_main in chunks(config) if not in_main}):
         args = (params, state, valid, start, hand, sdf)
         ahead.submit(ahead.signature("run_chunk", final, (length,), *args),
-                     partial(run_chunk.lower, *args, config=final, length=length))
+                     partial(run_chunk.lower, *args, config=final, length=length),
+                     partial(run_chunk, config=final, length=length), args)
     open_q = execution.open_joints(hand)
-    ahead.submit(ahead.signature("finalize", config, (), params, hand, sdf, open_q),
-                 partial(_finalize.lower, params, hand, sdf, open_q, config=config))
+    args = (params, hand, sdf, open_q)
+    ahead.submit(ahead.signature("finalize", config, (), *args),
+                 partial(_finalize.lower, *args, config=config),
+                 partial(_finalize, config=config), args)
 
 
 def grasps_from_params(

@@ -105,7 +105,9 @@ graspd_jax.Config (optim, contact, weights, init, object, hand, liu), plus [eval
 size); flags override it.
 
 environment: GRASPD_JAX_CACHE=DIR keeps SDF grids (default ~/.cache/graspd_jax);
-JAX_COMPILATION_CACHE_DIR=DIR keeps compiled steps between runs (JAX's persistent cache).
+JAX_COMPILATION_CACHE_DIR=DIR keeps compiled steps between runs (JAX's persistent cache) and,
+under DIR/graspd_programs, the traced optimiser programs (GRASPD_JAX_PROGRAMS=DIR elsewhere,
+=off none), so a warm run starts its first step in seconds.
 """
 
 
