@@ -47,7 +47,9 @@ Ablations (`--ablations`): each switches one change off alone —
                  optim.collision_every = K, final.collision_every = F (default 1): the
                  main / final stage refreshes the costliest collision terms' gradient every
                  K / F steps and holds it in between; a suffix _self holds the
-                 self-collision alone (optim.held_terms), e.g. collision_every_4_4_self
+                 self-collision alone (optim.held_terms), e.g. collision_every_4_4_self;
+                 a suffix _selS ranks the object samples every S steps
+                 (select_every, both stages), e.g. collision_every_4_4_self_sel4
 
 Run a long list of ablations one per process (`for ab in ...; do python quality.py
 --ablations $ab --jsonl ...; done`): every ablation compiles its own steps, and on the 2-core
@@ -65,6 +67,7 @@ import inspect
 import json
 import os
 import platform
+import re
 import time
 
 import jax
@@ -124,13 +127,16 @@ def ablation_settings(name: str, base: Config) -> tuple[Config, EvalConfig, dict
         cfg = base.replace(weights={"object_edges": 0.0})
     elif name == "score_screen":  # run() keeps candidates by the score alone
         cfg = base
-    elif name.startswith("collision_every_"):  # collision_every_K[_F][_self]
-        every = name.removeprefix("collision_every_").removesuffix("_self").split("_")
-        if not all(e.isdigit() for e in every) or len(every) > 2:
-            raise SystemExit(f"bad ablation {name!r}: collision_every_K[_F][_self]")
-        held = ({"held_terms": ["self_collision"]} if name.endswith("_self") else {})
-        cfg = base.replace(optim={"collision_every": int(every[0]), **held},
-                           final={"collision_every": int(every[-1]) if len(every) == 2 else 1})
+    elif name.startswith("collision_every_"):  # collision_every_K[_F][_self][_selS]
+        m = re.fullmatch(r"(\d+)(?:_(\d+))?(_self)?(?:_sel(\d+))?",
+                         name.removeprefix("collision_every_"))
+        if m is None:
+            raise SystemExit(f"bad ablation {name!r}: collision_every_K[_F][_self][_selS]")
+        k, f, self_only, sel = m.groups()
+        held = {"held_terms": ["self_collision"]} if self_only else {}
+        select = {"select_every": int(sel)} if sel else {}
+        cfg = base.replace(optim={"collision_every": int(k), **held, **select},
+                           final={"collision_every": int(f or 1), **select})
     elif name == "legacy_eval":
         cfg = base
         ev = EvalConfig.legacy()
