@@ -186,6 +186,14 @@ def _wrist_inside(hand, obj, config):
     return type(one[0])(**{**vars(one[0]), "wrist_pos": jnp.zeros(3, jnp.float32)}), one[1]
 
 
+@partial(jax.jit, static_argnames=("config",))
+def _step(p, s, t, hand, sdf, held, refresh, selection, select, *, config):
+    """One `opt.step` of one grasp, compiled once per config and argument structure for the
+    tests below (the every-step one is shared by two of them)."""
+    return opt.step(p, s, jnp.asarray(True), t, hand, sdf, config, held, refresh, selection,
+                    select)
+
+
 def test_held_collision_gradient_is_the_full_one_when_refreshed_and_held_between(hand, objects):
     """`optim.collision_every` k > 1: a refreshing step is the every-term step (the split loss
     sums to the same loss and gradient); a step that does not refresh reads the held loss and
@@ -195,12 +203,11 @@ def test_held_collision_gradient_is_the_full_one_when_refreshed_and_held_between
     k4 = CONFIG.replace(optim={"collision_every": 4})
     assert k4.final_stage().optim.collision_every == 1
     assert opt.split_weights(CONFIG) is None and opt.split_weights(k4) is not None
-    p0, s0 = _wrist_inside(hand, obj, k4)
-    t, ok = jnp.asarray(3), jnp.asarray(True)
+    p0, s0 = _wrist_inside(hand, obj, CONFIG)
+    t = jnp.asarray(3)
 
     def run(config, held, refresh):
-        return jax.jit(lambda p, s, h, r: opt.step(p, s, ok, t, hand, obj.sdf, config, h, r))(
-            p0, s0, held, refresh)
+        return _step(p0, s0, t, hand, obj.sdf, held, refresh, None, True, config=config)
 
     full = run(CONFIG, None, True)
     fresh = run(k4, opt.held_init(p0), True)
@@ -246,12 +253,11 @@ def test_selected_samples_held_between_rankings_are_tested_exactly(hand, objects
     obj = objects["sphere"]
     sel4 = CONFIG.replace(optim={"select_every": 4}, final={"select_every": 2})
     assert sel4.final_stage().optim.select_every == 2
-    p0, s0 = _wrist_inside(hand, obj, sel4)
-    t, ok = jnp.asarray(3), jnp.asarray(True)
+    p0, s0 = _wrist_inside(hand, obj, CONFIG)
+    t = jnp.asarray(3)
 
     def run(config, selection, select):
-        return jax.jit(lambda p, s, c, r: opt.step(p, s, ok, t, hand, obj.sdf, config,
-                                                   None, True, c, r))(p0, s0, selection, select)
+        return _step(p0, s0, t, hand, obj.sdf, None, True, selection, select, config=config)
 
     full = run(CONFIG, None, True)
     fresh = run(sel4, opt.selection_init(p0, hand, obj.sdf, sel4), True)
@@ -263,12 +269,17 @@ def test_selected_samples_held_between_rankings_are_tested_exactly(hand, objects
     for a, b in zip(jax.tree.leaves(same[:4] + same[5:]), jax.tree.leaves(fresh[:4] + fresh[5:])):
         np.testing.assert_array_equal(a, b)
     # the k samples farthest from the hand instead: outside it, so the term reads 0
-    hs = losses_lib.hand_state(hand, p0)
     k = CONFIG.hand.object_in_hand_points
-    far = jnp.argsort(-hand_lib.hand_sdf(hand, hs.geom_pos, hs.geom_mat, obj.sdf.surface))[:k]
+
+    @jax.jit  # one program, not an op-by-op dispatch of every primitive
+    def far_and_terms(p):
+        hs = losses_lib.hand_state(hand, p)
+        depth = hand_lib.hand_sdf(hand, hs.geom_pos, hs.geom_mat, obj.sdf.surface)
+        sched = losses_lib.schedule(t, CONFIG)
+        return jnp.argsort(-depth)[:k], losses_lib.grasp_terms(p, hand, obj.sdf, sched, CONFIG)
+
+    far, terms = far_and_terms(p0)
     stale = {**fresh[5], "object_in_hand": far.astype(fresh[5]["object_in_hand"].dtype)}
-    sched = losses_lib.schedule(t, CONFIG)
-    terms = losses_lib.grasp_terms(p0, hand, obj.sdf, sched, CONFIG)
     assert float(terms["object_in_hand"]) > 1.0
     moved = run(sel4, stale, False)
     np.testing.assert_allclose(
