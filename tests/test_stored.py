@@ -23,7 +23,7 @@ def store(tmp_path, monkeypatch):
     export = stored._export
 
     def counted(fn, args):
-        TRACES.append(fn.keywords["scale"])
+        TRACES.append(getattr(fn, "keywords", {}).get("scale"))
         return export(fn, args)
 
     monkeypatch.setattr(stored, "_export", counted)
@@ -99,3 +99,21 @@ def test_the_store_follows_jaxs_compilation_cache_unless_told(monkeypatch, tmp_p
     assert stored.store_dir() is None
     monkeypatch.setenv(stored.ENV_VAR, str(tmp_path / "elsewhere"))
     assert stored.store_dir() == tmp_path / "elsewhere"
+
+
+def test_a_program_export_refuses_runs_through_jit_and_is_not_tried_again(store):
+    """A host callback at the top level: jax.export refuses it, so the call runs jit's
+    program and a marker keeps later processes from exporting it again."""
+    @jax.jit
+    def cb(x):
+        return jax.pure_callback(np.sin, jax.ShapeDtypeStruct(x.shape, x.dtype), x) + 1.0
+
+    x = jnp.linspace(0.0, 1.0, 5)
+    TRACES.clear()
+    got = ahead.call("cb", None, (), cb, x)
+    assert TRACES == [None]  # export was tried (and refused)
+    np.testing.assert_allclose(np.asarray(got), np.sin(np.asarray(x)) + 1.0, rtol=1e-6)
+    assert list(store.glob("cb-*.unstorable")) and not list(store.glob(f"cb-*{stored.SUFFIX}"))
+    ahead.clear()
+    assert stored.load_or_export(store, "cb", None, (), cb, (x,)) is None
+    assert TRACES == [None]  # the marker: not tried again

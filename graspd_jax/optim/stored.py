@@ -184,8 +184,8 @@ def load_or_export(folder: Path, name: str, config, static: tuple, fn: Callable,
     except Exception:  # absent, partly written by a killed process, or another format
         try:
             blob, out_tree = _export(fn, args)
-        except NotImplementedError:  # e.g. a host callback at the top level
-            _touch(marker)
+        except Exception:  # what jax.export cannot take (e.g. a host callback at the top
+            _touch(marker)  # level): jit runs it as before, and raises there if it must
             return None
         exported = jax.export.deserialize(bytearray(blob))
         targets = _custom_calls(exported)
